@@ -301,6 +301,9 @@ class Fleet(_Strict):
                 seen.add(value)
 
         unique([r.id for r in self.robots] + [h.id for h in self.humans], "id")
+        for robot in self.robots:
+            if robot.id == "all":
+                raise ValueError('"all" is reserved for commands to every robot; it cannot be a robot id')
         unique([r.priority for r in self.robots], "robot priority")
         unique([r.uri for r in self.robots], "robot uri")
         unique([o.name for o in self.obstacles], "obstacle name")

@@ -1,0 +1,341 @@
+"""Zenoh transport: sessions from the fleet config, typed publish/subscribe, liveliness.
+
+Everything that touches zenoh lives here. What a process gets:
+
+- :func:`zenoh_config` builds a session config from the fleet file's ``[zenoh]``
+  table (mode, explicit endpoints, multicast scouting off unless asked, gossip
+  off, a short lease so a frozen drone is noticed in about a second,
+  timestamps on, shared memory off where processes stand in for machines).
+- :class:`Transport` wraps one session. ``subscribe`` decodes and validates
+  every sample (wire format, key layout, key-payload agreement) and hands the
+  handler only valid messages; anything else is counted per reason with a
+  rate-limited log line. Handlers run on zenoh threads: they must be short,
+  and whatever they raise is caught, counted and logged (a callback never raises).
+- :class:`Impairment` on a subscription delays, jitters, drops and duplicates
+  samples through a delay line that delivers in time order, as a real link would.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import json
+import logging
+import random
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Callable
+
+import zenoh
+
+from scaffold_agents.errors import UserError
+from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.config import Zenoh as ZenohSettings
+
+log = logging.getLogger("scaffold.transport")
+
+
+class TransportError(UserError):
+    """Zenoh could not be opened as configured."""
+
+
+def zenoh_config(
+    settings: ZenohSettings,
+    *,
+    mode: str | None = None,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+) -> zenoh.Config:
+    """A zenoh session config for one process; ``mode``/``connect``/``listen`` override the fleet file."""
+    config = zenoh.Config()
+    values: dict[str, object] = {
+        "mode": mode or settings.mode,
+        "connect/endpoints": settings.connect if connect is None else connect,
+        "listen/endpoints": settings.listen if listen is None else listen,
+        "scouting/multicast/enabled": settings.multicast_scouting,
+        "scouting/gossip/enabled": settings.gossip,
+        "transport/link/tx/lease": settings.lease_ms,
+        "transport/shared_memory/enabled": settings.shared_memory,
+        "timestamping/enabled": {"router": True, "peer": True, "client": True},
+        "connect/retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2},
+    }
+    try:
+        for path, value in values.items():
+            config.insert_json5(path, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise TransportError(f"invalid zenoh setting {path}={value!r}: {exc}") from None
+    return config
+
+
+@dataclass(frozen=True)
+class Impairment:
+    """Artificial link trouble on a subscription: every sample is held for
+    ``delay_s + U(-jitter_s, jitter_s)`` (never reordered: a sample is released
+    no earlier than the one before it), dropped with probability ``loss``, or
+    delivered twice with probability ``duplicate``."""
+
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    loss: float = 0.0
+    duplicate: float = 0.0
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (self.delay_s >= 0 and 0 <= self.jitter_s <= max(self.delay_s, 0.0)):
+            raise ValueError("need delay_s >= 0 and 0 <= jitter_s <= delay_s")
+        if not (0 <= self.loss < 1 and 0 <= self.duplicate < 1):
+            raise ValueError("loss and duplicate are probabilities in [0, 1)")
+
+    @property
+    def active(self) -> bool:
+        return self.delay_s > 0 or self.loss > 0 or self.duplicate > 0
+
+
+@dataclass(frozen=True)
+class Received:
+    """A valid message as a handler sees it."""
+
+    key: str
+    parsed: keys.ParsedKey
+    message: wire.AnyMessage
+    received_at: float  # receiver's Unix time when it reached us (after any impairment)
+    source_timestamp: float | None  # zenoh's HLC stamp (Unix s), if any
+
+
+Handler = Callable[[Received], None]
+
+
+class RejectionLog:
+    """Counts rejected samples per reason; logs at most one line per reason per ``period_s``."""
+
+    def __init__(self, period_s: float = 5.0) -> None:
+        self.period_s = period_s
+        self.counts: Counter[str] = Counter()
+        self._last_logged: dict[str, float] = {}
+        self._suppressed: Counter[str] = Counter()
+        self._lock = threading.Lock()
+
+    def reject(self, reason: str, key: str, detail: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.counts[reason] += 1
+            last = self._last_logged.get(reason)
+            if last is not None and now - last < self.period_s:
+                self._suppressed[reason] += 1
+                return
+            suppressed = self._suppressed.pop(reason, 0)
+            self._last_logged[reason] = now
+        more = f" (+{suppressed} more since the last report)" if suppressed else ""
+        log.warning("rejected message on %s: %s: %s%s", key, reason, detail[:300], more)
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.counts)
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.counts.values())
+
+
+class _DelayLine:
+    """One thread that releases held samples at their due time, in order."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, Callable[[], None]]] = []
+        self._order = itertools.count()
+        self._cond = threading.Condition()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="scaffold-delay-line", daemon=True)
+        self._thread.start()
+
+    def push(self, due: float, deliver: Callable[[], None]) -> None:
+        with self._cond:
+            heapq.heappush(self._heap, (due, next(self._order), deliver))
+            self._cond.notify()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._closed and (not self._heap or self._heap[0][0] > time.monotonic()):
+                    timeout = None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic())
+                    self._cond.wait(timeout)
+                if self._closed:
+                    return
+                _, _, deliver = heapq.heappop(self._heap)
+            deliver()
+
+
+class Subscription:
+    def __init__(self, transport: "Transport", key_expr: str, handler: Handler,
+                 expected: type[wire.Message] | None, impairment: Impairment | None) -> None:
+        self._transport = transport
+        self._handler = handler
+        self._expected = expected
+        self._impairment = impairment if impairment is not None and impairment.active else None
+        self._rng = random.Random(impairment.seed if impairment else None)
+        self._last_due = 0.0
+        self._lock = threading.Lock()
+        self.delivered = 0
+        self._subscriber = transport.session.declare_subscriber(key_expr, self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Runs on a zenoh thread: it must never raise.
+        try:
+            key = str(sample.key_expr)
+            payload = sample.payload.to_bytes()
+            stamp = sample.timestamp
+            source_time = stamp.get_time_as_ntp64().as_nanos() * 1e-9 if stamp is not None else None
+        except Exception as exc:  # pragma: no cover - zenoh objects misbehaving
+            self._transport.rejections.reject("envelope", "?", f"unreadable sample: {exc}")
+            return
+        if self._impairment is None:
+            self._decode_and_deliver(key, payload, source_time)
+            return
+        imp = self._impairment
+        with self._lock:
+            if self._rng.random() < imp.loss:
+                return
+            copies = 2 if self._rng.random() < imp.duplicate else 1
+            now = time.monotonic()
+            due = max(self._last_due, now + imp.delay_s + self._rng.uniform(-imp.jitter_s, imp.jitter_s))
+            self._last_due = due
+        for _ in range(copies):
+            self._transport._delay_line().push(due, lambda: self._decode_and_deliver(key, payload, source_time))
+
+    def _decode_and_deliver(self, key: str, payload: bytes, source_time: float | None) -> None:
+        rejections = self._transport.rejections
+        try:
+            parsed = keys.parse(key)
+        except keys.KeyLayoutError as exc:
+            rejections.reject("key", key, str(exc))
+            return
+        try:
+            message = wire.decode(payload, self._expected or parsed.message_type)
+        except wire.DecodeError as exc:
+            rejections.reject(exc.reason, key, exc.detail)
+            return
+        except Exception as exc:  # decode is total; this is defence in depth
+            rejections.reject("schema", key, f"{type(exc).__name__}: {exc}")
+            return
+        mismatch = keys.payload_matches_key(parsed, message)
+        if mismatch is not None:
+            rejections.reject("key_mismatch", key, mismatch)
+            return
+        received = Received(key, parsed, message, time.time(), source_time)
+        try:
+            self._handler(received)
+            self.delivered += 1
+        except Exception:
+            rejections.reject("handler", key, "handler raised")
+            log.exception("handler for %s raised", key)
+
+    def close(self) -> None:
+        try:
+            self._subscriber.undeclare()
+        except zenoh.ZError:
+            pass
+
+
+class Transport:
+    """One zenoh session of one process, speaking the fleet's wire format."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+        self.rejections = RejectionLog()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._subscriptions: list[Subscription] = []
+        self._tokens: list[zenoh.LivelinessToken] = []
+        self._liveliness_subs: list[zenoh.Subscriber] = []
+        self._delay: _DelayLine | None = None
+        self._lock = threading.Lock()
+
+    @classmethod
+    def open(cls, settings: ZenohSettings, *, mode: str | None = None, connect: list[str] | None = None,
+             listen: list[str] | None = None, timeout_s: float = 10.0) -> "Transport":
+        """Open a session; retries while a router we must connect to is still starting."""
+        config_args = dict(mode=mode, connect=connect, listen=listen)
+        deadline = time.monotonic() + timeout_s
+        delay = 0.05
+        while True:
+            try:
+                return cls(zenoh.open(zenoh_config(settings, **config_args)))
+            except zenoh.ZError as exc:
+                if time.monotonic() + delay > deadline:
+                    endpoints = connect if connect is not None else settings.connect
+                    raise TransportError(f"cannot open a zenoh session (mode {mode or settings.mode}, "
+                                         f"connect {endpoints}, listen {listen or settings.listen}): {exc}") from None
+                time.sleep(delay)
+                delay = min(delay * 2, 0.5)
+
+    def _delay_line(self) -> _DelayLine:
+        with self._lock:
+            if self._delay is None:
+                self._delay = _DelayLine()
+            return self._delay
+
+    def publish(self, key: str, message: wire.Message) -> None:
+        """Encode and put ``message`` on ``key`` (declaring a publisher on first use)."""
+        payload = wire.encode(message)
+        publisher = self._publishers.get(key)
+        if publisher is None:
+            publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+            self._publishers[key] = publisher
+        publisher.put(payload)
+
+    def publish_raw(self, key: str, payload: bytes) -> None:
+        """Put arbitrary bytes (for fuzzing and hostile-peer tests)."""
+        self.session.put(key, payload)
+
+    def subscribe(self, key_expr: str, handler: Handler, *, expected: type[wire.Message] | None = None,
+                  impairment: Impairment | None = None) -> Subscription:
+        subscription = Subscription(self, key_expr, handler, expected, impairment)
+        self._subscriptions.append(subscription)
+        return subscription
+
+    def declare_token(self, key: str) -> zenoh.LivelinessToken:
+        token = self.session.liveliness().declare_token(key)
+        self._tokens.append(token)
+        return token
+
+    def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """Call ``on_change(key, alive)`` for every token matching ``key_expr``, now and later."""
+
+        def callback(sample: zenoh.Sample) -> None:
+            try:
+                on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+            except Exception:
+                log.exception("liveliness handler for %s raised", key_expr)
+
+        self._liveliness_subs.append(
+            self.session.liveliness().declare_subscriber(key_expr, callback, history=True)
+        )
+
+    def close(self) -> None:
+        for subscription in self._subscriptions:
+            subscription.close()
+        if self._delay is not None:
+            self._delay.close()
+        for item in [*self._liveliness_subs, *self._tokens, *self._publishers.values()]:
+            try:
+                item.undeclare()
+            except zenoh.ZError:
+                pass
+        try:
+            self.session.close()
+        except zenoh.ZError:
+            pass
+
+    def __enter__(self) -> "Transport":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
