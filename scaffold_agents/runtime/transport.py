@@ -293,7 +293,7 @@ class Transport:
 
     def publish_raw(self, key: str, payload: bytes) -> None:
         """Put arbitrary bytes (for fuzzing and hostile-peer tests)."""
-        self.session.put(key, payload)
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def subscribe(self, key_expr: str, handler: Handler, *, expected: type[wire.Message] | None = None,
                   impairment: Impairment | None = None) -> Subscription:
