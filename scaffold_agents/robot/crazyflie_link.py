@@ -1,0 +1,205 @@
+"""The robot's radio: one Crazyflie over cflib, real (``radio://``) or simulated (``udp://``).
+
+The robot process talks to its drone only through :class:`CrazyflieLink`, so the
+same code flies a real Crazyflie and the simulated lab's. What it adds over raw
+cflib: a bounded connect (cflib's own ``open_link`` can block forever over UDP
+when no reply comes), link-health tracking from a log block (battery, supervisor
+state) so a dead link is noticed within ``lost_after_s``, and the one place where
+the commander calls are made.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+log = logging.getLogger("scaffold.link")
+
+# Supervisor bits (cflib.crazyflie.supervisor)
+BIT_IS_ARMED = 1
+BIT_CAN_FLY = 3
+BIT_IS_FLYING = 4
+BIT_IS_TUMBLED = 5
+BIT_IS_LOCKED = 6
+
+_LOG_PERIOD_MS = 100
+
+
+class LinkError(RuntimeError):
+    """The Crazyflie could not be reached or the link was lost."""
+
+
+@dataclass
+class LinkHealth:
+    connected: bool
+    battery_v: float
+    link_quality: float  # fraction of expected log packets seen over the last second
+    supervisor_bits: int
+    last_packet_age_s: float
+
+    @property
+    def locked(self) -> bool:
+        return bool(self.supervisor_bits >> BIT_IS_LOCKED & 1)
+
+
+class CrazyflieLink:
+    """One cflib connection. Thread-safe for the calls the robot makes."""
+
+    def __init__(self, uri: str, *, connect_timeout_s: float = 10.0, lost_after_s: float = 0.5,
+                 cache_dir: str | None = None) -> None:
+        self.uri = uri
+        self.connect_timeout_s = connect_timeout_s
+        self.lost_after_s = lost_after_s
+        self._cache_dir = cache_dir
+        self._cf = None
+        self._lock = threading.Lock()
+        self._connected = threading.Event()
+        self._failed: str | None = None
+        self._lost: str | None = None
+        self._log_times: deque[float] = deque(maxlen=64)
+        self._last_packet = 0.0
+        self._battery_v = 0.0
+        self._supervisor_bits = 0
+        self._log_config = None
+
+    # -- connection -------------------------------------------------------------
+    def connect(self) -> None:
+        """Open the link and wait until parameters are downloaded; raise LinkError on failure."""
+        import cflib.crtp
+        from cflib.crazyflie import Crazyflie
+
+        cflib.crtp.init_drivers()
+        self._connected.clear()
+        self._failed = None
+        self._lost = None
+        cf = Crazyflie(rw_cache=self._cache_dir) if self._cache_dir else Crazyflie()
+        cf.fully_connected.add_callback(lambda uri: self._connected.set())
+        cf.connection_failed.add_callback(self._on_failed)
+        cf.connection_lost.add_callback(self._on_lost)
+        cf.packet_received.add_callback(self._on_packet)
+        self._cf = cf
+        opener = threading.Thread(target=cf.open_link, args=(self.uri,), daemon=True, name="cflib-open")
+        opener.start()
+        deadline = time.monotonic() + self.connect_timeout_s
+        while not self._connected.wait(0.05):
+            if self._failed is not None or time.monotonic() > deadline:
+                reason = self._failed or f"no answer within {self.connect_timeout_s:.1f} s"
+                self._close_quietly()
+                raise LinkError(f"cannot connect to {self.uri}: {reason}")
+        self._start_logging()
+        log.info("connected to %s", self.uri)
+
+    def _start_logging(self) -> None:
+        from cflib.crazyflie.log import LogConfig
+
+        config = LogConfig(name="scaffold_health", period_in_ms=_LOG_PERIOD_MS)
+        config.add_variable("pm.vbat", "float")
+        config.add_variable("supervisor.info", "uint16_t")
+        config.data_received_cb.add_callback(self._on_log)
+        self._cf.log.add_config(config)
+        config.start()
+        self._log_config = config
+
+    def _on_failed(self, uri: str, message: str) -> None:
+        self._failed = str(message).splitlines()[0] if message else "connection failed"
+
+    def _on_lost(self, uri: str, message: str) -> None:
+        self._lost = str(message).splitlines()[0] if message else "connection lost"
+
+    def _on_packet(self, packet) -> None:
+        self._last_packet = time.monotonic()
+
+    def _on_log(self, timestamp, data, config) -> None:
+        now = time.monotonic()
+        self._log_times.append(now)
+        self._battery_v = float(data.get("pm.vbat", self._battery_v))
+        self._supervisor_bits = int(data.get("supervisor.info", self._supervisor_bits))
+
+    def health(self) -> LinkHealth:
+        now = time.monotonic()
+        recent = sum(1 for t in self._log_times if now - t <= 1.0)
+        expected = 1000.0 / _LOG_PERIOD_MS
+        age = now - self._last_packet if self._last_packet else float("inf")
+        connected = self._cf is not None and self._connected.is_set() and self._lost is None and age < self.lost_after_s
+        return LinkHealth(connected, self._battery_v, min(1.0, recent / expected), self._supervisor_bits, age)
+
+    @property
+    def lost_reason(self) -> str | None:
+        if self._lost:
+            return self._lost
+        health = self.health()
+        if self._cf is not None and self._connected.is_set() and health.last_packet_age_s >= self.lost_after_s:
+            return f"no packet for {health.last_packet_age_s:.2f} s"
+        return None
+
+    def close(self) -> None:
+        self._close_quietly()
+
+    def _close_quietly(self) -> None:
+        cf, self._cf = self._cf, None
+        self._connected.clear()
+        if cf is None:
+            return
+        try:
+            if self._log_config is not None:
+                self._log_config.stop()
+        except Exception:
+            pass
+        self._log_config = None
+        try:
+            cf.close_link()
+        except Exception as exc:
+            log.debug("close_link: %s", exc)
+
+    # -- commands (fire and forget; a dead link drops them) ----------------------
+    def _send(self, fn_name: str, *args) -> bool:
+        with self._lock:
+            cf = self._cf
+            if cf is None or not self._connected.is_set():
+                return False
+            try:
+                target, _, method = fn_name.partition(".")
+                getattr(getattr(cf, target), method)(*args)
+                return True
+            except Exception as exc:  # a dying link raises from its driver
+                self._lost = self._lost or f"send failed: {exc}"
+                return False
+
+    def configure_for_mocap(self) -> None:
+        """The settings Bitcraze's mocap examples use: Kalman estimator fed by extpose, reset at start."""
+        for name, value in (("stabilizer.estimator", "2"), ("locSrv.extQuatStdDev", "0.06")):
+            try:
+                self._cf.param.set_value(name, value)
+            except Exception as exc:  # the parameter may not exist on every firmware
+                log.warning("cannot set %s: %s", name, exc)
+        try:
+            self._cf.param.set_value("kalman.resetEstimation", "1")
+            self._cf.param.set_value("kalman.resetEstimation", "0")
+        except Exception as exc:
+            log.warning("cannot reset the estimator: %s", exc)
+
+    def arm(self, do_arm: bool = True) -> bool:
+        return self._send("supervisor.send_arming_request", do_arm)
+
+    def unlock_thrust(self) -> bool:
+        """The RPYT commander ignores thrust until one zero-thrust setpoint arrives."""
+        return self._send("commander.send_setpoint", 0.0, 0.0, 0.0, 0)
+
+    def send_setpoint(self, roll_deg: float, pitch_deg: float, yawrate_dps: float, thrust_pwm: int) -> bool:
+        return self._send("commander.send_setpoint", roll_deg, pitch_deg, yawrate_dps, int(thrust_pwm))
+
+    def send_extpose(self, position, quaternion_xyzw) -> bool:
+        x, y, z = position
+        qx, qy, qz, qw = quaternion_xyzw
+        return self._send("extpos.send_extpose", x, y, z, qx, qy, qz, qw)
+
+    def send_stop(self) -> bool:
+        """Motors off (a null setpoint); the drone falls if airborne."""
+        return self._send("commander.send_stop_setpoint")
+
+    def emergency_stop(self) -> bool:
+        """Latching motor cut in the firmware's supervisor."""
+        return self._send("supervisor.send_emergency_stop")
