@@ -1,0 +1,234 @@
+"""``scaffold launch``: a whole fleet on localhost, one OS process per part.
+
+Order of start: the router (if the fleet file names one), delay proxies (one
+link per robot, if any delay is asked for), the recorder, the simulated lab, one
+robot process per drone. Then it watches: robot statuses for progress, every
+child for an unexpected death, the clock for the timeout. At the end it stops
+the robots first (they land), then the rest, by PID, and writes the report.
+"""
+
+from __future__ import annotations
+
+import shutil
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+from scaffold_agents.errors import UserError
+from scaffold_agents.launch.processes import Child, ProcessGroup, scaffold_command, wait_crtp, wait_tcp
+from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.config import Fleet, LinkDelay, load_fleet
+from scaffold_agents.runtime.net import free_port
+from scaffold_agents.runtime.transport import Received, Transport
+
+TERMINAL_MODES = {"landed", "estopped", "failed"}
+
+
+@dataclass
+class LaunchOptions:
+    fleet_path: Path
+    out_dir: Path | None = None
+    delay_ms: float | None = None
+    jitter_ms: float | None = None
+    loss: float | None = None
+    timeout_s: float | None = None
+    progress: bool = True
+    robot_args: list[str] = field(default_factory=list)
+
+
+@dataclass
+class LaunchResult:
+    run_dir: Path
+    outcome: str  # "completed" | "timeout" | "child_died" | "interrupted"
+    detail: str
+    metrics: dict | None
+
+
+def _endpoint_host_port(endpoint: str) -> tuple[str, int]:
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto != "tcp" or not host or not port.isdigit():
+        raise UserError(f"the local launcher needs a tcp router endpoint like tcp/127.0.0.1:7447, not {endpoint!r}")
+    return host.strip("[]"), int(port)
+
+
+def link_settings(fleet: Fleet, options: LaunchOptions) -> dict[str, LinkDelay]:
+    """Per-robot link impairment: the fleet file's ``[[links]]``, overridden by the command line."""
+    links = {link.robot: link for link in fleet.links}
+    out: dict[str, LinkDelay] = {}
+    for robot in fleet.robots:
+        base = links.get(robot.id, LinkDelay(robot=robot.id))
+        out[robot.id] = LinkDelay(
+            robot=robot.id,
+            delay_ms=base.delay_ms if options.delay_ms is None else options.delay_ms,
+            jitter_ms=base.jitter_ms if options.jitter_ms is None else options.jitter_ms,
+            loss=base.loss if options.loss is None else options.loss,
+        )
+        if out[robot.id].jitter_ms > out[robot.id].delay_ms:
+            raise UserError(f"robot {robot.id}: jitter ({out[robot.id].jitter_ms} ms) cannot exceed delay "
+                            f"({out[robot.id].delay_ms} ms)")
+    return out
+
+
+class Progress:
+    """Robot statuses as the launcher sees them, and the lines it prints."""
+
+    def __init__(self, fleet: Fleet, printing: bool) -> None:
+        self.fleet = fleet
+        self.printing = printing
+        self.latest: dict[str, wire.Status] = {}
+        self.milestones: dict[str, set[str]] = {r.id: set() for r in fleet.robots}
+        self.started = time.monotonic()
+        self._lock = threading.Lock()
+
+    def say(self, text: str) -> None:
+        if self.printing:
+            print(f"[{time.monotonic() - self.started:6.1f} s] {text}", file=sys.stderr, flush=True)
+
+    def on_status(self, received: Received) -> None:
+        status: wire.Status = received.message
+        if status.robot_id not in self.milestones:
+            return
+        with self._lock:
+            self.latest[status.robot_id] = status
+            seen = self.milestones[status.robot_id]
+            for milestone, reached in (
+                ("connected", status.mode not in ("starting", "connecting")),
+                ("airborne", status.mode in ("taking_off", "flying", "holding", "landing")),
+                ("at goal", status.goal_reached),
+                ("landed", status.mode == "landed"),
+                (status.mode, status.mode in ("estopped", "failed")),
+            ):
+                if reached and milestone not in seen:
+                    seen.add(milestone)
+                    extra = f" ({status.detail})" if status.detail and milestone in ("estopped", "failed") else ""
+                    self.say(f"{status.robot_id} {milestone}{extra}")
+
+    def done(self) -> bool:
+        with self._lock:
+            return len(self.latest) == len(self.fleet.robots) and all(
+                s.mode in TERMINAL_MODES for s in self.latest.values())
+
+    def summary(self) -> str:
+        with self._lock:
+            parts = []
+            for robot in self.fleet.robots:
+                status = self.latest.get(robot.id)
+                parts.append(f"{robot.id}:{status.mode if status else '-'}{'*' if status and status.goal_reached else ''}")
+        return " ".join(parts)
+
+
+def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> LaunchResult:
+    fleet = load_fleet(options.fleet_path)
+    stop = stop or threading.Event()
+    run_dir = options.out_dir or Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{options.fleet_path.stem}"
+    run_dir.mkdir(parents=True, exist_ok=True)
+    fleet_copy = run_dir / "fleet.toml"
+    shutil.copyfile(options.fleet_path, fleet_copy)
+    group = ProcessGroup(run_dir / "logs")
+    progress = Progress(fleet, options.progress)
+    timeout_s = options.timeout_s or fleet.timing.mission_timeout_s
+    links = link_settings(fleet, options)
+    monitor: Transport | None = None
+    outcome, detail = "interrupted", "stopped by the user"
+    try:
+        router_endpoint = fleet.zenoh.router
+        if router_endpoint:
+            host, port = _endpoint_host_port(router_endpoint)
+            if wait_tcp(host, port, 0.2):
+                raise UserError(f"something already listens on {router_endpoint}: another fleet running? "
+                                "stop it or give this fleet another [zenoh] router endpoint")
+            router = group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router",
+                                            "--listen", router_endpoint, "--lease-ms", str(fleet.zenoh.lease_ms)])
+            if not wait_tcp(host, port, 10.0, router):
+                raise UserError(f"the zenoh router did not come up on {router_endpoint}:\n{router.tail()}")
+            progress.say(f"router on {router_endpoint}")
+        robot_connect: dict[str, str] = {}
+        delayed = {rid: link for rid, link in links.items() if link.delay_ms > 0}
+        if delayed:
+            if not router_endpoint:
+                raise UserError("delay injection needs a router endpoint in the fleet file ([zenoh] router)")
+            link_args = []
+            for rid, link in delayed.items():
+                port = free_port()
+                robot_connect[rid] = f"tcp/127.0.0.1:{port}"
+                link_args += ["--link", f"127.0.0.1:{port}={host}:{port_of(router_endpoint)},"
+                                        f"{link.delay_ms:g},{link.jitter_ms:g}"]
+            proxy = group.start("delay_proxy", [sys.executable, "-m", "scaffold_agents.launch.delay_proxy", *link_args])
+            for rid, endpoint in robot_connect.items():
+                h, p = _endpoint_host_port(endpoint)
+                if not wait_tcp(h, p, 10.0, proxy):
+                    raise UserError(f"the delay proxy did not come up:\n{proxy.tail()}")
+            progress.say("delay proxy: " + ", ".join(
+                f"{rid} {link.delay_ms:g}±{link.jitter_ms:g} ms" for rid, link in delayed.items()))
+        group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)))
+        sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)))
+        for robot in fleet.robots:
+            if robot.simulated and not wait_crtp("127.0.0.1", robot.udp_port, 20.0, sim):
+                raise UserError(f"the simulated lab did not answer on {robot.uri}:\n{sim.tail()}")
+        progress.say(f"simulated lab up ({len(fleet.robots)} Crazyflies, {len(fleet.humans)} humans)")
+        monitor = Transport.open(fleet.zenoh)
+        monitor.subscribe(keys.statuses_all(fleet.name), progress.on_status, expected=wire.Status)
+        for robot in sorted(fleet.robots, key=lambda r: r.priority):
+            args = ["robot", "--fleet", str(fleet_copy), "--id", robot.id, *options.robot_args]
+            if robot.id in robot_connect:
+                args += ["--connect", robot_connect[robot.id]]
+            if links[robot.id].loss > 0:
+                args += ["--loss", f"{links[robot.id].loss:g}"]
+            group.start(f"robot-{robot.id}", scaffold_command(*args))
+        progress.say(f"{len(fleet.robots)} robot processes started; mission timeout {timeout_s:g} s")
+        deadline = time.monotonic() + timeout_s
+        last_summary = time.monotonic()
+        while True:
+            if stop.wait(0.1):
+                break
+            dead = group.died_unexpectedly()
+            if dead is not None:
+                outcome = "child_died"
+                detail = f"{dead.name} (pid {dead.pid}) exited with code {dead.returncode()}:\n{dead.tail()}"
+                break
+            if progress.done():
+                outcome, detail = "completed", progress.summary()
+                break
+            if time.monotonic() > deadline:
+                outcome, detail = "timeout", f"mission not done after {timeout_s:g} s: {progress.summary()}"
+                break
+            if time.monotonic() - last_summary > 10.0:
+                last_summary = time.monotonic()
+                progress.say(progress.summary())
+    except KeyboardInterrupt:
+        outcome, detail = "interrupted", "interrupted"
+    finally:
+        robots = [c for c in group.children if c.name.startswith("robot-")]
+        for child in robots:  # robots first: SIGINT makes them land
+            child.expected_exit = True
+        _stop_in_parallel(group, robots, timeout_s=12.0)
+        for name in ("sim", "recorder", "delay_proxy", "router"):
+            for child in group.children:
+                if child.name == name:
+                    group.stop(child, 8.0)
+        if monitor is not None:
+            monitor.close()
+        group.stop_all(2.0)
+    progress.say(f"{outcome}: {detail.splitlines()[0] if detail else ''}")
+    metrics = None
+    if (run_dir / "log.mcap").exists():
+        from scaffold_agents.record.report import write_report
+
+        metrics = write_report(run_dir)
+    return LaunchResult(run_dir, outcome, detail, metrics)
+
+
+def port_of(endpoint: str) -> int:
+    return _endpoint_host_port(endpoint)[1]
+
+
+def _stop_in_parallel(group: ProcessGroup, children: list[Child], timeout_s: float) -> None:
+    threads = [threading.Thread(target=group.stop, args=(child, timeout_s)) for child in children]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout_s + 5)
