@@ -1,0 +1,157 @@
+"""The robot's mission as a small state machine: pure, time is an argument.
+
+    starting -> connecting -> grounded -> taking_off -> flying -> landing -> landed
+                                  ^                        |  ^
+                                  |                        v  |
+                                  +----- (takeoff) ----  holding (own mocap stale)
+    any -> estopped (latching)        any -> failed (link lost for good)
+
+The plan covers the whole flight (climb, cruise, descent onto the pad), so
+"taking_off", "flying" and "landing" differ only in where the reference is;
+they matter to operators and to the status, not to the controller.
+
+What this module decides: the mode, the goal the planner must reach, and
+what the tracking loop must do (:class:`Drive`). What it does not: any math
+on trajectories (the planner) or control (FaSTrack).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+
+class Drive(enum.Enum):
+    """What the tracking loop does this tick."""
+
+    MOTORS_OFF = "motors_off"  # on the ground: stop setpoints only
+    TRACK = "track"  # FaSTrack on the current plan
+    HOLD_ONBOARD = "hold_onboard"  # no fresh mocap: position setpoint on the onboard estimator
+    DESCEND_ONBOARD = "descend_onboard"  # no mocap for long: descend slowly on the onboard estimator
+    ESTOP = "estop"  # motors cut, latching
+
+
+@dataclass(frozen=True)
+class MissionInputs:
+    now: float
+    link_ok: bool
+    pose_age_s: float  # inf if no pose yet
+    position: tuple[float, float, float] | None
+    reference_z: float | None  # the plan's reference height now, None without a plan
+    plan_reaches_goal: bool  # the current plan ends at the current goal
+
+
+@dataclass
+class Mission:
+    goal: tuple[float, float, float]
+    flight_height_m: float
+    goal_tolerance_m: float
+    mocap_timeout_s: float
+    mocap_land_after_s: float
+    auto_start: bool = True
+    mode: str = "starting"
+    detail: str = ""
+    goal_reached: bool = False
+    _stale_since: float | None = None
+    _takeoff_requested: bool = False
+    events: list[str] = field(default_factory=list)
+
+    # -- operator commands --------------------------------------------------------
+    def command(self, action: str, goal: tuple[float, float, float] | None, position) -> str:
+        """Apply an operator command; return what was done (for the robot's log)."""
+        if self.mode == "estopped":
+            return f"ignored {action}: estopped (latching)"
+        if action == "estop":
+            self._enter("estopped", "e-stop by operator")
+            return "estop"
+        if action == "takeoff":
+            if self.mode in ("grounded", "landed"):
+                self._takeoff_requested = True
+                self.goal_reached = False
+                return "takeoff"
+            return f"ignored takeoff in mode {self.mode}"
+        if action == "land":
+            if position is None:
+                return "ignored land: no pose"
+            self.goal = (float(position[0]), float(position[1]), 0.0)
+            self.goal_reached = False
+            return f"land at ({position[0]:.2f}, {position[1]:.2f})"
+        if action == "goto" and goal is not None:
+            self.goal = tuple(float(v) for v in goal)
+            self.goal_reached = False
+            if self.mode in ("grounded", "landed"):
+                self._takeoff_requested = True
+            return f"goto ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f})"
+        return f"ignored {action}"
+
+    def fail(self, reason: str) -> None:
+        if self.mode != "estopped":
+            self._enter("failed", reason)
+
+    # -- one step -------------------------------------------------------------------
+    def step(self, inputs: MissionInputs) -> Drive:
+        mode = self.mode
+        if mode == "estopped":
+            return Drive.ESTOP
+        if mode == "failed":
+            return Drive.MOTORS_OFF
+        if mode in ("starting", "connecting"):
+            if inputs.link_ok:
+                self._enter("grounded", "link up")
+            else:
+                self._enter("connecting", "")
+            return Drive.MOTORS_OFF
+        fresh = inputs.pose_age_s <= self.mocap_timeout_s
+        if mode in ("grounded", "landed"):
+            wants = self._takeoff_requested or (self.auto_start and mode == "grounded")
+            if wants and fresh and inputs.link_ok and inputs.reference_z is not None and not self._at_goal(inputs):
+                self._takeoff_requested = False
+                self._enter("taking_off", "")
+                return Drive.TRACK
+            return Drive.MOTORS_OFF
+        # Airborne modes from here on.
+        if not fresh:
+            if self._stale_since is None:
+                self._stale_since = inputs.now
+            stale_for = inputs.now - self._stale_since
+            if stale_for >= self.mocap_land_after_s:
+                self._enter("holding", f"no mocap for {stale_for:.1f} s: descending on the onboard estimator")
+                return Drive.DESCEND_ONBOARD
+            self._enter("holding", "own mocap stale: holding on the onboard estimator")
+            return Drive.HOLD_ONBOARD
+        if self._stale_since is not None:
+            was_descending = inputs.now - self._stale_since >= self.mocap_land_after_s
+            self._stale_since = None
+            if was_descending:
+                # Mocap is back after we began an onboard descent: land where we are.
+                if inputs.position is not None:
+                    self.goal = (inputs.position[0], inputs.position[1], 0.0)
+                self._enter("landing", "mocap back: landing where we are")
+            else:
+                self._enter("flying", "mocap back")
+        position = inputs.position
+        if position is not None and self._at_goal(inputs):
+            self.goal_reached = True
+        if position is not None and position[2] < 0.05 and (inputs.reference_z is not None and inputs.reference_z <= 0.02):
+            self._enter("landed", "on the pad" if self.goal_reached else "on the ground")
+            return Drive.MOTORS_OFF
+        if inputs.reference_z is not None and position is not None:
+            near_goal_xy = max(abs(position[0] - self.goal[0]), abs(position[1] - self.goal[1])) < 0.5
+            if self.mode == "taking_off" and position[2] >= 0.9 * self.flight_height_m:
+                self._enter("flying", "")
+            elif near_goal_xy and self.goal[2] <= 0.05 and inputs.reference_z < 0.9 * self.flight_height_m \
+                    and self.mode in ("flying", "holding"):
+                self._enter("landing", "")
+        return Drive.TRACK
+
+    def _at_goal(self, inputs: MissionInputs) -> bool:
+        if inputs.position is None:
+            return False
+        dx = [abs(p - g) for p, g in zip(inputs.position, self.goal)]
+        return max(dx[0], dx[1]) <= self.goal_tolerance_m and dx[2] <= max(self.goal_tolerance_m, 0.1)
+
+    def _enter(self, mode: str, detail: str) -> None:
+        if mode != self.mode:
+            self.events.append(f"{self.mode} -> {mode}" + (f": {detail}" if detail else ""))
+            self.mode = mode
+            self.detail = detail
