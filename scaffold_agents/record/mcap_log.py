@@ -1,6 +1,6 @@
 """The flight log: one MCAP file per run, written and read here only.
 
-Layout of ``run.mcap``:
+Layout of ``log.mcap``:
 
 - one channel per key expression (topic = the key, e.g. ``scaffold/lab/mocap/h1``),
   message encoding ``json``, schema ``scaffold.<Type>`` (``jsonschema``);
@@ -37,7 +37,7 @@ from scaffold_agents.errors import UserError
 from scaffold_agents.record import schemas
 from scaffold_agents.runtime import keys, wire
 
-LOG_NAME = "run.mcap"
+LOG_NAME = "log.mcap"
 STATS_TOPIC = "recorder/stats"
 LIVELINESS_SCHEMA_NAME = schemas.SCHEMA_PREFIX + "Liveliness"
 STATS_SCHEMA_NAME = schemas.SCHEMA_PREFIX + "RecorderStats"

@@ -1,4 +1,4 @@
-"""``scaffold record``: log every message of a fleet to RUN_DIR/run.mcap until stopped.
+"""``scaffold record``: log every message of a fleet to RUN_DIR/log.mcap until stopped.
 
 Stops after ``--duration`` seconds, or cleanly on Ctrl-C / SIGTERM (the file
 is then complete and indexed). Copies the fleet file to RUN_DIR/fleet.toml.
@@ -22,7 +22,7 @@ from scaffold_agents.record.recorder import Recorder
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         "Record every message on scaffold/<fleet>/** (and the robots' liveliness) with its receive time "
-        "to RUN_DIR/run.mcap, an MCAP file that Foxglove and the mcap tools open. Stops after --duration, "
+        "to RUN_DIR/log.mcap, an MCAP file that Foxglove and the mcap tools open. Stops after --duration, "
         "or cleanly on Ctrl-C/SIGTERM."
     )
     parser.add_argument("--fleet", required=True, metavar="FLEET.toml", help="the fleet file")

@@ -56,7 +56,7 @@ class RecordingSummary:
 
 
 class Recorder:
-    """Records ``scaffold/<fleet>/**`` and the robots' liveliness into ``out_dir/run.mcap``.
+    """Records ``scaffold/<fleet>/**`` and the robots' liveliness into ``out_dir/log.mcap``.
 
     ``transport``: an open Transport to record through (the caller keeps
     owning it); otherwise the recorder opens one from the fleet file's
