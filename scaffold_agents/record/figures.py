@@ -90,7 +90,8 @@ def paths_figure(path: Path, run, score, metrics: dict) -> None:
     c = metrics["collisions"]
     ax.set_title(f"paths (truth), TEB boxes every {TEB_BOX_PERIOD_S:g} s, humans dashed; collisions "
                  f"r-r {c['robot_robot']}, r-h {c['robot_human']}, r-static {c['robot_static']}", fontsize=9)
-    ax.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -121,7 +122,8 @@ def separations_figure(path: Path, run, score, metrics: dict) -> None:
     ax.set_ylim(top=min(top * 1.05, 8.0))
     ax.set_title("separations over time (ground truth; y clipped at 8 m)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)

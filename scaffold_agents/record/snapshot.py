@@ -139,7 +139,8 @@ def prediction_figure(path: Path, run, score) -> tuple[bool, str]:
     t0 = score.t[0] if score.t.size else t_star
     ax.set_title(f"prediction snapshot at t = {t_star - t0:.1f} s (closest robot-human approach); "
                  "cyan: true human paths, thick: robot plans", fontsize=9)
-    ax.legend(fontsize=7, loc="upper left")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

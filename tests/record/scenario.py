@@ -108,6 +108,8 @@ class Scenario:
     predict_ms: float = 5.0
     replan_hz: float = 12.0
     age_ms: float = 3.0
+    # How late the recorder receives each plan after it was made.
+    plan_delay_s: float = 0.002
 
     def times(self) -> np.ndarray:
         return np.arange(0.0, self.duration_s, 1.0 / TRUTH_HZ)
@@ -157,7 +159,7 @@ class Scenario:
             for seq, (made, _) in enumerate(replans):
                 total = sum((np.asarray(o, float) for m_, o in shifts if m_ <= made), np.zeros(3))
                 positions = reference + total[None, :]
-                events.append((made + 0.002, keys.plan("lab", flight.robot_id), wire.Plan(
+                events.append((made + self.plan_delay_s, keys.plan("lab", flight.robot_id), wire.Plan(
                     robot_id=flight.robot_id, priority=0, seq=seq, made_at=T0 + made, committed_until=T0 + made + 0.6,
                     times=T0 + plan_times, positions=positions, velocities=np.zeros_like(positions),
                     teb_m=flight.teb, body_radius_m=flight.radius, speed_limit_mps=flight.speed,
