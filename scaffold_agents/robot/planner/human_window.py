@@ -1,0 +1,134 @@
+"""Human risk inside the prediction window, sampled densely and queried once per cycle.
+
+Humans are columns from the floor to ``human_height``; the robot's box meets
+one when its centre is inside the footprint (TEB + body radius + human
+radius) and the box's bottom is below the human's top. The predictor answers
+``P(some human's centre in a box at time t)``.
+
+Dense in time. A segment of duration ``T`` is cut into ``S = ceil(T / step)``
+slices of ``delta = T / S``; slice ``j`` is queried at its midpoint
+``tau_j`` with the footprint grown by ``(v_p + v_h) delta / 2`` per axis: in
+half a slice the robot moves at most ``v_p delta / 2`` and a human at most
+``v_h delta / 2``, so a human inside the true footprint at any time of the
+slice was inside the grown one at ``tau_j``. The slice's risk bounds the
+whole slice; the segment's risk is the largest slice risk.
+
+Exposure. For the escape, ``sum_j (risk_j - P_th)^+ delta`` over the window.
+
+Only segments that can start inside the window (from nodes the robot can
+reach by then) are queried, all in one call.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scaffold_agents.robot.planner.problem import PlannerConfig, RiskFn
+
+
+@dataclass(frozen=True, eq=False)
+class RiskTables:
+    risk: np.ndarray  # (K, E) worst slice risk of edge e in layer k (inf where not queried)
+    exposure: np.ndarray  # (K, E)
+    queries: int
+
+
+def segment_samples(
+    p0: np.ndarray, p1: np.ndarray, t0: np.ndarray, t1: np.ndarray, step: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Slice midpoints of many segments at once.
+
+    Returns (segment index (Q,), positions (Q, 3), times (Q,), slice length (Q,)).
+    """
+    durations = t1 - t0
+    slices = np.maximum(1, np.ceil(durations / step - 1e-9)).astype(np.int64)
+    seg = np.repeat(np.arange(p0.shape[0]), slices)
+    first = np.repeat(np.cumsum(slices) - slices, slices)
+    j = np.arange(seg.shape[0]) - first
+    frac = (j + 0.5) / slices[seg]
+    positions = p0[seg] + (p1[seg] - p0[seg]) * frac[:, None]
+    times = t0[seg] + durations[seg] * frac
+    return seg, positions, times, (durations / slices)[seg]
+
+
+def query_risk(
+    risk: RiskFn,
+    positions: np.ndarray,
+    times_abs: np.ndarray,
+    slice_s: np.ndarray,
+    own_half_width: np.ndarray,
+    speed_mps: float,
+    config: PlannerConfig,
+) -> np.ndarray:
+    """Risk per sample (0 where the robot's box is above every human); NaN from the predictor counts as 1."""
+    out = np.zeros(positions.shape[0])
+    relevant = positions[:, 2] - own_half_width[2] < config.human_height_m
+    if not relevant.any():
+        return out
+    grow = (speed_mps + config.human_speed_mps) * slice_s[relevant] / 2.0
+    footprint = own_half_width[:2] + config.human_radius_m
+    half_width = footprint[None, :] + grow[:, None]
+    values = np.asarray(risk(positions[relevant, :2], times_abs[relevant], half_width), dtype=np.float64).reshape(-1)
+    if values.shape[0] != int(relevant.sum()):
+        raise ValueError(f"risk function returned {values.shape[0]} values for {int(relevant.sum())} queries")
+    values = np.where(np.isfinite(values), values, 1.0)
+    out[relevant] = np.clip(values, 0.0, 1.0)
+    return out
+
+
+def window_risk_tables(
+    risk: RiskFn | None,
+    node_pos: np.ndarray,
+    e_src: np.ndarray,
+    e_dst: np.ndarray,
+    e_reach: np.ndarray,
+    source_layer: np.ndarray,
+    t_layers: np.ndarray,
+    window_end: float,
+    t_ref: float,
+    own_half_width: np.ndarray,
+    speed_mps: float,
+    config: PlannerConfig,
+    extra: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+) -> tuple[RiskTables, np.ndarray | None]:
+    """Risk and exposure of every edge that can be used in each window layer.
+
+    ``source_layer[v]``: the first layer at which node v can be reached at all
+    (Chebyshev distance over speed); edge e is queried in layer k only when its
+    source can be there. ``extra`` = (positions, times_rel, slice_s, _) of more
+    samples (the committed prefix) evaluated in the same call; their risks are
+    returned second.
+    """
+    K = t_layers.shape[0] - 1
+    E = e_src.shape[0]
+    risk_table = np.zeros((K, E))
+    exposure = np.zeros((K, E))
+    if risk is None or K == 0:
+        return RiskTables(risk_table, exposure, 0), None
+    ks, es = np.nonzero(e_reach[:K].astype(bool) & (source_layer[e_src][None, :] <= np.arange(K)[:, None]))
+    risk_table[:] = np.inf  # never used: a source that cannot be there has no label
+    exposure[:] = np.inf
+    t0 = t_layers[ks]
+    t1 = t_layers[ks + 1]
+    seg, pos, times, slice_s = segment_samples(node_pos[e_src[es]], node_pos[e_dst[es]], t0, t1, config.human_check_step_s)
+    in_window = times - slice_s / 2.0 < window_end
+    n_main = int(in_window.sum())
+    all_pos = pos[in_window]
+    all_t = times[in_window]
+    all_slice = slice_s[in_window]
+    if extra is not None:
+        all_pos = np.concatenate([all_pos, extra[0]])
+        all_t = np.concatenate([all_t, extra[1]])
+        all_slice = np.concatenate([all_slice, extra[2]])
+    values = query_risk(risk, all_pos, all_t + t_ref, all_slice, own_half_width, speed_mps, config)
+    sample_risk = np.zeros(seg.shape[0])
+    sample_risk[in_window] = values[:n_main]
+    worst = np.zeros(ks.shape[0])
+    np.maximum.at(worst, seg, sample_risk)
+    excess = np.zeros(ks.shape[0])
+    np.add.at(excess, seg, np.maximum(sample_risk - config.p_th, 0.0) * slice_s)
+    risk_table[ks, es] = worst
+    exposure[ks, es] = excess
+    return RiskTables(risk_table, exposure, int(all_pos.shape[0])), (values[n_main:] if extra is not None else None)

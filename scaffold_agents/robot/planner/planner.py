@@ -1,0 +1,494 @@
+"""One planning cycle, end to end: splice, obstacle map, human window, search, output.
+
+    planner = TrajectoryPlanner(PlannerConfig.from_fleet(fleet))
+    result = planner.plan(PlanRequest(t_now, position, goal, v_p, teb, radius, priority,
+                                      peers=..., risk=..., previous=last_plan))
+    fly(result.plan)          # always flyable, also when result.status == "failed"
+
+What a cycle does (see the modules for the math):
+
+1. :func:`.commitment.splice`: keep the previous plan's committed part; the
+   search starts where it ends, on the previous plan's grid rhythm.
+2. The obstacle map: static boxes grown by TEB + radius (cached per TEB),
+   every peer as moving boxes (:mod:`.peer_model`), packed for the kernels.
+3. Special nodes off the lattice: the start, the take-off column, the
+   landing column down to the pad, so a plan covers the whole flight.
+4. Phase 1, the human window (:mod:`.human_window`, :func:`.search.window_dp`):
+   risk sampled densely on every usable edge, one predictor call.
+5. Phase 2, the bit-parallel wavefront (:func:`.search.wavefront`) to the
+   first layer where the goal is reached and holding it is free forever,
+   then the parent walk back.
+6. Output: absolute times, straight runs merged, the hover tail implied.
+
+If no path keeps human risk <= P_th inside the window (a human walked onto the
+robot), the least-exposure escape is returned instead of nothing; if no
+deterministic path exists at all, the result is "failed" with a reason and
+the rule-5 hold. ``plan`` never raises on a bad scene.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numpy as np
+from numba import njit
+
+from scaffold_agents.robot.planner import commitment
+from scaffold_agents.robot.planner.geometry import segment_blocked, obstacle_step_bounds, segment_hits_static
+from scaffold_agents.robot.planner.human_window import segment_samples, window_risk_tables
+from scaffold_agents.robot.planner.lattice import DIRECTIONS, Lattice, StaticMap, build_lattice, build_static_map
+from scaffold_agents.robot.planner.obstacle_map import MovingObstacles, pack_obstacles
+from scaffold_agents.robot.planner.peer_model import peer_obstacles
+from scaffold_agents.robot.planner.problem import Plan, PlannerConfig, PlanRequest, PlanResult, PlanStats
+from scaffold_agents.robot.planner.search import FOUND, UNREACHABLE, backtrack, hover_free, wavefront, window_dp
+from scaffold_agents.robot.planner.trajectory import Trajectory
+
+_TOL = 1e-9
+
+
+@njit(cache=True)
+def _edges_static_free(p0, p1, exempt, half_width, arena_lo, arena_hi, boxes):
+    out = np.zeros(p0.shape[0], dtype=np.uint8)
+    for e in range(p0.shape[0]):
+        if not segment_hits_static(p0[e], p1[e], half_width, arena_lo, arena_hi, boxes, exempt[e]):
+            out[e] = 1
+    return out
+
+
+@njit(cache=True)
+def _segment_free(t0, t1, p0, p1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
+    n = ob_ta.shape[0]
+    active = np.zeros(n, dtype=np.bool_)
+    bb = np.zeros((n, 2, 3))
+    scratch = np.zeros((4, 3))
+    obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
+    return not segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch)
+
+
+@njit(cache=True)
+def _hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
+    return hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, np.zeros((4, 3)))
+
+
+def _chebyshev(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.abs(a - b).max(axis=-1)
+
+
+def _column(base: np.ndarray, target_z: float, step: float) -> list[np.ndarray]:
+    """base, then vertical steps of ``step`` toward target_z, the last one shorter."""
+    out = [base.copy()]
+    z = float(base[2])
+    sign = 1.0 if target_z > z else -1.0
+    while abs(target_z - z) > step + _TOL:
+        z += sign * step
+        out.append(np.array([base[0], base[1], z]))
+    if abs(target_z - z) > 1e-7:
+        out.append(np.array([base[0], base[1], target_z]))
+    return out
+
+
+class _Nodes:
+    """Lattice ids [0, N) and special nodes N + j, with positions."""
+
+    def __init__(self, lattice: Lattice) -> None:
+        self.lattice = lattice
+        self.special: list[np.ndarray] = []
+
+    def add(self, p: np.ndarray) -> int:
+        node = self.lattice.node_at(p)
+        if node >= 0:
+            return node
+        for j, q in enumerate(self.special):
+            if np.abs(q - p).max() < 1e-7:
+                return self.lattice.size + j
+        self.special.append(np.asarray(p, dtype=np.float64).copy())
+        return self.lattice.size + len(self.special) - 1
+
+    def positions(self, ids: np.ndarray) -> np.ndarray:
+        ids = np.asarray(ids, dtype=np.int64)
+        out = np.empty((ids.shape[0], 3))
+        lat = ids < self.lattice.size
+        if lat.any():
+            out[lat] = self.lattice.positions(ids[lat])
+        if (~lat).any():
+            out[~lat] = np.asarray(self.special)[ids[~lat] - self.lattice.size]
+        return out
+
+    @property
+    def special_array(self) -> np.ndarray:
+        return np.asarray(self.special, dtype=np.float64).reshape(-1, 3)
+
+
+class TrajectoryPlanner:
+    """Plans for one robot; keeps the lattice and the static maps between cycles."""
+
+    def __init__(self, config: PlannerConfig) -> None:
+        self.config = config
+        self.lattice = build_lattice(config)
+        self._static: dict[tuple, StaticMap] = {}
+        self._arena_lo = np.asarray(config.arena_min, dtype=np.float64)
+        self._arena_hi = np.asarray(config.arena_max, dtype=np.float64)
+        self._boxes = config.obstacle_array
+
+    def static_map(self, half_width: np.ndarray) -> StaticMap:
+        key = tuple(np.round(np.asarray(half_width, dtype=np.float64), 9))
+        found = self._static.get(key)
+        if found is None:
+            if len(self._static) >= 8:
+                self._static.pop(next(iter(self._static)))
+            found = build_static_map(self.lattice, self.config, np.asarray(key))
+            self._static[key] = found
+        return found
+
+    # -- the cycle ------------------------------------------------------------------------
+
+    def plan(self, request: PlanRequest) -> PlanResult:
+        started = time.perf_counter()
+        problem = _validate(request, self.config)
+        if problem:
+            return self._failed(request, None, f"bad_request: {problem}", started)
+        try:
+            return self._plan(request, started)
+        except Exception as exc:  # a bad scene must never take the robot down
+            return self._failed(request, None, f"internal_error: {type(exc).__name__}: {exc}", started)
+
+    def _plan(self, request: PlanRequest, started: float) -> PlanResult:
+        cfg = self.config
+        lattice = self.lattice
+        v_p = float(request.speed_mps)
+        res = lattice.resolution
+        dt = res / v_p
+        t_now = float(request.t_now)
+        sp = commitment.splice(request.previous, t_now, request.position, dt)
+        own_h = request.half_width
+        static = self.static_map(own_h + cfg.clearance_m)
+        h_static = static.half_width
+        goal = request.goal.astype(np.float64)
+
+        # -- static sanity of goal and start
+        if not self._point_free(goal, h_static, exempt=True):
+            inside = np.all(goal[:2] - h_static[:2] >= self._arena_lo[:2] - _TOL) and np.all(
+                goal[:2] + h_static[:2] <= self._arena_hi[:2] + _TOL
+            )
+            reason = "goal_in_static_obstacle" if inside else "goal_outside_arena"
+            return self._failed(request, sp, reason, started)
+        if not self._point_free(sp.p0, h_static, exempt=True):
+            return self._failed(request, sp, "start_in_static_obstacle", started)
+
+        # -- moving obstacles
+        commit_end = t_now + cfg.commit_horizon_s
+        horizon_end = sp.t0 + cfg.max_plan_duration_s + 2 * dt
+        boxes = []
+        for peer in request.peers:
+            try:
+                boxes.extend(peer_obstacles(peer, request.priority, own_h, cfg, t_now, commit_end, horizon_end))
+            except ValueError as exc:
+                return self._failed(request, sp, f"bad_peer_plan: {exc}", started)
+        obstacles = pack_obstacles(boxes, t_now)
+        ob = obstacles.kernel_args()
+
+        # -- nodes: start, take-off column, landing column
+        nodes = _Nodes(lattice)
+        start_id = nodes.add(sp.p0)
+        base = sp.p0 if sp.p_first is None else sp.p_first
+        nodes.add(base)
+        pads = [sp.p0[:2], base[:2], goal[:2]]
+        if np.abs(lattice.levels - base[2]).min() > 1e-7:
+            level = lattice.levels[np.argmin(np.abs(lattice.levels - base[2]))]
+            for p in _column(base, float(level), res)[1:]:
+                nodes.add(p)
+        goal_level = float(lattice.levels[np.argmin(np.abs(lattice.levels - goal[2]))])
+        goal_column = _column(np.array([goal[0], goal[1], goal_level]), float(goal[2]), res)
+        for p in goal_column:
+            nodes.add(p)
+        goal_id = nodes.add(goal)
+        sp_pos = nodes.special_array
+
+        # -- layer times (relative to t_now)
+        first = sp.first_step
+        t_first = sp.t0 - t_now
+        window_end = (request.human_window_end if request.human_window_end is not None else t_now + cfg.human_horizon_s) - t_now
+        k_h = 0
+        if request.risk is not None:
+            # layers whose start lies inside the window (capped: a far window end is a caller's mistake)
+            while k_h < 64 and t_first + (first + (k_h - 1) * dt if k_h > 0 else 0.0) < window_end:
+                k_h += 1
+        k1 = max(1, k_h)
+        t_layers = np.concatenate(([t_first], t_first + first + dt * np.arange(k1)))
+        k_max = k1 + max(0, int(np.floor((cfg.max_plan_duration_s - (t_layers[k1] - t_first)) / dt)))
+
+        # -- phase 1 graph around the start
+        reach = first * v_p + (k1 - 1) * res
+        win_lat = lattice.nodes_within(sp.p0, reach)
+        win_sp = [lattice.size + j for j, q in enumerate(nodes.special) if _chebyshev(q, sp.p0) <= reach + 1e-7]
+        win_ids = np.concatenate([win_lat, np.asarray(win_sp, dtype=np.int64)])
+        if start_id not in set(win_ids.tolist()):
+            win_ids = np.concatenate([win_ids, [start_id]])
+        win_pos = nodes.positions(win_ids)
+        cheb = _chebyshev(win_pos[:, None, :], win_pos[None, :, :])
+        e_src, e_dst = np.nonzero(cheb <= res + 1e-7)
+        e_len = cheb[e_src, e_dst]
+        e_reach = np.stack([e_len <= v_p * (first if k == 0 else dt) + 1e-7 for k in range(k1)]).astype(np.uint8)
+        d0 = _chebyshev(win_pos, sp.p0)
+        source_layer = np.where(
+            d0 <= 1e-7, 0, np.where(d0 <= first * v_p + 1e-7, 1, 1 + np.ceil((d0 - first * v_p) / res - 1e-7))
+        ).astype(np.int64)
+        e_static = _edges_static_free(
+            win_pos[e_src], win_pos[e_dst], self._exempt(win_pos[e_src], win_pos[e_dst], pads), h_static,
+            self._arena_lo, self._arena_hi, self._boxes,
+        )
+        start_v = int(np.nonzero(win_ids == start_id)[0][0])
+
+        # committed prefix samples, for reporting its risk in the same predictor call
+        prefix = sp.prefix
+        extra = None
+        if request.risk is not None and len(prefix) > 1:
+            p_rel = prefix.times - t_now
+            seg, pos, times, slice_s = segment_samples(
+                prefix.positions[:-1], prefix.positions[1:], p_rel[:-1], p_rel[1:], cfg.human_check_step_s
+            )
+            keep = times - slice_s / 2 < window_end
+            extra = (pos[keep], times[keep], slice_s[keep], seg[keep])
+        map_done = time.perf_counter()
+        try:
+            tables, prefix_risk = window_risk_tables(
+                request.risk, win_pos, e_src, e_dst, e_reach, source_layer, t_layers, window_end, t_now,
+                own_h, v_p, cfg, extra,
+            )
+        except Exception as exc:
+            return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
+        risk_done = time.perf_counter()
+        committed_max_risk = float(prefix_risk.max()) if prefix_risk is not None and prefix_risk.size else 0.0
+
+        reach_strict, parent, best, best_parent = window_dp(
+            win_pos, e_src, e_dst, e_static, e_reach, tables.risk, tables.exposure, cfg.p_th, start_v, t_layers, *ob
+        )
+        strict_frontier = np.nonzero(reach_strict[k1])[0]
+        det_frontier = np.nonzero(np.isfinite(best[k1]))[0]
+
+        # -- phase 2
+        nx, ny, nz, W = lattice.nx, lattice.ny, lattice.nz, lattice.words
+        tg0 = t_layers[1] - dt
+        e2_src, e2_dst = self._special_edges(nodes, sp_pos, pads, h_static)
+
+        def run(frontier: np.ndarray):
+            R_lat = np.zeros((k_max + 1, nz, ny, W), dtype=np.uint64)
+            R_sp = np.zeros((k_max + 1, max(1, sp_pos.shape[0])), dtype=np.uint8)
+            for v in frontier:
+                node = int(win_ids[v])
+                if node < lattice.size:
+                    level, rest = divmod(node, nx * ny)
+                    iy, ix = divmod(rest, nx)
+                    R_lat[k1, level, iy, ix // 64] |= np.uint64(1) << np.uint64(ix % 64)
+                else:
+                    R_sp[k1, node - lattice.size] = 1
+            status, K = wavefront(
+                nx, ny, lattice.x0, lattice.y0, lattice.levels, res, dt, tg0, k1, k_max, static.bits, static.ok,
+                DIRECTIONS, sp_pos, e2_src, e2_dst, *ob, obstacles.t_static, goal_id, R_lat, R_sp,
+            )
+            return status, K, R_lat, R_sp
+
+        def assemble(frontier_parent: np.ndarray, K: int, R_lat, R_sp) -> tuple[np.ndarray, np.ndarray, int]:
+            ids = backtrack(
+                nx, ny, lattice.x0, lattice.y0, lattice.levels, res, dt, tg0, k1, K, static.ok, DIRECTIONS,
+                sp_pos, e2_src, e2_dst, *ob, goal_id, sp.p0, R_lat, R_sp,
+            )
+            if ids[0] < 0:
+                raise RuntimeError("backtrack found no predecessor (forward and backward checks disagree)")
+            v = int(np.nonzero(win_ids == ids[0])[0][0])
+            return self._window_path(v, frontier_parent, e_src, k1), nodes.positions(ids), v
+
+        mode = "ok"
+        path_win = None
+        tail = np.zeros((0, 3))
+        reason = "reached goal"
+        reaches_goal = True
+        search_fail = None
+        if strict_frontier.size:
+            status, K, R_lat, R_sp = run(strict_frontier)
+            if status == FOUND:
+                path_win, tail, _ = assemble(parent, K, R_lat, R_sp)
+            else:
+                search_fail = "goal_unreachable" if status == UNREACHABLE else "timeout"
+        elif det_frontier.size:
+            mode = "escape"
+            exposure = best[k1, det_frontier]
+            cutoff = exposure.min() * (1 + 1e-9) + 1e-12
+            status, K, R_lat, R_sp = run(det_frontier[exposure <= cutoff])
+            if status == FOUND:
+                path_win, tail, _ = assemble(best_parent, K, R_lat, R_sp)
+                reason = "escape: human risk above P_th at the start; least exposure, then the goal"
+            else:
+                for v in det_frontier[np.argsort(exposure, kind="stable")]:
+                    if _hover_free(win_pos[v], t_layers[k1], *ob):
+                        path_win = self._window_path(int(v), best_parent, e_src, k1)
+                        reaches_goal = False
+                        reason = "escape: human risk above P_th at the start; least exposure, holding there"
+                        K = k1
+                        break
+                if path_win is None:
+                    search_fail = "escape_blocked"
+        else:
+            search_fail = "start_blocked_by_peer"
+        search_done = time.perf_counter()
+        if search_fail is not None:
+            return self._failed(request, sp, search_fail, started, obstacles, map_done, risk_done, search_done,
+                                committed_max_risk)
+
+        # -- output
+        window_positions = win_pos[path_win]
+        positions = window_positions if tail.shape[0] == 0 else np.concatenate([window_positions, tail[1:]])
+        n_layers = positions.shape[0]
+        times = np.concatenate([t_layers[: k1 + 1], tg0 + dt * np.arange(k1 + 1, n_layers)])[:n_layers] + t_now
+        searched = Trajectory.from_waypoints(times, positions).simplified()
+        trajectory = sp.prefix.then(searched)
+        used = np.array([self._edge_index(path_win[k], path_win[k + 1], e_src, e_dst) for k in range(k1)])
+        path_risk = tables.risk[np.arange(k1), used] if request.risk is not None else np.zeros(k1)
+        max_risk = max(float(np.max(path_risk[np.isfinite(path_risk)], initial=0.0)), 0.0)
+        exposure_total = float(tables.exposure[np.arange(k1), used].sum()) if request.risk is not None else 0.0
+        plan = Plan(
+            trajectory,
+            made_at=t_now,
+            committed_until=commitment.commitment_end(sp.promised_until, t_now, cfg.commit_horizon_s),
+            node_time=t_now + float(t_layers[1]),
+            node_dt=dt,
+        )
+        stats = self._stats(started, map_done, risk_done, search_done, int(n_layers - 1), tables.queries,
+                            obstacles.n, committed_max_risk)
+        return PlanResult(mode, plan, reason, reaches_goal, max_risk, exposure_total, stats)
+
+    # -- helpers ----------------------------------------------------------------------------
+
+    @staticmethod
+    def _window_path(v: int, parents: np.ndarray, e_src: np.ndarray, k1: int) -> np.ndarray:
+        path = np.empty(k1 + 1, dtype=np.int64)
+        path[k1] = v
+        for k in range(k1, 0, -1):
+            e = int(parents[k, v])
+            v = int(e_src[e])
+            path[k - 1] = v
+        return path
+
+    @staticmethod
+    def _edge_index(a: int, b: int, e_src: np.ndarray, e_dst: np.ndarray) -> int:
+        return int(np.nonzero((e_src == a) & (e_dst == b))[0][0])
+
+    @staticmethod
+    def _exempt(p0: np.ndarray, p1: np.ndarray, pads: list[np.ndarray]) -> np.ndarray:
+        """Vertical (or no) motion on a pad: the floor is not an obstacle there (take-off, landing)."""
+        vertical = np.abs(p0[:, :2] - p1[:, :2]).max(axis=1) < 1e-9
+        on_pad = np.zeros(p0.shape[0], dtype=bool)
+        for pad in pads:
+            on_pad |= np.abs(p0[:, :2] - pad).max(axis=1) < 1e-6
+        return vertical & on_pad
+
+    def _point_free(self, p: np.ndarray, half_width: np.ndarray, exempt: bool) -> bool:
+        return not segment_hits_static(p, p, half_width, self._arena_lo, self._arena_hi, self._boxes, exempt)
+
+    def _special_edges(self, nodes: _Nodes, sp_pos: np.ndarray, pads, h_static) -> tuple[np.ndarray, np.ndarray]:
+        """Phase-2 edges touching a special node (both directions), statically free."""
+        lattice = self.lattice
+        res = lattice.resolution
+        src, dst = [], []
+        for j, q in enumerate(sp_pos):
+            me = lattice.size + j
+            near = lattice.nodes_within(q, res)
+            for n in near:
+                src += [me, int(n)]
+                dst += [int(n), me]
+            for i, r in enumerate(sp_pos):
+                if np.abs(r - q).max() <= res + 1e-7:
+                    src.append(me)
+                    dst.append(lattice.size + i)
+        if not src:
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        src_a = np.asarray(src, dtype=np.int64)
+        dst_a = np.asarray(dst, dtype=np.int64)
+        p0 = nodes.positions(src_a)
+        p1 = nodes.positions(dst_a)
+        free = _edges_static_free(p0, p1, self._exempt(p0, p1, pads), h_static, self._arena_lo, self._arena_hi, self._boxes)
+        keep = free.astype(bool)
+        return src_a[keep], dst_a[keep]
+
+    @staticmethod
+    def _stats(started, map_done, risk_done, search_done, steps, queries, n_obstacles, committed_risk) -> PlanStats:
+        now = time.perf_counter()
+        return PlanStats(
+            total_ms=(now - started) * 1e3,
+            map_ms=(map_done - started) * 1e3,
+            risk_ms=(risk_done - map_done) * 1e3,
+            search_ms=(search_done - risk_done) * 1e3,
+            steps=steps,
+            risk_queries=queries,
+            obstacles=n_obstacles,
+            committed_max_risk=committed_risk,
+        )
+
+    def _failed(self, request, sp, reason, started, obstacles: MovingObstacles | None = None,
+                map_done=None, risk_done=None, search_done=None, committed_risk=0.0) -> PlanResult:
+        """Rule 5: the committed part and a hover at its end; the hold extends the promise only if it is free."""
+        t_now = float(request.t_now) if np.isfinite(request.t_now) else 0.0
+        if sp is None:
+            try:
+                res = self.lattice.resolution
+                speed = float(request.speed_mps) if np.isfinite(request.speed_mps) and request.speed_mps > 0 else 1.0
+                sp = commitment.splice(request.previous, t_now, request.position, res / speed)
+            except Exception:
+                sp = None
+        plan = None
+        if sp is not None and np.isfinite(sp.p0).all():
+            committed = sp.promised_until
+            if obstacles is not None:
+                commit_end = t_now + self.config.commit_horizon_s
+                if commit_end > sp.t0 and _segment_free(sp.t0 - t_now, commit_end - t_now, sp.p0, sp.p0,
+                                                        *obstacles.kernel_args()):
+                    committed = commit_end
+            plan = Plan(commitment.hold_trajectory(sp), made_at=t_now, committed_until=committed)
+        now = time.perf_counter()
+        stats = PlanStats(
+            total_ms=(now - started) * 1e3,
+            map_ms=((map_done or now) - started) * 1e3,
+            risk_ms=((risk_done or now) - (map_done or now)) * 1e3,
+            search_ms=((search_done or now) - (risk_done or now)) * 1e3,
+            obstacles=obstacles.n if obstacles is not None else 0,
+            committed_max_risk=committed_risk,
+        )
+        return PlanResult("failed", plan, reason, False, float("nan"), 0.0, stats)
+
+
+def _validate(request: PlanRequest, config: PlannerConfig) -> str:
+    """Why the request cannot be planned, or ''."""
+    checks = [
+        (np.isfinite(request.t_now), "t_now is not finite"),
+        (request.position.shape == (3,) and np.isfinite(request.position).all(), "position must be 3 finite numbers"),
+        (request.goal.shape == (3,) and np.isfinite(request.goal).all(), "goal must be 3 finite numbers"),
+        (np.isfinite(request.speed_mps) and request.speed_mps > 0, "speed_mps must be positive"),
+        (request.teb_m.shape == (3,) and np.isfinite(request.teb_m).all() and (request.teb_m >= 0).all(),
+         "teb_m must be 3 finite non-negative numbers"),
+        (np.isfinite(request.body_radius_m) and request.body_radius_m >= 0, "body_radius_m must be >= 0"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            return message
+    return ""
+
+
+def warm_up(config: PlannerConfig | None = None) -> float:
+    """Compile (or load from numba's cache) every kernel with one small plan; returns seconds taken."""
+    from scaffold_agents.robot.planner.problem import PeerPlan
+
+    started = time.perf_counter()
+    cfg = config or PlannerConfig(arena_min=(0.0, 0.0, 0.0), arena_max=(6.0, 5.0, 3.0), obstacles=(((2.5, 2.0, 0.0), (3.0, 3.0, 3.0)),))
+    planner = TrajectoryPlanner(cfg)
+    peer_traj = Trajectory.from_waypoints(np.array([0.0, 10.0]), np.array([[5.0, 1.0, 1.0], [1.0, 4.0, 1.0]]))
+    peer = PeerPlan("warm", 0, peer_traj, np.full(3, 0.2), 0.1, 0.5, 0.0, 0.6)
+
+    def risk(xy, t, hw):
+        return np.zeros(np.asarray(xy).shape[0])
+
+    request = PlanRequest(0.0, np.array([1.0, 1.0, 0.0]), np.array([5.0, 4.0, 0.0]), 0.5, np.full(3, 0.2), 0.1, 1,
+                          peers=(peer,), risk=risk)
+    result = planner.plan(request)
+    planner.plan(replace(request, t_now=0.1, previous=result.plan))
+    return time.perf_counter() - started

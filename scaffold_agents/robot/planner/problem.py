@@ -1,0 +1,240 @@
+"""What goes into one planning cycle and what comes out: small frozen dataclasses.
+
+Units are SI; times are absolute Unix seconds on the planning robot's clock
+except inside a :class:`PeerPlan`, whose times are the sender's clock (the
+clock-skew bound covers the difference). Nothing here reads a clock.
+
+Priorities follow the fleet file: a *smaller* number is a *higher* priority
+(robot 0 plans first and ignores everyone's uncommitted remainder).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Callable, Literal
+
+import numpy as np
+
+from scaffold_agents.robot.planner.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from scaffold_agents.runtime.config import Fleet
+
+# risk(xy (N, 2), t (N,), half_width (2,) or (N, 2)) -> (N,) probability that some human's
+# centre lies in the box [x - hw_x, x + hw_x] x [y - hw_y, y + hw_y] at time t.
+RiskFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def _vec3(value) -> np.ndarray:
+    array = np.array(value, dtype=np.float64).reshape(3)
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The fleet-wide settings the planner needs, as plain numbers.
+
+    ``obstacles`` is a tuple of ``(min_xyz, max_xyz)`` boxes. Build it from a
+    fleet file with :meth:`from_fleet`; the defaults match the fleet file's.
+    """
+
+    arena_min: tuple[float, float, float]
+    arena_max: tuple[float, float, float]
+    obstacles: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = ()
+    # planner
+    resolution_m: float = 0.5
+    flight_height_m: float = 1.0
+    z_levels: int = 1
+    max_plan_duration_s: float = 180.0
+    goal_tolerance_m: float = 0.15
+    # safety
+    p_th: float = 0.05
+    human_height_m: float = 2.0
+    clock_skew_bound_s: float = 0.0
+    delay_bound_s: float = 0.4
+    # timing
+    planning_rate_hz: float = 10.0
+    commit_horizon_s: float = 0.6
+    peer_timeout_s: float = 1.5
+    # humans, as the predictor sees them
+    human_radius_m: float = 0.25
+    human_speed_mps: float = 1.4  # the fastest a human moves between two risk samples
+    human_horizon_s: float = 2.0  # human risk is a hard constraint on [t_now, t_now + this]
+    human_check_step_s: float = 0.1  # risk samples along a segment at most this far apart
+    # Extra clearance on top of TEBs and body radii against static obstacles and peers (m):
+    # it absorbs rounding and lets the sampled checker agree with the exact search.
+    clearance_m: float = 0.02
+
+    def __post_init__(self) -> None:
+        lo, hi = np.asarray(self.arena_min, float), np.asarray(self.arena_max, float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(hi > lo):
+            raise ValueError("arena_min must be below arena_max on every axis")
+        if not (0.05 < self.resolution_m <= 2.0):
+            raise ValueError("resolution_m must be in (0.05, 2]")
+        if self.z_levels < 1:
+            raise ValueError("z_levels must be >= 1")
+        if self.commit_horizon_s <= 0 or self.max_plan_duration_s <= 0:
+            raise ValueError("commit_horizon_s and max_plan_duration_s must be positive")
+
+    @classmethod
+    def from_fleet(cls, fleet: "Fleet", **overrides) -> "PlannerConfig":
+        """Settings from a validated fleet file; keyword arguments override single fields."""
+        values = dict(
+            arena_min=tuple(fleet.arena.min),
+            arena_max=tuple(fleet.arena.max),
+            obstacles=tuple((tuple(o.min), tuple(o.max)) for o in fleet.obstacles),
+            resolution_m=fleet.planner.resolution_m,
+            flight_height_m=fleet.planner.flight_height_m,
+            z_levels=fleet.planner.z_levels,
+            max_plan_duration_s=fleet.planner.max_plan_duration_s,
+            goal_tolerance_m=fleet.planner.goal_tolerance_m,
+            p_th=fleet.safety.p_th,
+            human_height_m=fleet.safety.human_height_m,
+            clock_skew_bound_s=fleet.safety.clock_skew_bound_s,
+            delay_bound_s=fleet.safety.delay_bound_s,
+            planning_rate_hz=fleet.timing.planning_rate_hz,
+            commit_horizon_s=fleet.timing.commit_horizon_s,
+            peer_timeout_s=fleet.timing.peer_timeout_s,
+            human_speed_mps=fleet.prediction.human_speed_mps,
+            human_horizon_s=fleet.prediction.horizon_s,
+            human_check_step_s=min(0.1, fleet.prediction.time_step_s),
+        )
+        if fleet.humans:
+            values["human_radius_m"] = max(h.radius_m for h in fleet.humans)
+        values.update(overrides)
+        return cls(**values)
+
+    @property
+    def obstacle_array(self) -> np.ndarray:
+        """(B, 2, 3) float64: [b, 0] = min corner, [b, 1] = max corner."""
+        return np.array(self.obstacles, dtype=np.float64).reshape(-1, 2, 3)
+
+
+@dataclass(frozen=True, eq=False)
+class PeerPlan:
+    """Another robot's latest plan as this robot received it.
+
+    ``made_at`` and ``committed_until`` are the sender's clock. ``speed_mps`` is
+    the per-axis bound its reference obeys (the planner also takes the plan's
+    own fastest segment, whichever is larger). ``alive`` is its liveliness
+    token. ``max_growth_s`` bounds how long its reachable set keeps growing
+    past its commitment once it is gone (e.g. the time a dead drone's watchdog
+    takes to cut its motors); ``None`` grows it for as long as a plan lasts.
+    """
+
+    robot_id: str
+    priority: int
+    trajectory: Trajectory
+    teb_m: np.ndarray
+    body_radius_m: float
+    speed_mps: float
+    made_at: float
+    committed_until: float
+    alive: bool = True
+    max_growth_s: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "teb_m", _vec3(self.teb_m))
+
+    def age_s(self, t_now: float, clock_skew_bound_s: float) -> float:
+        """DESIGN.md section 4: now minus the time it was made, plus the skew bound."""
+        return float(t_now - self.made_at + clock_skew_bound_s)
+
+    def is_gone(self, t_now: float, config: PlannerConfig) -> bool:
+        """Liveliness lost, or its latest plan older than the peer timeout."""
+        return (not self.alive) or self.age_s(t_now, config.clock_skew_bound_s) > config.peer_timeout_s
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """A published plan: the trajectory, when it was made, and how far it is a promise.
+
+    ``node_time`` / ``node_dt``: the search grid's clock (the trajectory sits on
+    a lattice node at ``node_time + k * node_dt``), so the next cycle can splice
+    without falling off the grid's rhythm.
+    """
+
+    trajectory: Trajectory
+    made_at: float
+    committed_until: float
+    node_time: float | None = None
+    node_dt: float | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class PlanRequest:
+    """One planning cycle's question.
+
+    ``position`` / ``velocity``: the robot's reference state at ``t_now`` when
+    there is no previous plan (on the pad before take-off). With a previous
+    plan the reference *is* that plan, and the new plan starts from it.
+    """
+
+    t_now: float
+    position: np.ndarray
+    goal: np.ndarray
+    speed_mps: float  # per-axis planner speed limit v_p
+    teb_m: np.ndarray  # (3,) tracking error bound half-widths
+    body_radius_m: float
+    priority: int
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    peers: tuple[PeerPlan, ...] = ()
+    risk: RiskFn | None = None
+    previous: Plan | None = None
+    # Absolute time up to which human risk is a hard constraint (default t_now + human_horizon_s).
+    human_window_end: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", np.array(self.position, dtype=np.float64).reshape(-1))
+        object.__setattr__(self, "goal", np.array(self.goal, dtype=np.float64).reshape(-1))
+        object.__setattr__(self, "velocity", np.array(self.velocity, dtype=np.float64).reshape(-1))
+        object.__setattr__(self, "teb_m", np.array(self.teb_m, dtype=np.float64).reshape(-1))
+        object.__setattr__(self, "peers", tuple(self.peers))
+
+    @property
+    def half_width(self) -> np.ndarray:
+        """Own box half-widths: TEB plus body radius."""
+        return self.teb_m + self.body_radius_m
+
+
+Status = Literal["ok", "escape", "failed"]
+
+
+@dataclass(frozen=True)
+class PlanStats:
+    """Where one cycle's time went (milliseconds) and what the search did."""
+
+    total_ms: float = 0.0
+    map_ms: float = 0.0
+    risk_ms: float = 0.0
+    search_ms: float = 0.0
+    steps: int = 0
+    risk_queries: int = 0
+    obstacles: int = 0
+    committed_max_risk: float = 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """The answer. ``plan`` is always flyable, also when ``status`` is "failed".
+
+    - "ok": reaches the goal, every constraint holds (human risk <= P_th in the window).
+    - "escape": no path keeps human risk <= P_th (a human walked onto the robot); the
+      plan minimises predicted exposure, ``sum (risk - P_th)^+ dt`` over the window,
+      and keeps every deterministic constraint. It may stop short of the goal.
+    - "failed": no new plan; ``plan`` is the previous plan's committed part and a hover
+      at its end (DESIGN.md rule 5), with ``reason`` saying why.
+    """
+
+    status: Status
+    plan: Plan
+    reason: str
+    reaches_goal: bool
+    max_risk: float
+    exposure: float = 0.0
+    stats: PlanStats = PlanStats()
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"

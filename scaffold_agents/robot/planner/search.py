@@ -1,0 +1,407 @@
+"""Time-expanded search: an exact minimum-time wavefront with "wait" (numba kernels).
+
+The graph. Nodes are lattice nodes (:mod:`.lattice`) plus a few *special*
+nodes off the lattice: the start, the take-off column above it and the
+landing column above the goal (vertical steps of one resolution, the last
+one shorter). Layer ``k`` is time ``t_k``; an edge joins node ``u`` at
+``t_k`` to node ``w`` at ``t_{k+1}`` when ``|w - u|_inf <= v_p (t_{k+1} - t_k)``
+and the straight segment between them is free in continuous time (static
+test, then the exact moving-box test against every peer obstacle active on
+``[t_k, t_{k+1}]``).
+
+Phase 1, the first few layers (the human-prediction window, at least one
+layer): an explicit layered graph around the start (:func:`window_dp`). It
+keeps two labels per node: reachable with every sample's human risk <= P_th
+(the plan), and the least *exposure* ``sum (risk - P_th)^+ dt`` of any path
+(the escape when the first label is empty). The first step may be shorter
+than ``dt``: it ends where the previous plan reaches its next lattice node,
+so replanning every cycle keeps the grid's rhythm instead of starting a full
+step from mid-edge each time.
+
+Phase 2, the rest (:func:`wavefront`): breadth-first over layers of the
+time-expanded lattice, which is exactly time-varying A* with unit costs and a
+zero heuristic, but vectorized: the set of nodes reachable at ``t_k`` is a
+bitset (64 x-cells per word), and each layer is 27 (9 when planar) masked
+shifts of it. Nodes whose moves might touch a peer obstacle during the layer
+(a conservative zone around each obstacle's box) are taken out of the bulk
+shift and expanded one move at a time with the exact test. The first layer at
+which the goal is reached *and* hovering there is free forever is the
+minimum arrival time; a parent walk back through the stored layers gives the
+path. Once nothing changes any more (every peer plan ended, growth capped)
+and a layer equals the previous one, the goal is unreachable: the search
+stops with that answer instead of running out the clock.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from scaffold_agents.robot.planner.geometry import (
+    obstacle_step_bounds,
+    segment_blocked,
+    segment_hits_moving_box,
+)
+
+FOUND, UNREACHABLE, TIMEOUT = 0, 1, 2
+
+_ONE = np.uint64(1)
+_S1 = np.uint64(1)
+_S63 = np.uint64(63)
+
+
+@njit(cache=True)
+def hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+    """True if holding p from t_from on never meets an obstacle (checked to where each one stops changing)."""
+    for o in range(ob_ta.shape[0]):
+        if ob_tb[o] < t_from:
+            continue
+        last = ob_ts[ob_start[o] + ob_count[o] - 1]
+        u_end = max(last, ob_ta[o], t_from) + 1.0
+        u_end = min(u_end, ob_tb[o])
+        if segment_hits_moving_box(t_from, u_end, p, p, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+            return False
+    return True
+
+
+@njit(cache=True)
+def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, start_v, t_layers,
+              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
+    """Phase 1 over layers 0..K: (strict reach, strict parent edge, least exposure, its parent edge)."""
+    K = t_layers.shape[0] - 1
+    V = node_pos.shape[0]
+    E = e_src.shape[0]
+    n_ob = ob_ta.shape[0]
+    reach = np.zeros((K + 1, V), dtype=np.uint8)
+    parent = -np.ones((K + 1, V), dtype=np.int64)
+    best = np.full((K + 1, V), np.inf)
+    best_parent = -np.ones((K + 1, V), dtype=np.int64)
+    reach[0, start_v] = 1
+    best[0, start_v] = 0.0
+    active = np.zeros(n_ob, dtype=np.bool_)
+    bb = np.zeros((n_ob, 2, 3))
+    scratch = np.zeros((4, 3))
+    for k in range(K):
+        t0 = t_layers[k]
+        t1 = t_layers[k + 1]
+        obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
+        for e in range(E):
+            if e_static[e] == 0 or e_reach[k, e] == 0:
+                continue
+            s = e_src[e]
+            if reach[k, s] == 0 and best[k, s] == np.inf:
+                continue
+            d = e_dst[e]
+            strict = reach[k, s] == 1 and risk[k, e] <= p_th and reach[k + 1, d] == 0
+            cost = best[k, s] + exposure[k, e]
+            improves = cost < best[k + 1, d]
+            if not strict and not improves:
+                continue
+            if segment_blocked(t0, t1, node_pos[s], node_pos[d], active, bb,
+                               ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+                continue
+            if strict:
+                reach[k + 1, d] = 1
+                parent[k + 1, d] = e
+            if improves:
+                best[k + 1, d] = cost
+                best_parent[k + 1, d] = e
+    return reach, parent, best, best_parent
+
+
+@njit(cache=True, inline="always")
+def _is_set(R_lat, R_sp, k, node, nx, ny, n_lat):
+    if node < n_lat:
+        l = node // (nx * ny)
+        rest = node - l * nx * ny
+        iy = rest // nx
+        ix = rest - iy * nx
+        return (R_lat[k, l, iy, ix // 64] >> np.uint64(ix % 64)) & _ONE == _ONE
+    return R_sp[k, node - n_lat] == 1
+
+
+@njit(cache=True, inline="always")
+def _set(R_lat, R_sp, k, node, nx, ny, n_lat):
+    if node < n_lat:
+        l = node // (nx * ny)
+        rest = node - l * nx * ny
+        iy = rest // nx
+        ix = rest - iy * nx
+        R_lat[k, l, iy, ix // 64] |= _ONE << np.uint64(ix % 64)
+    else:
+        R_sp[k, node - n_lat] = 1
+
+
+@njit(cache=True, inline="always")
+def _position(node, nx, ny, n_lat, x0, y0, levels, res, sp_pos, out):
+    if node < n_lat:
+        l = node // (nx * ny)
+        rest = node - l * nx * ny
+        iy = rest // nx
+        ix = rest - iy * nx
+        out[0] = x0 + ix * res
+        out[1] = y0 + iy * res
+        out[2] = levels[l]
+    else:
+        out[0] = sp_pos[node - n_lat, 0]
+        out[1] = sp_pos[node - n_lat, 1]
+        out[2] = sp_pos[node - n_lat, 2]
+
+
+@njit(cache=True)
+def _mark_zones(Z, active, bb, x0, y0, levels, res, nx, ny):
+    Z[:] = 0
+    nz = levels.shape[0]
+    for o in range(active.shape[0]):
+        if not active[o]:
+            continue
+        # a move from node p stays inside p +- res: only nodes within res of the box can touch it
+        ix0 = max(0, int(np.ceil((bb[o, 0, 0] - res - x0) / res - 1e-9)))
+        ix1 = min(nx - 1, int(np.floor((bb[o, 1, 0] + res - x0) / res + 1e-9)))
+        iy0 = max(0, int(np.ceil((bb[o, 0, 1] - res - y0) / res - 1e-9)))
+        iy1 = min(ny - 1, int(np.floor((bb[o, 1, 1] + res - y0) / res + 1e-9)))
+        if ix1 < ix0 or iy1 < iy0:
+            continue
+        for l in range(nz):
+            if levels[l] + res <= bb[o, 0, 2] or levels[l] - res >= bb[o, 1, 2]:
+                continue
+            for iy in range(iy0, iy1 + 1):
+                for ix in range(ix0, ix1 + 1):
+                    Z[l, iy, ix // 64] |= _ONE << np.uint64(ix % 64)
+
+
+@njit(cache=True)
+def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
+              sp_pos, e_src, e_dst,
+              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, t_static,
+              goal_id, R_lat, R_sp):
+    """Phase 2 from layer k1 (already filled in R_lat / R_sp) on; returns (status, layer)."""
+    nz = levels.shape[0]
+    n_lat = nx * ny * nz
+    W = R_lat.shape[3]
+    n_ob = ob_ta.shape[0]
+    Z = np.zeros((nz, ny, W), dtype=np.uint64)
+    src = np.zeros(W, dtype=np.uint64)
+    active = np.zeros(n_ob, dtype=np.bool_)
+    bb = np.zeros((n_ob, 2, 3))
+    scratch = np.zeros((4, 3))
+    p0 = np.empty(3)
+    p1 = np.empty(3)
+    goal = np.empty(3)
+    _position(goal_id, nx, ny, n_lat, x0, y0, levels, res, sp_pos, goal)
+    for k in range(k1, k_max + 1):
+        t0 = tg0 + k * dt
+        if _is_set(R_lat, R_sp, k, goal_id, nx, ny, n_lat):
+            if hover_free(goal, t0, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+                return FOUND, k
+        if k == k_max:
+            break
+        t1 = t0 + dt
+        obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
+        _mark_zones(Z, active, bb, x0, y0, levels, res, nx, ny)
+        # bulk: every reachable node outside the zones, every statically free move, as word shifts
+        for d in range(27):
+            dx = dirs[d, 0]
+            dy = dirs[d, 1]
+            dz = dirs[d, 2]
+            if nz == 1 and dz != 0:
+                continue
+            for l in range(nz):
+                tl = l + dz
+                if tl < 0 or tl >= nz:
+                    continue
+                for iy in range(ny):
+                    ty = iy + dy
+                    if ty < 0 or ty >= ny:
+                        continue
+                    nonzero = np.uint64(0)
+                    for w in range(W):
+                        src[w] = R_lat[k, l, iy, w] & sbits[d, l, iy, w] & ~Z[l, iy, w]
+                        nonzero |= src[w]
+                    if nonzero == 0:
+                        continue
+                    if dx == 0:
+                        for w in range(W):
+                            R_lat[k + 1, tl, ty, w] |= src[w]
+                    elif dx == 1:
+                        for w in range(W):
+                            v = src[w] << _S1
+                            if w > 0:
+                                v |= src[w - 1] >> _S63
+                            R_lat[k + 1, tl, ty, w] |= v
+                    else:
+                        for w in range(W):
+                            v = src[w] >> _S1
+                            if w < W - 1:
+                                v |= src[w + 1] << _S63
+                            R_lat[k + 1, tl, ty, w] |= v
+        # zones: one move at a time, exact
+        for l in range(nz):
+            for iy in range(ny):
+                for w in range(W):
+                    m = R_lat[k, l, iy, w] & Z[l, iy, w]
+                    if m == 0:
+                        continue
+                    for b in range(64):
+                        if (m >> np.uint64(b)) & _ONE == 0:
+                            continue
+                        ix = w * 64 + b
+                        p0[0] = x0 + ix * res
+                        p0[1] = y0 + iy * res
+                        p0[2] = levels[l]
+                        for d in range(27):
+                            if sok[l, iy, ix, d] == 0:
+                                continue
+                            tx = ix + dirs[d, 0]
+                            ty = iy + dirs[d, 1]
+                            tl = l + dirs[d, 2]
+                            if (R_lat[k + 1, tl, ty, tx // 64] >> np.uint64(tx % 64)) & _ONE == _ONE:
+                                continue
+                            p1[0] = x0 + tx * res
+                            p1[1] = y0 + ty * res
+                            p1[2] = levels[tl]
+                            if not segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start,
+                                                   ob_count, ob_ta, ob_tb, ob_H, scratch):
+                                R_lat[k + 1, tl, ty, tx // 64] |= _ONE << np.uint64(tx % 64)
+        # special nodes: explicit edges, exact
+        for e in range(e_src.shape[0]):
+            s = e_src[e]
+            g = e_dst[e]
+            if not _is_set(R_lat, R_sp, k, s, nx, ny, n_lat) or _is_set(R_lat, R_sp, k + 1, g, nx, ny, n_lat):
+                continue
+            _position(s, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
+            _position(g, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p1)
+            if not segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
+                                   ob_ta, ob_tb, ob_H, scratch):
+                _set(R_lat, R_sp, k + 1, g, nx, ny, n_lat)
+        # nothing reachable any more (a growing obstacle swallowed every node): out of reach for good
+        empty = True
+        for l in range(nz):
+            for iy in range(ny):
+                for w in range(W):
+                    if R_lat[k + 1, l, iy, w] != 0:
+                        empty = False
+        for j in range(R_sp.shape[1]):
+            if R_sp[k + 1, j] != 0:
+                empty = False
+        if empty:
+            return UNREACHABLE, k + 1
+        # nothing will change any more and nothing changed: the goal is out of reach
+        if t0 >= t_static:
+            same = True
+            for l in range(nz):
+                for iy in range(ny):
+                    for w in range(W):
+                        if R_lat[k + 1, l, iy, w] != R_lat[k, l, iy, w]:
+                            same = False
+            for j in range(R_sp.shape[1]):
+                if R_sp[k + 1, j] != R_sp[k, j]:
+                    same = False
+            if same:
+                return UNREACHABLE, k + 1
+    return TIMEOUT, k_max
+
+
+@njit(cache=True)
+def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_src, e_dst,
+              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, goal_id, start_pos, R_lat, R_sp):
+    """Node ids for layers k1..K of one minimum-time path ending at goal_id.
+
+    Among valid predecessors it prefers moving over waiting (so waits come
+    early, before setting off), then keeping the previous move's direction,
+    then the node nearest the straight line from the start: straight runs,
+    few turns.
+    """
+    nz = levels.shape[0]
+    n_lat = nx * ny * nz
+    n_ob = ob_ta.shape[0]
+    path = np.empty(K - k1 + 1, dtype=np.int64)
+    path[K - k1] = goal_id
+    cur = goal_id
+    active = np.zeros(n_ob, dtype=np.bool_)
+    bb = np.zeros((n_ob, 2, 3))
+    scratch = np.zeros((4, 3))
+    p0 = np.empty(3)
+    p1 = np.empty(3)
+    last_move = np.zeros(3)
+    have_move = False
+    for k in range(K - 1, k1 - 1, -1):
+        t0 = tg0 + k * dt
+        t1 = t0 + dt
+        obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
+        _position(cur, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p1)
+        best = -1
+        best_score = np.inf
+        if cur < n_lat:
+            l = cur // (nx * ny)
+            rest = cur - l * nx * ny
+            iy = rest // nx
+            ix = rest - iy * nx
+            for d in range(27):
+                sx = ix - dirs[d, 0]
+                sy = iy - dirs[d, 1]
+                sl = l - dirs[d, 2]
+                if sx < 0 or sx >= nx or sy < 0 or sy >= ny or sl < 0 or sl >= nz:
+                    continue
+                if sok[sl, sy, sx, d] == 0:
+                    continue
+                pred = (sl * ny + sy) * nx + sx
+                if not _is_set(R_lat, R_sp, k, pred, nx, ny, n_lat):
+                    continue
+                _position(pred, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
+                score = _score(p0, p1, last_move, have_move, start_pos)
+                if score >= best_score:
+                    continue
+                if segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
+                                   ob_ta, ob_tb, ob_H, scratch):
+                    continue
+                best = pred
+                best_score = score
+        for e in range(e_src.shape[0]):
+            if e_dst[e] != cur:
+                continue
+            pred = e_src[e]
+            if not _is_set(R_lat, R_sp, k, pred, nx, ny, n_lat):
+                continue
+            _position(pred, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
+            score = _score(p0, p1, last_move, have_move, start_pos)
+            if score >= best_score:
+                continue
+            if segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
+                               ob_ta, ob_tb, ob_H, scratch):
+                continue
+            best = pred
+            best_score = score
+        if best < 0:  # cannot happen when the forward pass was exact; the caller checks
+            path[:] = -1
+            return path
+        _position(best, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
+        for a in range(3):
+            last_move[a] = p1[a] - p0[a]
+        have_move = True
+        path[k - k1] = best
+        cur = best
+    return path
+
+
+@njit(cache=True, inline="always")
+def _score(p0, p1, last_move, have_move, start_pos):
+    # waiting last, then keeping the direction, then staying near the straight line start -> p1
+    turn = 0.0
+    wait = 10.0
+    for a in range(3):
+        step = p1[a] - p0[a]
+        if have_move and abs(step - last_move[a]) > 1e-9:
+            turn = 1.0
+        if abs(step) > 1e-12:
+            wait = 0.0
+    seg2 = 0.0
+    dot = 0.0
+    for a in range(3):
+        seg2 += (p1[a] - start_pos[a]) ** 2
+        dot += (p0[a] - start_pos[a]) * (p1[a] - start_pos[a])
+    u = 0.0 if seg2 <= 1e-18 else min(1.0, max(0.0, dot / seg2))
+    d2 = 0.0
+    for a in range(3):
+        d2 += (p0[a] - start_pos[a] - u * (p1[a] - start_pos[a])) ** 2
+    return wait + 0.3 * turn + np.sqrt(d2)
