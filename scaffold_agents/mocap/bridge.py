@@ -186,11 +186,13 @@ class Bridge:
         try:
             while not stop.is_set():
                 now = time.monotonic()
+                before = self.state
                 code = self._supervise(now)
                 if code is not None:
                     return code
                 self._report_events()
-                if now >= next_status:
+                if now >= next_status or self.state != before:
+                    # Periodically, and at once when the state changes (an operator hears of a stall now).
                     next_status = now + self.settings.status_period_s
                     self.publish_status()
                 stop.wait(self.settings.tick_s)
@@ -227,13 +229,20 @@ class Bridge:
             return self._check_stuck()
         self.processor.expire(now)
         last = reader.last_useful if reader.last_useful is not None else reader.connected_at
-        if now - last > s.frame_timeout_s:
+        silence = now - last
+        if silence > s.frame_timeout_s:
             if s.reopen_in_process:
-                self._lost(f"no frame with a body for {now - last:.1f} s", now)
+                self._lost(f"no frame with a body for {silence:.1f} s", now)
             else:
                 self.state = "stalled"
-                self.detail = f"no frame with a body for {now - last:.1f} s (waiting: {s.system} cannot be reopened in-process)"
+                self.detail = (f"no frame with a body for {silence:.1f} s "
+                               f"(waiting: {s.system} cannot be reopened in-process)")
             return self._check_stuck()
+        if reader.last_useful is not None and silence > self.processor.settings.lost_after_s:
+            # Silent, not yet given up on: every body is already reported lost.
+            self.state = "stalled"
+            self.detail = f"no frame with a body for {silence:.2f} s"
+            return None
         clock_state = self.processor.clock.state
         self.state = {"live": "streaming"}.get(clock_state, clock_state)
         self.detail = ""
@@ -261,13 +270,12 @@ class Bridge:
             self._abandoned.append(reader)
 
     def _lost(self, why: str, now: float) -> None:
-        was_connected = self._reader is not None and self._reader.connected_at is not None
         self._retire()
         self.processor.lose_all("the connection was lost")
         self._failures_in_a_row += 1
         delay = min(self.settings.backoff_initial_s * 2 ** (self._failures_in_a_row - 1), self.settings.backoff_max_s)
         self._next_attempt = now + delay
-        self.state = "stalled" if was_connected else "connecting"
+        self.state = "connecting"
         self.detail = f"{why}; reconnecting in {delay:.2f} s"
         log.warning("%s at %s: %s", self.settings.system, self.settings.host or "-", self.detail)
 
