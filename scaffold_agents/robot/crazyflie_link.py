@@ -191,6 +191,10 @@ class CrazyflieLink:
     def send_setpoint(self, roll_deg: float, pitch_deg: float, yawrate_dps: float, thrust_pwm: int) -> bool:
         return self._send("commander.send_setpoint", roll_deg, pitch_deg, yawrate_dps, int(thrust_pwm))
 
+    def send_position_setpoint(self, x: float, y: float, z: float, yaw_deg: float) -> bool:
+        """The firmware's own position controller, on its onboard estimate (used without mocap)."""
+        return self._send("commander.send_position_setpoint", x, y, z, yaw_deg)
+
     def send_extpose(self, position, quaternion_xyzw) -> bool:
         x, y, z = position
         qx, qy, qz, qw = quaternion_xyzw

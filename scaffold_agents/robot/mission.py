@@ -84,6 +84,18 @@ class Mission:
             return f"goto ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f})"
         return f"ignored {action}"
 
+    def wants_flight(self) -> bool:
+        """Whether the planner should plan a flight now (rather than a standing promise to stay put)."""
+        if self.mode in ("taking_off", "flying", "landing"):
+            return True
+        if self.mode in ("grounded", "landed"):
+            return self._takeoff_requested or (self.auto_start and self.mode == "grounded" and not self.goal_reached)
+        return False
+
+    def onboard_descent_done(self) -> None:
+        self._stale_since = None
+        self._enter("landed", "landed on the onboard estimator (no mocap)")
+
     def fail(self, reason: str) -> None:
         if self.mode != "estopped":
             self._enter("failed", reason)

@@ -1,0 +1,465 @@
+"""The robot's decision logic: what to do with each message and each tick.
+
+:class:`RobotNode` joins the blocks (FaSTrack controller, human predictors,
+planner) to the world through three things it is given: a clock, a bus and a
+drone link. It never reads the wall clock, never opens a socket and never
+starts a thread, so the same code runs in ``scaffold robot`` (wall clock,
+zenoh, cflib) and in the fast-time evaluation harness (simulated clock,
+simulated network, simulated drone).
+
+Who calls what:
+
+- bus callbacks (zenoh threads): ``on_mocap``, ``on_plan``, ``on_command``,
+  ``on_liveliness`` — short, under a lock, they store and return; an e-stop is
+  acted on right there.
+- the tracking loop (>= 100 Hz): ``tracking_tick`` — mission step, FaSTrack on the
+  current plan, one setpoint to the drone, extpose forwarding, TEB accounting.
+- the planning loop (>= 10 Hz): ``planning_tick`` — predictions, the planner,
+  publication of the plan; ``status_tick`` publishes the status.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionError, PredictionModel
+from scaffold_agents.human_pred.risk import CollisionRisk
+from scaffold_agents.robot.mission import Drive, Mission, MissionInputs
+from scaffold_agents.robot.peers import PeerState, PeerTable
+from scaffold_agents.robot.planner.planner import TrajectoryPlanner
+from scaffold_agents.robot.planner.problem import Plan as PlannedTrajectory
+from scaffold_agents.robot.planner.problem import PeerPlan, PlanRequest, PlanResult
+from scaffold_agents.robot.planner.trajectory import Trajectory
+from scaffold_agents.robot.timing import PeriodStats, RateMeter
+from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.bus import Bus, Clock
+from scaffold_agents.runtime.config import Fleet
+from scaffold_agents.runtime.transport import Impairment, Received
+
+log = logging.getLogger("scaffold.robot")
+
+ONBOARD_DESCENT_MPS = 0.25
+GROUND_Z_M = 0.05
+
+
+class DroneLink(Protocol):
+    """What the node needs from its drone (cflib's CrazyflieLink, or a simulated one)."""
+
+    def send_setpoint(self, roll_deg: float, pitch_deg: float, yawrate_dps: float, thrust_pwm: int) -> bool: ...
+    def send_position_setpoint(self, x: float, y: float, z: float, yaw_deg: float) -> bool: ...
+    def send_extpose(self, position, quaternion_xyzw) -> bool: ...
+    def send_stop(self) -> bool: ...
+    def emergency_stop(self) -> bool: ...
+    def health(self): ...
+
+
+class Controller(Protocol):
+    def control(self, position, velocity, ref_position, ref_velocity, pose_age_s: float | None = None,
+                now_s: float | None = None) -> tuple[float, float, int]: ...
+
+    def reset(self, now_s: float | None = None) -> None: ...
+
+
+@dataclass
+class Blocks:
+    """The pure libraries one robot runs, built once (see :mod:`scaffold_agents.robot.blocks`)."""
+
+    controller: Controller
+    tracking_error_bound_m: np.ndarray
+    prediction_model: PredictionModel
+    planner: TrajectoryPlanner
+
+
+@dataclass
+class _Counters:
+    plans_published: int = 0
+    plan_failures: int = 0
+    escapes: int = 0
+    teb_violations: int = 0
+    commands_accepted: int = 0
+    human_rejects: int = 0
+
+
+@dataclass
+class NodeOptions:
+    auto_start: bool = True
+    impairment: Impairment | None = None
+    status_period_s: float = 0.2
+    # Assumed physical speed bound of a drone inside its TEB, for inflating a stale own pose (m/s).
+    physical_speed_factor: float = 2.0
+
+
+class RobotNode:
+    def __init__(self, fleet: Fleet, robot_id: str, *, clock: Clock, bus: Bus, link: DroneLink, blocks: Blocks,
+                 options: NodeOptions | None = None) -> None:
+        self.fleet = fleet
+        self.robot = fleet.robot(robot_id)
+        self.robot_type = fleet.robot_type(robot_id)
+        self.clock = clock
+        self.bus = bus
+        self.link = link
+        self.blocks = blocks
+        self.options = options or NodeOptions()
+        self.skew = fleet.safety.clock_skew_bound_s
+        self.teb = np.asarray(blocks.tracking_error_bound_m, dtype=np.float64)
+        self.mission = Mission(
+            goal=tuple(self.robot.goal),
+            flight_height_m=fleet.planner.flight_height_m,
+            goal_tolerance_m=fleet.planner.goal_tolerance_m,
+            mocap_timeout_s=fleet.timing.mocap_timeout_s,
+            mocap_land_after_s=fleet.timing.mocap_land_after_s,
+            auto_start=self.options.auto_start,
+        )
+        self.peers = PeerTable(robot_id, self.skew)
+        self.human_ids = {h.id for h in fleet.humans}
+        self.robot_ids = {r.id for r in fleet.robots}
+        self._lock = threading.Lock()
+        self._pose: wire.Pose | None = None
+        self._pose_forwarded_seq: int | None = None
+        self._pose_age_at_receipt_s = 0.0
+        self._human_obs: dict[str, deque] = {}
+        self._predictors: dict[str, HumanPredictor] = {}
+        self._plan: PlannedTrajectory | None = None  # what the tracker flies
+        self._plan_is_flight = False
+        self._plan_seq = 0
+        self._hold_point: np.ndarray | None = None
+        self._descent_z: float | None = None
+        self._thrust_unlocked = False
+        self._teb_violation_active = False
+        self._tracking_error = np.zeros(3)
+        self._last_status_at = -math.inf
+        self._peer_trajectories: dict[str, tuple[float, Trajectory]] = {}
+        self.counters = _Counters()
+        self.tracking_periods = PeriodStats(1.0 / fleet.timing.tracking_rate_hz)
+        self.replan_rate = RateMeter(window_s=2.0)
+        self.plan_ms = deque(maxlen=200)
+        self.predict_ms = deque(maxlen=200)
+        self.human_beta: dict[str, float] = {}
+        self.command_log: list[str] = []
+
+    # -- wiring -------------------------------------------------------------------------
+    def start(self) -> None:
+        name = self.fleet.name
+        imp = self.options.impairment
+        self.bus.subscribe(keys.mocap_all(name), self.on_mocap, expected=wire.Pose, impairment=imp)
+        self.bus.subscribe(keys.plans_all(name), self.on_plan, expected=wire.Plan, impairment=imp)
+        self.bus.subscribe(keys.command(name, self.robot.id), self.on_command, expected=wire.Command, impairment=imp)
+        self.bus.subscribe(keys.command(name, keys.ALL), self.on_command, expected=wire.Command, impairment=imp)
+        self.bus.watch_liveliness(keys.alive_all(name), self.on_liveliness)
+        self.bus.declare_token(keys.alive(name, self.robot.id))
+
+    # -- bus callbacks (short; never raise: the transport contains them anyway) ------------
+    def on_mocap(self, received: Received) -> None:
+        pose: wire.Pose = received.message
+        body = pose.body
+        if body == self.robot.id:
+            with self._lock:
+                if self._pose is None or pose.t > self._pose.t:
+                    self._pose = pose
+                    self._pose_age_at_receipt_s = max(0.0, received.received_at - pose.t) + self.skew
+        elif body in self.human_ids:
+            with self._lock:
+                queue = self._human_obs.get(body)
+                if queue is None:
+                    queue = self._human_obs[body] = deque(maxlen=1000)
+                queue.append((pose.t, (pose.position[0], pose.position[1])))
+        elif body in self.robot_ids:
+            self.peers.on_pose(pose)
+
+    def on_plan(self, received: Received) -> None:
+        plan: wire.Plan = received.message
+        if plan.robot_id in self.robot_ids:
+            self.peers.on_plan(plan, received.received_at)
+
+    def on_liveliness(self, key: str, alive: bool) -> None:
+        try:
+            robot_id = keys.parse(key).name
+        except keys.KeyLayoutError:
+            return
+        self.peers.on_liveliness(robot_id, alive)
+
+    def on_command(self, received: Received) -> None:
+        command: wire.Command = received.message
+        with self._lock:
+            position = self._pose.position if self._pose is not None else None
+            outcome = self.mission.command(command.action, command.goal, position)
+            self.counters.commands_accepted += 1
+        entry = f"command {command.action} from {command.sender} (seq {command.seq}): {outcome}"
+        self.command_log.append(entry)
+        log.info(entry)
+        if command.action == "estop" and self.mission.mode == "estopped":
+            # Do not wait for the next tick: cut the motors from this thread now.
+            self.link.emergency_stop()
+            self.link.send_stop()
+
+    # -- tracking loop ----------------------------------------------------------------------
+    def tracking_tick(self) -> None:
+        now = self.clock.now()
+        self.tracking_periods.tick(now)
+        with self._lock:
+            pose = self._pose
+        pose_age = now - pose.t + self.skew if pose is not None else math.inf
+        plan = self._plan
+        ref_position = ref_velocity = None
+        if plan is not None:
+            ref_position = plan.trajectory.position_at(now)
+            ref_velocity = plan.trajectory.velocity_at(now)
+        position = pose.position if pose is not None else None
+        health = self.link.health()
+        with self._lock:
+            drive = self.mission.step(MissionInputs(
+                now=now,
+                link_ok=health.connected,
+                pose_age_s=pose_age,
+                position=position,
+                reference_z=float(ref_position[2]) if (ref_position is not None and self._plan_is_flight) else None,
+                plan_reaches_goal=self._plan_is_flight,
+            ))
+        if pose is not None and pose.seq != self._pose_forwarded_seq and pose_age <= self.fleet.timing.mocap_timeout_s:
+            self._pose_forwarded_seq = pose.seq
+            self.link.send_extpose(pose.position, pose.orientation)
+        if drive is Drive.ESTOP:
+            self.link.emergency_stop()
+            self.link.send_stop()
+            return
+        if drive is Drive.MOTORS_OFF:
+            self._thrust_unlocked = True  # thrust 0 also releases the RPYT thrust lock
+            self._hold_point = None
+            self.link.send_setpoint(0.0, 0.0, 0.0, 0)
+            return
+        if drive in (Drive.HOLD_ONBOARD, Drive.DESCEND_ONBOARD):
+            self._onboard_hold(now, drive, ref_position, position)
+            return
+        self._hold_point = None
+        self._descent_z = None
+        if ref_position is None or pose is None:
+            self.link.send_setpoint(0.0, 0.0, 0.0, 0)
+            return
+        if ref_position[2] < 0.03 and position[2] < GROUND_Z_M:
+            # Reference on the pad and so are we: stay down (before the climb, after touchdown).
+            self.link.send_setpoint(0.0, 0.0, 0.0, 0)
+            self.blocks.controller.reset(now)
+            return
+        if not self._thrust_unlocked:
+            self.link.send_setpoint(0.0, 0.0, 0.0, 0)
+            self._thrust_unlocked = True
+        roll, pitch, thrust = self.blocks.controller.control(
+            position, pose.velocity, ref_position, ref_velocity, pose_age_s=pose_age, now_s=now)
+        self.link.send_setpoint(roll, pitch, 0.0, thrust)
+        error = np.asarray(position) - ref_position
+        self._tracking_error = error
+        outside = bool(np.any(np.abs(error) > self.teb))
+        if outside and not self._teb_violation_active:
+            self.counters.teb_violations += 1
+            log.warning("tracking error %s outside the TEB %s", np.round(error, 3), self.teb)
+        self._teb_violation_active = outside
+
+    def _onboard_hold(self, now: float, drive: Drive, ref_position, position) -> None:
+        if self._hold_point is None:
+            source = position if position is not None else ref_position
+            self._hold_point = np.array(source if source is not None else self.robot.start, dtype=float)
+            self._descent_z = float(self._hold_point[2])
+        if drive is Drive.DESCEND_ONBOARD:
+            dt = 1.0 / self.fleet.timing.tracking_rate_hz
+            self._descent_z = max(0.0, self._descent_z - ONBOARD_DESCENT_MPS * dt)
+            if self._descent_z <= 0.0:
+                with self._lock:
+                    self.mission.onboard_descent_done()
+                self.link.send_stop()
+                return
+        x, y, _ = self._hold_point
+        self.link.send_position_setpoint(float(x), float(y), float(self._descent_z), 0.0)
+
+    # -- planning loop ------------------------------------------------------------------------
+    def planning_tick(self) -> PlanResult | None:
+        now = self.clock.now()
+        predictions = self._predict(now)
+        with self._lock:
+            pose = self._pose
+            mode = self.mission.mode
+            goal = np.array(self.mission.goal, dtype=float)
+            wants_flight = self.mission.wants_flight()
+        if pose is None:
+            return None
+        if mode in ("estopped", "failed"):
+            self._publish_static(now, pose, "estopped" if mode == "estopped" else "grounded")
+            return None
+        pose_age = now - pose.t + self.skew
+        if mode == "holding":
+            # Flying blind on the onboard estimator: promise only to stay near where we were,
+            # with the tube grown by how far we may have drifted since the last good pose.
+            self._publish_static(now, pose, "fallback", self.teb + self._stale_pose_inflation(pose_age))
+            return None
+        if not wants_flight:
+            # On the pad (before take-off, after landing): a standing promise to stay put.
+            self._plan_is_flight = False
+            self._plan = None
+            self._publish_static(now, pose, "grounded")
+            return None
+        teb = self.teb + self._stale_pose_inflation(pose_age)
+        risk = CollisionRisk(predictions) if predictions else None
+        previous = self._plan if self._plan_is_flight else self._last_static
+        request = PlanRequest(
+            t_now=now,
+            position=np.asarray(pose.position),
+            velocity=np.asarray(pose.velocity) if previous is None else np.zeros(3),
+            goal=goal,
+            speed_mps=self.robot_type.planner_speed_mps,
+            teb_m=teb,
+            body_radius_m=self.robot.body_radius_m,
+            priority=self.robot.priority,
+            peers=tuple(self._peer_plans(now)),
+            risk=risk,
+            previous=previous,
+        )
+        result = self.blocks.planner.plan(request)
+        self.plan_ms.append(result.stats.total_ms)
+        self.replan_rate.tick(now)
+        if result.status == "failed":
+            self.counters.plan_failures += 1
+            log.warning("planning failed: %s", result.reason)
+        elif result.status == "escape":
+            self.counters.escapes += 1
+        self._plan = result.plan
+        self._plan_is_flight = True
+        self._publish_plan(result.plan, teb, "nominal" if result.status != "failed" else "fallback", goal)
+        return result
+
+    def _predict(self, now: float) -> list:
+        started = self.clock.now()
+        with self._lock:
+            drained = {hid: list(q) for hid, q in self._human_obs.items() if q}
+            for q in self._human_obs.values():
+                q.clear()
+        for human_id, observations in drained.items():
+            predictor = self._predictors.get(human_id)
+            if predictor is None:
+                predictor = self._predictors[human_id] = HumanPredictor(self.blocks.prediction_model, human_id)
+            for t, xy in observations:
+                try:
+                    predictor.observe(t, xy)
+                except PredictionError as exc:
+                    self.counters.human_rejects += 1
+                    log.debug("observation of %s rejected: %s", human_id, exc)
+        predictions = []
+        for human_id, predictor in self._predictors.items():
+            try:
+                prediction = predictor.predict(now)
+            except PredictionError:
+                continue
+            predictions.append(prediction)
+            self.human_beta[human_id] = float(prediction.expected_beta)
+        self.predict_ms.append((self.clock.now() - started) * 1e3)
+        return predictions
+
+    def _stale_pose_inflation(self, pose_age_s: float) -> float:
+        """A stale own pose: we may be anywhere the drone could have drifted since (DESIGN.md 4)."""
+        excess = max(0.0, pose_age_s - self.robot_type.pose_latency_s)
+        speed = self.options.physical_speed_factor * self.robot_type.planner_speed_mps \
+            + self.robot_type.disturbance_velocity_mps
+        return speed * min(excess, self.fleet.timing.mocap_land_after_s + self.fleet.timing.mocap_timeout_s)
+
+    def _peer_plans(self, now: float) -> list[PeerPlan]:
+        out = []
+        for peer in self.peers.snapshot():
+            if peer.robot_id == self.robot.id:
+                continue
+            converted = self._peer_plan(peer)
+            if converted is not None:
+                out.append(converted)
+        return out
+
+    def _peer_plan(self, peer: PeerState) -> PeerPlan | None:
+        """A peer's latest plan for the planner; a peer we only see in mocap is a plan of one point."""
+        peer_config = self.fleet.robot(peer.robot_id)
+        peer_type = self.fleet.robot_types[peer_config.type]
+        alive = peer.alive is not False
+        if peer.plan is not None:
+            plan = peer.plan
+            cached = self._peer_trajectories.get(peer.robot_id)
+            if cached is None or cached[0] != plan.made_at:
+                trajectory = Trajectory(plan.times, plan.positions, plan.velocities)
+                self._peer_trajectories[peer.robot_id] = (plan.made_at, trajectory)
+            else:
+                trajectory = cached[1]
+            return PeerPlan(peer.robot_id, plan.priority, trajectory, np.asarray(plan.teb_m), plan.body_radius_m,
+                            plan.speed_limit_mps, plan.made_at, plan.committed_until, alive=alive)
+        if peer.pose is not None:
+            # Never heard its plan: it is wherever mocap saw it, free to move since then.
+            return PeerPlan(peer.robot_id, peer_config.priority, Trajectory.hover(peer.pose.t, np.asarray(peer.pose.position)),
+                            self.teb, peer_config.body_radius_m, peer_type.planner_speed_mps,
+                            peer.pose.t, peer.pose.t, alive=False)
+        return None
+
+    # -- publishing ---------------------------------------------------------------------------
+    _last_static: PlannedTrajectory | None = None
+
+    def _publish_static(self, now: float, pose: wire.Pose, state: str, teb: np.ndarray | None = None) -> None:
+        """A plan that holds the current position (on the pad, holding blind, or a cut drone falling)."""
+        position = np.asarray(pose.position, dtype=float)
+        teb = (self.teb if teb is None else teb).copy()
+        if state == "estopped" and position[2] > GROUND_Z_M:
+            teb[2] += position[2] / 2
+            position = position.copy()
+            position[2] /= 2
+        static = PlannedTrajectory(Trajectory.hover(now, position), made_at=now,
+                                   committed_until=now + self.fleet.timing.commit_horizon_s)
+        self._last_static = static
+        self._publish_plan(static, teb, state, np.array(self.mission.goal, dtype=float))
+
+    def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: str, goal: np.ndarray) -> None:
+        self._plan_seq += 1
+        trajectory = plan.trajectory
+        message = wire.Plan(
+            robot_id=self.robot.id, priority=self.robot.priority, seq=self._plan_seq, made_at=plan.made_at,
+            committed_until=plan.committed_until, times=trajectory.times, positions=trajectory.positions,
+            velocities=trajectory.velocities, teb_m=tuple(float(v) for v in teb),
+            body_radius_m=self.robot.body_radius_m, speed_limit_mps=self.robot_type.planner_speed_mps,
+            goal=tuple(float(v) for v in goal), state=state,
+        )
+        self.bus.publish(keys.plan(self.fleet.name, self.robot.id), message)
+        self.counters.plans_published += 1
+
+    def status_tick(self, force: bool = False) -> wire.Status | None:
+        now = self.clock.now()
+        if not force and now - self._last_status_at < self.options.status_period_s:
+            return None
+        self._last_status_at = now
+        with self._lock:
+            pose = self._pose
+            mode, detail, goal_reached = self.mission.mode, self.mission.detail, self.mission.goal_reached
+            goal = self.mission.goal
+            mocap_age_ms = self._pose_age_at_receipt_s * 1e3
+        health = self.link.health()
+        ages = self.peers.ages_at_receipt_ms()
+        if pose is not None:
+            ages["mocap"] = mocap_age_ms
+        rejected = dict(getattr(getattr(self.bus, "rejections", None), "snapshot", dict)())
+        if self.counters.human_rejects:
+            rejected["human_observation"] = self.counters.human_rejects
+        status = wire.Status(
+            robot_id=self.robot.id, t=now, mode=mode,
+            position=pose.position if pose is not None else tuple(self.robot.start),
+            goal=goal, goal_reached=goal_reached,
+            battery_v=max(0.0, health.battery_v), link_quality=min(1.0, max(0.0, health.link_quality)),
+            plan_ms=float(np.percentile(self.plan_ms, 50)) if self.plan_ms else 0.0,
+            predict_ms=float(np.percentile(self.predict_ms, 50)) if self.predict_ms else 0.0,
+            replan_hz=self.replan_rate.rate(now),
+            plan_failures=self.counters.plan_failures,
+            tracking_period_p99_ms=self.tracking_periods.p99_ms(),
+            tracking_error_m=tuple(float(v) for v in self._tracking_error),
+            teb_violations=self.counters.teb_violations,
+            message_ages_ms={k: round(v, 3) for k, v in list(ages.items())[:200]},
+            rejected={k[:64]: int(v) for k, v in list(rejected.items())[:200]},
+            human_beta={k: float(v) for k, v in list(self.human_beta.items())[:200]},
+            detail=detail[:256],
+        )
+        self.bus.publish(keys.status(self.fleet.name, self.robot.id), status)
+        return status

@@ -1,0 +1,191 @@
+"""``scaffold robot --fleet F --id ID``: one robot, one OS process.
+
+Threads: zenoh's callback threads feed the node; a tracking thread ticks at the
+tracking rate; a planning thread ticks at the planning rate and publishes the
+status; the main thread owns the drone link (connect, watch, reconnect) and
+the signals (SIGINT/SIGTERM land first, then exit).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+import time
+
+from scaffold_agents.errors import UserError
+from scaffold_agents.robot.blocks import build_blocks
+from scaffold_agents.robot.crazyflie_link import CrazyflieLink, LinkError
+from scaffold_agents.robot.node import NodeOptions, RobotNode
+from scaffold_agents.runtime.bus import WallClock
+from scaffold_agents.runtime.config import load_fleet
+from scaffold_agents.runtime.transport import Impairment, Transport
+
+log = logging.getLogger("scaffold.robot")
+
+LAND_TIMEOUT_S = 20.0
+RECONNECT_WITHIN_S = 5.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fleet", required=True, help="fleet file (TOML)")
+    parser.add_argument("--id", required=True, help="this robot's id in the fleet file")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT",
+                        help="zenoh endpoint to connect to instead of the fleet file's (repeatable)")
+    parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh endpoint to listen on")
+    parser.add_argument("--loss", type=float, default=0.0, metavar="P",
+                        help="drop this fraction of incoming messages (network impairment for tests)")
+    parser.add_argument("--wait-for-takeoff", action="store_true",
+                        help="stay on the pad until a takeoff or goto command arrives")
+    parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+
+
+class _Loop(threading.Thread):
+    """Calls ``fn`` every ``period_s`` on an absolute schedule; a tick that overruns is not made up."""
+
+    def __init__(self, name: str, period_s: float, fn, stop: threading.Event) -> None:
+        super().__init__(name=name, daemon=True)
+        self.period_s = period_s
+        self.fn = fn
+        self.stop = stop
+        self.errors = 0
+
+    def run(self) -> None:
+        next_tick = time.monotonic()
+        while not self.stop.is_set():
+            try:
+                self.fn()
+            except Exception:
+                self.errors += 1
+                log.exception("%s tick failed", self.name)
+            next_tick += self.period_s
+            delay = next_tick - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_tick = time.monotonic()
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=args.log_level, format=f"%(asctime)s {args.id} %(name)s %(levelname)s: %(message)s")
+    fleet = load_fleet(args.fleet)
+    robot = fleet.robot(args.id)
+    if not 0 <= args.loss < 1:
+        raise UserError("--loss must be a probability in [0, 1)")
+    # Short GIL slices: the tracking thread must not wait behind the planner for long.
+    sys.setswitchinterval(0.0005)
+    stop = threading.Event()  # set by SIGINT/SIGTERM
+    loops_stop = threading.Event()
+    signals = {"count": 0}
+
+    def on_signal(signum, frame):
+        signals["count"] += 1
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    log.info("computing or loading the tracking error bound and warming up the planner")
+    blocks = build_blocks(fleet, args.id)
+    log.info("TEB %s m", [round(float(v), 3) for v in blocks.tracking_error_bound_m])
+    transport = Transport.open(fleet.zenoh, connect=args.connect, listen=args.listen)
+    link = CrazyflieLink(robot.uri)
+    node = RobotNode(fleet, args.id, clock=WallClock(), bus=transport, link=link, blocks=blocks,
+                     options=NodeOptions(auto_start=not args.wait_for_takeoff,
+                                         impairment=Impairment(loss=args.loss) if args.loss else None))
+    node.start()
+    node.status_tick(force=True)
+    exit_code = 0
+    tracking = planning = None
+    try:
+        _connect_with_retries(link, node, stop, RECONNECT_WITHIN_S * 2)
+        if stop.is_set():
+            return 0
+        tracking = _Loop("tracking", 1.0 / fleet.timing.tracking_rate_hz, node.tracking_tick, loops_stop)
+        planning = _Loop("planning", 1.0 / fleet.timing.planning_rate_hz,
+                         lambda: (node.planning_tick(), node.status_tick()), loops_stop)
+        tracking.start()
+        planning.start()
+        exit_code = _supervise(node, link, stop)
+        if signals["count"] and node.mission.mode not in ("landed", "grounded", "estopped", "failed"):
+            exit_code = _land_before_exit(node, signals)
+    except LinkError as exc:
+        node.mission.fail(str(exc))
+        log.error("%s", exc)
+        exit_code = 3
+    finally:
+        loops_stop.set()
+        for loop in (tracking, planning):
+            if loop is not None:
+                loop.join(timeout=2.0)
+        node.status_tick(force=True)
+        node.planning_tick()  # a last plan (grounded / estopped) so peers know where we stay
+        time.sleep(0.1)
+        link.close()
+        transport.close()
+    return exit_code
+
+
+def _connect_with_retries(link: CrazyflieLink, node: RobotNode, stop: threading.Event, within_s: float) -> None:
+    deadline = time.monotonic() + within_s
+    node.mission.mode = "connecting"
+    while not stop.is_set():
+        try:
+            link.connect()
+            link.configure_for_mocap()
+            return
+        except LinkError as exc:
+            if time.monotonic() > deadline:
+                raise
+            log.warning("%s; retrying", exc)
+            node.status_tick(force=True)
+            stop.wait(0.5)
+
+
+def _supervise(node: RobotNode, link: CrazyflieLink, stop: threading.Event) -> int:
+    """Watch the link until the mission ends or we are told to stop; reconnect a dropped link."""
+    while not stop.wait(0.05):
+        # A landed robot stays up, grounded and ready for new commands; only a failure ends it.
+        if node.mission.mode == "failed":
+            return 3
+        reason = link.lost_reason
+        if reason is None:
+            continue
+        log.warning("link to %s lost (%s): reconnecting", link.uri, reason)
+        lost_at = time.monotonic()
+        link.close()
+        while time.monotonic() - lost_at < RECONNECT_WITHIN_S and not stop.is_set():
+            try:
+                link.connect()
+                log.info("link back after %.2f s", time.monotonic() - lost_at)
+                break
+            except LinkError as exc:
+                log.warning("%s", exc)
+        else:
+            if not stop.is_set():
+                node.mission.fail(f"link lost and not back within {RECONNECT_WITHIN_S:.0f} s: {reason}")
+                node.status_tick(force=True)
+                return 3
+    return 0
+
+
+def _land_before_exit(node: RobotNode, signals: dict) -> int:
+    """SIGINT/SIGTERM in flight: land where we are (the loops keep running), then exit.
+
+    A second signal gives up on the landing: the loops stop and the drone's
+    watchdog levels it out and cuts the motors.
+    """
+    log.info("signal received in flight: landing before exit")
+    with node._lock:
+        position = node._pose.position if node._pose is not None else None
+        node.mission.command("land", None, position)
+    first = signals["count"]
+    deadline = time.monotonic() + LAND_TIMEOUT_S
+    while time.monotonic() < deadline and signals["count"] == first:
+        if node.mission.mode in ("landed", "estopped", "failed"):
+            return 0
+        time.sleep(0.05)
+    log.warning("landing not finished (%s): giving up", node.mission.mode)
+    return 4
