@@ -9,6 +9,7 @@ import threading
 import time
 from collections import defaultdict
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -200,3 +201,49 @@ def test_connections_that_never_return_end_the_bridge_for_a_restart(fleet, link,
     finally:
         for gate in blocked:
             gate.set()
+
+
+def test_bridge_and_simulated_lab_send_the_same_bytes_on_the_same_keys(fleet, link, run_bridge, backends):
+    """A robot cannot tell the bridge from the lab except by ``source``: same key, same encoding."""
+    from scaffold_agents.sim.mocap import MocapFrame
+    from scaffold_agents.sim.sink import ZenohSink
+
+    bridge_side, observer = link
+    poses, raw = observe(observer)
+    backend = backends(fleet)
+    bridge, stop, thread, _ = run_bridge(fleet, bridge_side, lambda: backend)
+    assert wait_for(lambda: len(poses) >= 30, timeout=10)
+    stop.set()
+    thread.join(timeout=5)
+    time.sleep(0.2)
+    from_bridge = {}
+    for key, payload, _ in raw.snapshot():
+        if key.startswith("scaffold/lab/mocap/"):
+            from_bridge[key] = payload  # the last one per key
+    n_bridge = len(poses)
+
+    # The lab's own publisher, given exactly the bridge's last Pose of each body.
+    sink = ZenohSink(bridge_side, fleet)
+    last = {}
+    for key, payload in from_bridge.items():
+        pose = wire.decode(payload, expected=wire.Pose)
+        last[pose.body] = (key, payload)
+        sink.mocap(MocapFrame(
+            time=pose.t, frame_number=0, body_ids=(pose.body,), positions=np.array([pose.position]),
+            quaternions=np.array([pose.orientation]), velocities=np.array([pose.velocity]),
+            sequence=np.array([pose.seq]),
+        ))
+    assert wait_for(lambda: len(poses) == n_bridge + 3, timeout=5)
+    from_lab = [(k, p) for k, p, _ in raw.snapshot() if k.startswith("scaffold/lab/mocap/")][-3:]
+    for key, payload in from_lab:
+        pose = wire.decode(payload, expected=wire.Pose)
+        bridge_key, bridge_payload = last[pose.body]
+        assert key == bridge_key == keys.mocap("lab", pose.body)
+        assert payload == bridge_payload.replace(msgpack.packb("mock"), msgpack.packb("sim"))
+    # And through the robot's own subscription both arrive as equal Poses but for the source.
+    robot_view = poses.snapshot()
+    for lab_pose in (r.message for r in robot_view[-3:]):
+        twin = next(r.message for r in reversed(robot_view[:-3]) if r.message.body == lab_pose.body)
+        assert lab_pose.source == "sim" and twin.source == "mock"
+        assert lab_pose.model_copy(update={"source": "mock"}) == twin
+    assert observer.rejections.total == 0
