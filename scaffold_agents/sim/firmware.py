@@ -155,13 +155,18 @@ class Crazyflie:
     """The firmware of drone ``index`` of ``drones``."""
 
     def __init__(self, index: int, drones: Drones, battery: Battery, t: float, console: bool = True) -> None:
+        """Boot drone ``index`` at time t; its control ticks fall on t + k / CONTROL_RATE_HZ."""
         self.index = index
+        self.tick_origin = t
         self.drones = drones
         self.battery = battery
         self.console_enabled = console
-        self.malformed = 0
+        self.malformed = 0  # packets dropped: wrong length, non-finite numbers, unknown port
+        self.refused = 0  # requests answered with an error (unknown id, command, state)
+        self._refused = False
         self.boots = 0
-        self.outbox: deque[bytes] = deque(maxlen=64)
+        self.outbox: deque[bytes] = deque(maxlen=256)  # log data and console text for the link peer
+        self.streaming = False  # set by the server: is someone listening?
         self._boot(t)
 
     # ------------------------------------------------------------------ boot
@@ -173,6 +178,10 @@ class Crazyflie:
         self.powered = True
         self.commander = Commander(t)
         self.supervisor = Supervisor(auto_arming=True)
+        # A real Crazyflie passes its pre-flight checks while it boots, before its radio
+        # answers; do those first supervisor steps now so a client never sees them.
+        for _ in range(3):
+            self.supervisor.update(t, 0.0, False)
         self.planner = Planner()
         self.hl_pos = self.drones.truth.position[i].copy()
         self.hl_vel = np.zeros(3)
@@ -430,6 +439,7 @@ class Crazyflie:
             if after != before:
                 self._announce(after)
         self._write_effective_setpoint()
+        self.sample_logs(t)
 
     def _write_effective_setpoint(self) -> None:
         setpoint = self.supervisor.override(self.commander.setpoint)
@@ -480,22 +490,23 @@ class Crazyflie:
             self._write_effective_setpoint()
 
     # ------------------------------------------------------------- logging
-    def due_log_packets(self, t: float) -> list[bytes]:
-        """Log data packets whose time has come (call at least every 10 ms)."""
-        out: list[bytes] = []
+    def sample_logs(self, t: float) -> None:
+        """Pack the log blocks due at t into ``outbox`` (called on every control tick).
+
+        Blocks run on the 10 ms control grid; the 24-bit timestamp is the due
+        time in ms since boot. While nobody listens (``streaming`` is False),
+        due blocks are skipped rather than packed.
+        """
         if not self.log_blocks:
-            return out
-        stamp = int((t - self.boot_time) * 1000.0)
+            return
         for block in self.log_blocks.values():
             if block.running and t + 1e-6 >= block.next_due:
-                out.append(bytes((crtp.header(Port.LOGGING, 2),)) + block.pack(stamp))
+                if self.streaming:
+                    stamp = int(round((block.next_due - self.boot_time) * 1000.0))
+                    self.outbox.append(bytes((crtp.header(Port.LOGGING, 2),)) + block.pack(stamp))
                 block.next_due += block.period_s
                 if block.next_due < t:
                     block.next_due = t + block.period_s
-        return out
-
-    def next_log_due(self) -> float:
-        return min((b.next_due for b in self.log_blocks.values() if b.running), default=math.inf)
 
     # ------------------------------------------------------------ dispatch
     def handle(self, packet: crtp.Packet, t: float) -> tuple[list[bytes], bool]:
@@ -510,14 +521,23 @@ class Crazyflie:
         if handler is None:
             self.malformed += 1
             return [], False
+        self._refused = False
         replies = handler(self, channel, data, t)
         if replies is None:
             self.malformed += 1
             return [], False
+        if self._refused:
+            self.refused += 1
+            return replies, False
         return replies, True
 
     def _reply(self, port: int, channel: int, payload: bytes) -> list[bytes]:
         return [crtp.encode(port, channel, payload[: crtp.MAX_PAYLOAD])]
+
+    def _refuse(self, port: int, channel: int, payload: bytes) -> list[bytes]:
+        """An error answer: the request was understood but not carried out (it changes nothing)."""
+        self._refused = True
+        return self._reply(port, channel, payload)
 
     def _handle_null(self, data: bytes, t: float) -> tuple[list[bytes], bool]:
         if len(data) >= 2 and data[0] == 0xFE:
@@ -592,6 +612,8 @@ class Crazyflie:
         command = data[0]
 
         def answer(block_id: int, err: int) -> list[bytes]:
+            if err:
+                self._refused = True
             return self._reply(Port.LOGGING, 1, bytes((command, block_id & 0xFF, err)))
 
         if command == 5:
@@ -645,8 +667,9 @@ class Crazyflie:
                 return answer(block_id, errno.EINVAL)
             block.period_s = period_s
             block.running = True
-            # Start on the 10 ms grid so blocks keep their phase with the control loop.
-            block.next_due = math.ceil((t - 1e-9) * CONTROL_RATE_HZ) / CONTROL_RATE_HZ + period_s
+            # Start on the control loop's 10 ms grid: blocks are sampled on its ticks.
+            ticks = math.ceil((t - self.tick_origin) * CONTROL_RATE_HZ - 1e-6)
+            block.next_due = self.tick_origin + ticks / CONTROL_RATE_HZ + period_s
             return answer(block_id, 0)
         if command == 4:
             if len(data) != 2:
@@ -681,14 +704,14 @@ class Crazyflie:
                 return None
             ident = data[0] | data[1] << 8
             if ident >= len(toc):
-                return self._reply(Port.PARAM, 1, data + bytes((errno.ENOENT,)))
+                return self._refuse(Port.PARAM, 1, data + bytes((errno.ENOENT,)))
             return self._reply(Port.PARAM, 1, data + b"\x00" + self._packed_value(toc.items[ident]))
         if channel == 2:
             if len(data) < 2:
                 return None
             ident = data[0] | data[1] << 8
             if ident >= len(toc):
-                return self._reply(Port.PARAM, 2, data[:2] + bytes((errno.ENOENT,)))
+                return self._refuse(Port.PARAM, 2, data[:2] + bytes((errno.ENOENT,)))
             p = toc.items[ident]
             if len(data) != 2 + p.size:
                 return None
@@ -697,7 +720,7 @@ class Crazyflie:
             value = struct.unpack("<" + p.fmt, data[2:])[0]
             if isinstance(value, float) and not math.isfinite(value):
                 # Refuse, but answer with the value in effect so cflib's cache stays true.
-                return self._reply(Port.PARAM, 2, data[:2] + self._packed_value(p))
+                return self._refuse(Port.PARAM, 2, data[:2] + self._packed_value(p))
             self._set_param(p, value)
             return self._reply(Port.PARAM, 2, data[:2] + self._packed_value(p))
         if channel == 3 and data:
@@ -736,6 +759,8 @@ class Crazyflie:
                 else:
                     self._set_param(p, value)
                     err = 0
+            if err:
+                return self._refuse(Port.PARAM, 3, b"\x00" + names + bytes((err,)))
             replies = self._reply(Port.PARAM, 3, b"\x00" + names + bytes((err,)))
             if err == 0 and p is not None:
                 replies += self._reply(Port.PARAM, 3, struct.pack("<BH", 1, p.ident) + self._packed_value(p))
@@ -745,13 +770,13 @@ class Crazyflie:
                 return None
             ident = data[1] | data[2] << 8
             if ident >= len(toc):
-                return self._reply(Port.PARAM, 3, data + bytes((errno.ENOENT,)))
+                return self._refuse(Port.PARAM, 3, data + bytes((errno.ENOENT,)))
             p = toc.items[ident]
             if command == 8:
                 return self._reply(Port.PARAM, 3, data + b"\x00" + struct.pack("<" + p.fmt, coerce(p.default, p.fmt)))
             if command == 6:
                 return self._reply(Port.PARAM, 3, data + struct.pack("<" + p.fmt, coerce(p.default, p.fmt)))
-            return self._reply(Port.PARAM, 3, data + bytes((errno.ENOENT,)))
+            return self._refuse(Port.PARAM, 3, data + bytes((errno.ENOENT,)))
         return None
 
     # MEM
@@ -761,7 +786,7 @@ class Crazyflie:
                 return self._reply(Port.MEM, 0, b"\x01\x01")
             if len(data) == 2 and data[0] == 2:
                 if data[1] != 0:
-                    return self._reply(Port.MEM, 0, data)
+                    return self._refuse(Port.MEM, 0, data)
                 info = struct.pack("<BBBI", 2, 0, MEM_TYPE_TRAJ, TRAJECTORY_MEMORY_SIZE) + bytes(8)
                 return self._reply(Port.MEM, 0, info)
             if data == b"\x00":
@@ -773,7 +798,7 @@ class Crazyflie:
             mem_id, address, length = struct.unpack("<BIB", data)
             head = data[:5]
             if mem_id != 0 or length > 24 or address + length > TRAJECTORY_MEMORY_SIZE:
-                return self._reply(Port.MEM, 1, head + bytes((errno.EIO,)))
+                return self._refuse(Port.MEM, 1, head + bytes((errno.EIO,)))
             return self._reply(Port.MEM, 1, head + b"\x00" + bytes(self.trajectory_memory[address : address + length]))
         if channel == 2:  # write [id, addr u32, data]
             if len(data) < 5 or len(data) > 5 + 24:
@@ -782,7 +807,7 @@ class Crazyflie:
             chunk = data[5:]
             head = data[:5]
             if mem_id != 0 or address + len(chunk) > TRAJECTORY_MEMORY_SIZE:
-                return self._reply(Port.MEM, 2, head + bytes((errno.EIO,)))
+                return self._refuse(Port.MEM, 2, head + bytes((errno.EIO,)))
             self.trajectory_memory[address : address + len(chunk)] = chunk
             return self._reply(Port.MEM, 2, head + b"\x00")
         return None
@@ -896,13 +921,15 @@ class Crazyflie:
         head = (data[:3] + b"\0\0")[:3]
         layout = self._HL_FORMATS.get(data[0])
         if layout is None:
-            return self._reply(Port.SETPOINT_HL, 0, head + bytes((errno.ENOEXEC,)))
+            return self._refuse(Port.SETPOINT_HL, 0, head + bytes((errno.ENOEXEC,)))
         if len(data) != layout.size:
             return None
         values = layout.unpack(data)
         if not _finite(*(v for v in values if isinstance(v, float))):
-            return self._reply(Port.SETPOINT_HL, 0, head + bytes((errno.EINVAL,)))
+            return self._refuse(Port.SETPOINT_HL, 0, head + bytes((errno.EINVAL,)))
         err = self._high_level_command(values, t)
+        if err:
+            return self._refuse(Port.SETPOINT_HL, 0, head + bytes((err,)))
         return self._reply(Port.SETPOINT_HL, 0, head + bytes((err,)))
 
     def _in_group(self, group: int) -> bool:

@@ -137,18 +137,17 @@ class CrtpServer:
                     link.stats.peers_seen += 1
                     link.peer = sender
                 link.last_heard = now
+                firmware.streaming = True
 
     def flush(self, now: float) -> None:
-        """Send due log data and console text of every drone to its link peer."""
+        """Send each drone's pending log data and console text to its link peer."""
         for link in self.links:
             firmware = link.firmware
-            due = firmware.due_log_packets(now)
             live = link.peer is not None and now - link.last_heard < PEER_TIMEOUT_S
+            firmware.streaming = live
             if not live:
                 firmware.outbox.clear()
                 continue
             assert link.peer is not None
-            for datagram in due:
-                link.send(datagram, link.peer)
             while firmware.outbox:
                 link.send(firmware.outbox.popleft(), link.peer)
