@@ -20,8 +20,10 @@ library. Ten times a second it:
   interrupted: it is abandoned (its generation is retired, so whatever it
   returns later is dropped), and if ``max_stuck_calls`` of them pile up the
   bridge exits with code 3 so that its service manager restarts the process
-  cleanly. Systems whose ``connect()`` returns a process-wide instance
-  (fzmotion) are never reopened in-process;
+  cleanly (for vicon at the first one: its frame call spins on a lost server).
+  Systems whose ``connect()`` returns a process-wide instance (fzmotion) are
+  never reopened in-process, and vicon's ``connect()``, which retries by
+  itself, is never abandoned for taking long;
 - every ``status_period_s``, publishes a :class:`MocapStatus` and prints its
   console line, and logs the processor's events (lost, back, unknown, ...).
 """
@@ -156,6 +158,7 @@ class Bridge:
         self._next_attempt = 0.0
         self._failures_in_a_row = 0
         self._fatal: BaseException | None = None
+        self._last_failure = ""
         self.attempts = 0  # connections started (the first one included)
         self.connect_calls = 0
         self.state = "connecting"
@@ -224,8 +227,12 @@ class Bridge:
             return None
         if reader.connected_at is None:
             self.state = "connecting"
-            if now - reader.started > s.connect_timeout_s and s.reopen_in_process:
+            waited = now - reader.started
+            if waited > s.connect_timeout_s and s.reopen_in_process:
                 self._lost(f"no connection after {s.connect_timeout_s:g} s", now)
+            elif waited > 1.0:
+                self.detail = f"connecting for {waited:.0f} s" + (f" (before: {self._last_failure})"
+                                                                  if self._last_failure else "")
             return self._check_stuck()
         self.processor.expire(now)
         last = reader.last_useful if reader.last_useful is not None else reader.connected_at
@@ -276,6 +283,7 @@ class Bridge:
         delay = min(self.settings.backoff_initial_s * 2 ** (self._failures_in_a_row - 1), self.settings.backoff_max_s)
         self._next_attempt = now + delay
         self.state = "connecting"
+        self._last_failure = why
         self.detail = f"{why}; reconnecting in {delay:.2f} s"
         log.warning("%s at %s: %s", self.settings.system, self.settings.host or "-", self.detail)
 

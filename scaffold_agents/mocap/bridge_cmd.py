@@ -68,8 +68,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     health = parser.add_argument_group("connection and status")
     health.add_argument("--frame-timeout", type=float, default=1.0,
                         help="no frame with a body for this long (s) = connection lost (default 1)")
-    health.add_argument("--connect-timeout", type=float, default=5.0,
-                        help="give up a connection attempt after this long (s) and retry (default 5)")
+    health.add_argument("--connect-timeout", type=float, default=None,
+                        help="give up a connection attempt after this long (s) and retry (default 5; "
+                             "vicon: none, its SDK retries by itself)")
     health.add_argument("--status-period", type=float, default=1.0, help="status every this many seconds (default 1)")
     health.add_argument("--quiet", action="store_true", help="no status line on the console (still on Zenoh)")
     health.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
@@ -126,7 +127,9 @@ def build(args: argparse.Namespace, console=None) -> tuple[Bridge, Transport]:
     bridge_settings = BridgeSettings(
         fleet=fleet.name, system=system, host=options.get("hostname", ""), name=args.name,
         expected_rate_hz=rate_hz, status_period_s=args.status_period, frame_timeout_s=args.frame_timeout,
-        connect_timeout_s=args.connect_timeout, reopen_in_process=not info.singleton, exclusive=info.exclusive,
+        connect_timeout_s=args.connect_timeout if args.connect_timeout is not None else (
+            math.inf if info.connect_retries else 5.0),
+        reopen_in_process=not info.singleton, exclusive=info.exclusive, max_stuck_calls=info.max_stuck_calls,
     )
     transport = Transport.open(fleet.zenoh, mode=args.mode, connect=args.connect, listen=args.listen)
     bridge = Bridge(processor, lambda: connect(system, options), transport, bridge_settings, console=console)

@@ -43,11 +43,17 @@ class System:
     singleton: bool = False
     # A connection whose library call is still blocked must end before a new one opens.
     exclusive: bool = False
+    # connect() retries by itself until the server answers: never abandon it for taking long.
+    connect_retries: bool = False
+    # Abandoned calls tolerated before exiting for a restart (1: a stuck call spins a core).
+    max_stuck_calls: int = 4
 
 
 SYSTEMS: dict[str, System] = {s.name: s for s in (
+    # libmotioncapture's Vicon backend loops on Connect() until the server answers, and its
+    # waitForNextFrame() loops on GetFrame() without sleeping: a lost server makes it spin.
     System("vicon", "Vicon DataStream SDK (Tracker, Nexus, Shogun); port 801",
-           {"enable_objects": "stream rigid bodies (default true)"}),
+           {"enable_objects": "stream rigid bodies (default true)"}, connect_retries=True, max_stuck_calls=1),
     System("optitrack", "OptiTrack Motive over NatNet, open-source depacketizer; multicast or unicast",
            {"interface_ip": "local address to receive on (default 0.0.0.0)",
             "port_command": "NatNet command port (default 1510)"}),

@@ -247,3 +247,36 @@ def test_bridge_and_simulated_lab_send_the_same_bytes_on_the_same_keys(fleet, li
         assert lab_pose.source == "sim" and twin.source == "mock"
         assert lab_pose.model_copy(update={"source": "mock"}) == twin
     assert observer.rejections.total == 0
+
+
+def test_a_system_whose_stuck_call_spins_exits_at_once_for_a_restart(fleet, link, run_bridge, backends):
+    # vicon: waitForNextFrame() loops on GetFrame() when the server is gone; one stuck call is one core.
+    bridge_side, _ = link
+    backend = backends(fleet, stop_after=40)
+    bridge, stop, thread, result = run_bridge(fleet, bridge_side, lambda: backend, frame_timeout_s=0.3,
+                                              max_stuck_calls=1)
+    thread.join(timeout=10)
+    assert result.get("code") == EXIT_STUCK
+    assert bridge.connect_calls == 1
+
+
+def test_an_exclusive_system_reopens_only_after_the_old_call_returned(fleet, link, run_bridge, backends):
+    # vrpn: the library keeps one static instance; two live connections would cross their data.
+    bridge_side, observer = link
+    poses, raw = observe(observer)
+    first = backends(fleet, stop_after=40)
+    second = backends(fleet)
+    calls = []
+
+    def connect():
+        calls.append(time.time())
+        return first if len(calls) == 1 else second
+
+    run_bridge(fleet, bridge_side, connect, frame_timeout_s=0.3, backoff_initial_s=0.05, exclusive=True)
+    assert first.stopped.wait(10)
+    time.sleep(1.0)
+    assert len(calls) == 1  # the old call is still out: no second connection
+    released = time.time()
+    first.release.set()
+    assert wait_for(lambda: len(calls) == 2 and second.frames > 20, timeout=5)
+    assert calls[1] >= released
