@@ -1,0 +1,182 @@
+"""Bayesian inference of (beta, theta) from observed displacements, as a hidden Markov model.
+
+The belief ``b[c]`` over chains ``c = (v, beta, theta)`` (flattened
+``c = (i_v * B + i_beta) * G + i_theta``; ``v`` is one of a few walking-speed
+classes, the step length of chain c is ``l_v = v dt``) is updated once per model time step ``dt`` from the displacement
+``delta`` the human made over that step:
+
+1. Mixing (the hidden state may change): ``b <- (1 - eps) b + eps prior``,
+   ``eps = 1 - exp(-mixing_per_s * dt)``. This keeps every chain above a floor,
+   so a belief can recover when a human changes goal or stops following the model.
+2. Evidence: ``b[c] <- b[c] L_c(delta) / sum``, with
+
+       L_c(delta) = sum_u P(u | x; beta, theta) k_u(delta) + outlier,
+       k_u(delta) = exp(-|delta - l_v e_u|^2 / (2 sigma^2)),
+
+   a soft match of the observed displacement to each action's (``sigma`` covers
+   speed variation and tracking noise), plus a constant ``outlier`` term for
+   observations no action explains (a tracking glitch).
+
+``L_c >= outlier > 0``, so the normaliser is never zero, nothing is divided by
+zero, and a human standing still (``delta = 0``, matched by "stay") is ordinary
+evidence: it lowers beta, because a rational walker does not stand still.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+def mixing_fraction(mixing_per_s: float, elapsed_s: float) -> float:
+    """Probability that the hidden (beta, theta) was redrawn from the prior within ``elapsed_s``."""
+    return float(-math.expm1(-mixing_per_s * max(elapsed_s, 0.0)))
+
+
+def mix(belief: np.ndarray, prior: np.ndarray, eps: float) -> np.ndarray:
+    """HMM transition toward the prior."""
+    return (1.0 - eps) * belief + eps * prior
+
+
+def action_kernel(displacement: np.ndarray, action_moves: np.ndarray, sigma: float) -> np.ndarray:
+    """k_u (A,) = exp(-|delta - move_u|^2 / (2 sigma^2)) for moves (A, 2) in metres."""
+    diff = np.asarray(action_moves) - np.asarray(displacement)[None, :]
+    return np.exp(-(diff[:, 0] ** 2 + diff[:, 1] ** 2) / (2.0 * sigma * sigma))
+
+
+def likelihood(policy: np.ndarray, kernel: np.ndarray, outlier: float) -> np.ndarray:
+    """L_c (C,) from the chains' action probabilities (C, A) and the kernel (A,)."""
+    return policy @ kernel + outlier
+
+
+def bayes_update(belief: np.ndarray, lik: np.ndarray) -> np.ndarray:
+    """Posterior proportional to belief * likelihood (both strictly positive)."""
+    post = belief * lik
+    return post / post.sum()
+
+
+def marginals(belief: np.ndarray, n_speeds: int, n_betas: int, n_goals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(speed, beta, goal) marginals of a belief over chains ``(v * B + b) * G + g``."""
+    cube = belief.reshape(n_speeds, n_betas, n_goals)
+    return cube.sum(axis=(1, 2)), cube.sum(axis=(0, 2)), cube.sum(axis=(0, 1))
+
+
+@njit(cache=True)
+def update_belief(belief, prior, eps, q_cell, betas, speeds, directions, time_step, displacement, sigma, outlier):
+    """One HMM step (mixing, then evidence) for every chain, fused; returns the new belief.
+
+    Chains are ``c = (i_speed * B + i_beta) * G + i_goal``; a chain's moves are
+    ``speeds[v] * time_step * directions``. Same result as
+    ``bayes_update(mix(belief, prior, eps), likelihood(policy, kernel, outlier))``.
+    """
+    n_goals, n_actions = q_cell.shape
+    n_betas = betas.shape[0]
+    n_speeds = speeds.shape[0]
+    kernel = np.empty((n_speeds, n_actions))
+    for v in range(n_speeds):
+        step = speeds[v] * time_step
+        for u in range(n_actions):
+            ex = displacement[0] - step * directions[u, 0]
+            ey = displacement[1] - step * directions[u, 1]
+            kernel[v, u] = np.exp(-(ex * ex + ey * ey) / (2.0 * sigma * sigma))
+    policy = np.empty(n_actions)
+    post = np.empty_like(belief)
+    total = 0.0
+    for b in range(n_betas):
+        beta = betas[b]
+        for g in range(n_goals):
+            top = -np.inf
+            for u in range(n_actions):
+                top = max(top, q_cell[g, u])
+            z = 0.0
+            for u in range(n_actions):
+                policy[u] = np.exp(beta * (q_cell[g, u] - top))
+                z += policy[u]
+            for v in range(n_speeds):
+                s = 0.0
+                for u in range(n_actions):
+                    s += policy[u] * kernel[v, u]
+                c = (v * n_betas + b) * n_goals + g
+                value = ((1.0 - eps) * belief[c] + eps * prior[c]) * (s / z + outlier)
+                post[c] = value
+                total += value
+    for c in range(post.shape[0]):
+        post[c] /= total
+    return post
+
+
+@njit(cache=True)
+def update_belief_window(
+    belief, prior, eps, q_cell, betas, speeds, directions, time_step, displacement, n_steps, floor_std, max_log_odds
+):
+    """One HMM step from the displacement over the last ``n_steps`` model steps; returns the new belief.
+
+    Chain c's ``n_steps``-step displacement is approximated by its central-limit
+    Gaussian: mean ``n l_v m1``, covariance ``n l_v^2 (m2 - m1 m1^T) + floor_std^2 I``
+    with ``m1``, ``m2`` the first two moments of the heading ``e_u`` under
+    ``P(u | x_start; beta, theta)``. The log-likelihood is divided by ``n_steps``
+    (the windows of consecutive steps overlap, so each step's evidence is counted
+    once), and no chain falls more than ``max_log_odds`` behind the best one in a
+    single step (a tracking glitch cannot wipe out a hypothesis).
+    """
+    n_goals, n_actions = q_cell.shape
+    n_betas = betas.shape[0]
+    n_speeds = speeds.shape[0]
+    k = max(n_steps, 1)
+    policy = np.empty(n_actions)
+    loglik = np.empty_like(belief)
+    best = -np.inf
+    floor_var = floor_std * floor_std
+    for b in range(n_betas):
+        beta = betas[b]
+        for g in range(n_goals):
+            top = -np.inf
+            for u in range(n_actions):
+                top = max(top, q_cell[g, u])
+            z = 0.0
+            for u in range(n_actions):
+                policy[u] = np.exp(beta * (q_cell[g, u] - top))
+                z += policy[u]
+            mx = 0.0
+            my = 0.0
+            sxx = 0.0
+            sxy = 0.0
+            syy = 0.0
+            for u in range(n_actions):
+                p = policy[u] / z
+                ex = directions[u, 0]
+                ey = directions[u, 1]
+                mx += p * ex
+                my += p * ey
+                sxx += p * ex * ex
+                sxy += p * ex * ey
+                syy += p * ey * ey
+            cxx = sxx - mx * mx
+            cxy = sxy - mx * my
+            cyy = syy - my * my
+            for v in range(n_speeds):
+                step = speeds[v] * time_step
+                scale = k * step * step
+                a = scale * cxx + floor_var
+                c = scale * cyy + floor_var
+                bxy = scale * cxy
+                det = a * c - bxy * bxy
+                rx = displacement[0] - k * step * mx
+                ry = displacement[1] - k * step * my
+                maha = (c * rx * rx - 2.0 * bxy * rx * ry + a * ry * ry) / det
+                ll = -0.5 * (maha + np.log(det)) / k
+                i = (v * n_betas + b) * n_goals + g
+                loglik[i] = ll
+                best = max(best, ll)
+    post = np.empty_like(belief)
+    total = 0.0
+    for i in range(belief.shape[0]):
+        ll = max(loglik[i] - best, -max_log_odds)
+        value = ((1.0 - eps) * belief[i] + eps * prior[i]) * np.exp(ll)
+        post[i] = value
+        total += value
+    for i in range(post.shape[0]):
+        post[i] /= total
+    return post

@@ -1,0 +1,449 @@
+"""The per-human predictor: observe positions, infer (beta, theta), predict occupancy.
+
+:class:`PredictionModel` holds everything static, computed once per fleet and
+shared by every human: the grid, the walking distances to each goal, the
+Q-table and the per-chain propagation stencils. :class:`HumanPredictor` is the
+small per-human state (the belief and the latest observations).
+
+Time. ``observe(t, xy)`` may come at any rate and irregular intervals; the
+belief is updated once per model step ``dt`` of observation time, from the
+displacement over that step (positions between observations are linearly
+interpolated). A gap longer than ``max_gap_s``, or a jump faster than
+``teleport_speed_mps``, is not evidence: the belief only mixes for the elapsed
+time and the track restarts from the new position. ``predict(t_now)`` starts at
+the latest observation ``t_obs`` and covers at least ``[t_now, t_now + horizon]``
+(more steps when the observation is old, up to one extra horizon).
+
+Chains. A chain is (walking-speed class v, beta, theta). The forward
+propagation runs only the chains that carry mass: the heaviest ones (weight >=
+``min_chain_weight``, at most ``max_chains``). The mass of all the others is
+not dropped and not assumed to follow any one model: it is spread evenly over
+the free cells the human can reach by each step (a disc growing at the fastest
+speed class). Right after the first observation, when the belief is still the
+prior, that disc carries most of the mass: the honest answer to "where can a
+person we know nothing about be?".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from scaffold_agents.human_pred.grid import ArenaGrid, Box2
+from scaffold_agents.human_pred.inference import marginals, mix, mixing_fraction, update_belief, update_belief_window
+from scaffold_agents.human_pred.model import ActionSet, boltzmann, q_table
+from scaffold_agents.human_pred.propagation import add_reach_disc, propagate, speed_splits, summed_area_tables
+from scaffold_agents.human_pred.shortest_path import VisibilityGraph
+
+
+class PredictionError(ValueError):
+    """A predictor was given input it must not use; its state is unchanged."""
+
+
+class InvalidObservation(PredictionError):
+    """An observation is not finite, has the wrong shape, or goes back in time."""
+
+
+class ObservationOutsideArena(InvalidObservation):
+    """An observed position lies outside the arena."""
+
+
+class NoObservation(PredictionError):
+    """``predict`` was called before any observation."""
+
+
+@dataclass(frozen=True)
+class HumanPrediction:
+    """One human's predicted occupancy: one grid per step over a square window.
+
+    ``occupancy[k, a, b]`` is the probability that the human's centre is in
+    window cell (a, b) at ``times[k]``; the cell covers
+    ``[origin_x + a h, origin_x + (a + 1) h) x [origin_y + b h, origin_y + (b + 1) h)``.
+    ``occupancy[k].sum() + leaked[k] == 1``.
+    """
+
+    human_id: str | None
+    times: np.ndarray  # (S,) absolute, times[k] = observed_at + k * time_step
+    occupancy: np.ndarray  # (S, W, W) float32
+    leaked: np.ndarray  # (S,) mass that left the window by step k
+    summed_area: np.ndarray  # (S, W + 1, W + 1) float64
+    origin: tuple[float, float]
+    resolution: float
+    time_step: float
+    reach_speed_mps: float
+    position: tuple[float, float]
+    observed_at: float
+    expected_beta: float
+    expected_speed_mps: float
+    beta_probabilities: np.ndarray  # (B,)
+    goal_probabilities: np.ndarray  # (G,)
+    most_likely_goal: tuple[float, float]
+    most_likely_goal_index: int
+    n_chains_propagated: int
+
+    @property
+    def horizon_end(self) -> float:
+        return float(self.times[-1])
+
+    def status(self) -> dict:
+        """A small summary for the robot's status message."""
+        return {
+            "human": self.human_id,
+            "observed_at": self.observed_at,
+            "position": list(self.position),
+            "expected_beta": self.expected_beta,
+            "expected_speed_mps": self.expected_speed_mps,
+            "most_likely_goal": list(self.most_likely_goal),
+            "goal_probability": float(self.goal_probabilities[self.most_likely_goal_index]),
+        }
+
+
+@dataclass(frozen=True)
+class ModelSettings:
+    """Numbers the fleet file does not set, with the reasons for their defaults."""
+
+    n_headings: int = 8
+    # Walking-speed classes the belief ranges over, as fractions of the model speed.
+    speed_factors: tuple[float, ...] = (0.35, 0.7, 1.0, 1.3)
+    # Paths keep this far from obstacle corners (about a human's radius).
+    clearance_m: float = 0.3
+    # Evidence: "window" compares the displacement over the last evidence_window_s with
+    # each chain's multi-step prediction; "step" matches each dt displacement to an action.
+    evidence: str = "window"
+    # None: the prediction horizon, the time scale the predictions must be right on.
+    evidence_window_s: float | None = None
+    # Tracking and body-sway noise added to the window displacement's spread (m).
+    window_noise_m: float = 0.05
+    # One step's evidence moves the odds between two chains by at most e^this.
+    max_log_odds: float = 7.0
+    # "step" evidence: spread of the displacement-to-action match; None: 0.2 of a step.
+    action_noise_m: float | None = None
+    # "step" evidence: likelihood floor for displacements no action explains.
+    outlier: float = 1e-3
+    max_chains: int = 16
+    min_chain_weight: float = 1e-3
+    # Longer observation gaps are not interpolated.
+    max_gap_s: float = 1.0
+    # Faster apparent motion between two observations is a tracking jump, not walking.
+    teleport_speed_mps: float = 6.0
+
+
+class PredictionModel:
+    """The static part of the predictor, shared by all humans of a fleet."""
+
+    def __init__(
+        self,
+        arena_min: tuple[float, float],
+        arena_max: tuple[float, float],
+        obstacles: Sequence[Box2],
+        goals: Sequence[tuple[float, float]],
+        betas: Sequence[float],
+        resolution_m: float = 0.25,
+        horizon_s: float = 2.0,
+        time_step_s: float = 0.1,
+        speed_mps: float = 1.4,
+        mixing_per_s: float = 0.1,
+        prior: np.ndarray | None = None,
+        settings: ModelSettings = ModelSettings(),
+    ) -> None:
+        self.settings = settings
+        self.grid = ArenaGrid.build(arena_min, arena_max, obstacles, resolution_m)
+        self.graph = VisibilityGraph(arena_min, arena_max, obstacles, settings.clearance_m)
+        self.goals = np.asarray(goals, dtype=np.float64).reshape(-1, 2)
+        if len(self.goals) == 0:
+            raise ValueError("at least one candidate goal is needed")
+        if not (self.grid.contains(self.goals).all() and np.isfinite(self.goals).all()):
+            raise ValueError("every candidate goal must be inside the arena")
+        if self.grid.point_in_obstacle(self.goals).any():
+            raise ValueError("a candidate goal is inside an obstacle")
+        self.betas = np.asarray(betas, dtype=np.float64)
+        if self.betas.ndim != 1 or len(self.betas) == 0 or not (self.betas > 0).all():
+            raise ValueError("betas must be a non-empty list of positive numbers")
+        if not (time_step_s > 0 and horizon_s > 0 and speed_mps > 0 and mixing_per_s >= 0):
+            raise ValueError("time step, horizon and speed must be positive, mixing non-negative")
+        self.time_step = float(time_step_s)
+        self.n_steps = int(round(horizon_s / time_step_s))
+        if self.n_steps < 1 or abs(self.n_steps * time_step_s - horizon_s) > 1e-6:
+            raise ValueError(f"horizon {horizon_s} s must be a whole number of time steps {time_step_s} s")
+        self.horizon = self.n_steps * self.time_step
+        self.speed = float(speed_mps)
+        self.mixing_per_s = float(mixing_per_s)
+        self.actions = ActionSet(settings.n_headings)
+        self.step_length = self.speed * self.time_step
+        self.speeds = self.speed * np.asarray(settings.speed_factors, dtype=np.float64)
+        if self.speeds.ndim != 1 or len(self.speeds) == 0 or not (self.speeds > 0).all():
+            raise ValueError("speed_factors must be positive")
+        self.reach_speed = float(self.speeds.max())
+        self.action_noise = settings.action_noise_m or 0.2 * self.step_length
+        if settings.evidence not in ("window", "step"):
+            raise ValueError(f"evidence must be 'window' or 'step', got {settings.evidence!r}")
+        window_s = settings.evidence_window_s if settings.evidence_window_s is not None else horizon_s
+        self.evidence_steps = max(1, int(round(window_s / self.time_step)))
+        self.shape = (len(self.speeds), len(self.betas), len(self.goals))
+        n_chains = int(np.prod(self.shape))
+        if prior is None:
+            self.prior = np.full(n_chains, 1.0 / n_chains)
+        else:
+            prior = np.asarray(prior, dtype=np.float64)
+            if prior.size == len(self.betas) * len(self.goals):
+                prior = np.broadcast_to(prior.reshape(1, -1), (len(self.speeds), prior.size))
+            prior = np.ascontiguousarray(prior, dtype=np.float64).reshape(-1)
+            if prior.shape != (n_chains,) or not np.isfinite(prior).all() or (prior < 0).any() or prior.sum() <= 0:
+                raise ValueError(f"prior must be betas x goals (or speeds x betas x goals) non-negative numbers")
+            self.prior = prior / prior.sum()
+        self.mixing_step = mixing_fraction(self.mixing_per_s, self.time_step)
+
+        # Q is in steps at the model speed; the slower and faster classes use the same
+        # preferences (to first order Q only depends on the heading).
+        self.q = q_table(self.grid, self.graph, self.goals, self.actions, self.step_length)  # (nx, ny, G, A)
+        policy = boltzmann(self.q, self.betas)  # (B, nx, ny, G, A)
+        self.policy = np.ascontiguousarray(
+            np.transpose(policy, (0, 3, 4, 1, 2)).reshape((-1, self.actions.size) + self.grid.shape), dtype=np.float32
+        )  # (B * G, A, nx, ny)
+        moves = self.speeds[:, None, None] * self.time_step * self.actions.directions[None]  # (V, A, 2)
+        self.split_slot, self.split_weight, self.stencil_radius = speed_splits(moves, self.grid.resolution)
+        self.window_radius = self.stencil_radius * self.n_steps
+        self.window_size = 2 * self.window_radius + 1
+        self.directions = self.actions.directions
+
+    @property
+    def n_chains(self) -> int:
+        return int(np.prod(self.shape))
+
+    def select_chains(self, belief: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Chains to propagate, their weights, and the mass left over (see the module docstring)."""
+        s = self.settings
+        order = np.argsort(-belief, kind="stable")[: s.max_chains]
+        keep = order[belief[order] >= s.min_chain_weight]
+        if len(keep) == 0:
+            keep = order[:1]
+        weights = belief[keep]
+        return keep.astype(np.int64), weights, max(0.0, 1.0 - float(weights.sum()))
+
+
+class HumanPredictor:
+    """Belief and prediction for one human. Not thread-safe; time is always an argument."""
+
+    def __init__(self, model: PredictionModel, human_id: str | None = None) -> None:
+        self.model = model
+        self.human_id = human_id
+        self.belief = model.prior.copy()
+        self._last_t: float | None = None
+        self._last_xy = np.zeros(2)
+        self._ref_t = 0.0
+        self._ref_xy = np.zeros(2)
+        # Positions at the last evidence_steps + 1 model steps (a ring), for window evidence.
+        self._ticks = np.zeros((model.evidence_steps + 1, 2))
+        self._n_ticks = 0
+        self.n_observations = 0
+        self.n_updates = 0
+        self.n_track_restarts = 0
+
+    # -- observations -------------------------------------------------------------------
+
+    def _check(self, t: float, xy) -> tuple[float, float, float]:
+        try:
+            t = float(t)
+            if len(xy) != 2:
+                raise InvalidObservation(f"position must be (x, y), got {len(xy)} values")
+            x, y = float(xy[0]), float(xy[1])
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, InvalidObservation):
+                raise
+            raise InvalidObservation(f"observation must be a time and (x, y) numbers: {exc}") from None
+        if not (math.isfinite(t) and math.isfinite(x) and math.isfinite(y)):
+            raise InvalidObservation(f"observation must be finite, got t={t}, xy=({x}, {y})")
+        grid = self.model.grid
+        if not (grid.origin[0] <= x <= grid.arena_max[0] and grid.origin[1] <= y <= grid.arena_max[1]):
+            raise ObservationOutsideArena(
+                f"position ({x:.3f}, {y:.3f}) is outside the arena "
+                f"[{grid.origin[0]}, {grid.arena_max[0]}] x [{grid.origin[1]}, {grid.arena_max[1]}]"
+            )
+        if self._last_t is not None and t < self._last_t:
+            raise InvalidObservation(f"observation at t={t:.6f} is older than the previous one ({self._last_t:.6f})")
+        return t, x, y
+
+    def observe(self, t: float, xy) -> None:
+        """Add one observed position (metres) at absolute time ``t`` (s).
+
+        Raises a :class:`PredictionError` (a ``ValueError``) for NaN/inf, a
+        position outside the arena or a time older than the previous
+        observation, and then changes nothing.
+        """
+        t, x, y = self._check(t, xy)
+        self.n_observations += 1
+        if self._last_t is None:
+            self._restart(t, x, y)
+            return
+        gap = t - self._last_t
+        if gap == 0.0:
+            # Same instant again: keep the newest position, nothing to learn from.
+            self._last_xy[0], self._last_xy[1] = x, y
+            if self._ref_t == t:
+                self._ref_xy[0], self._ref_xy[1] = x, y
+            return
+        jump = math.hypot(x - self._last_xy[0], y - self._last_xy[1])
+        s = self.model.settings
+        if gap > s.max_gap_s or jump > s.teleport_speed_mps * gap + 2.0 * self.model.grid.resolution:
+            self.belief = mix(self.belief, self.model.prior, mixing_fraction(self.model.mixing_per_s, t - self._ref_t))
+            self.n_track_restarts += 1
+            self._restart(t, x, y)
+            return
+        dt = self.model.time_step
+        lx, ly = self._last_xy
+        while self._ref_t + dt <= t + 1e-9:
+            t_next = self._ref_t + dt
+            f = min(max((t_next - self._last_t) / gap, 0.0), 1.0)
+            reached = np.array([lx + f * (x - lx), ly + f * (y - ly)])
+            self._update(self._ref_xy, reached)
+            self._ref_t = t_next
+            self._ref_xy = reached
+        self._last_t = t
+        self._last_xy = np.array([x, y])
+
+    def _restart(self, t: float, x: float, y: float) -> None:
+        self._last_t = t
+        self._last_xy = np.array([x, y])
+        self._ref_t = t
+        self._ref_xy = np.array([x, y])
+        self._ticks[0] = self._ref_xy
+        self._n_ticks = 1
+
+    def _update(self, from_xy: np.ndarray, to_xy: np.ndarray) -> None:
+        """One model step of evidence: the human went from ``from_xy`` to ``to_xy`` in dt."""
+        m = self.model
+        size = len(self._ticks)
+        self._ticks[self._n_ticks % size] = to_xy
+        self._n_ticks += 1
+        if m.settings.evidence == "window":
+            steps = min(self._n_ticks - 1, m.evidence_steps)
+            start = self._ticks[(self._n_ticks - 1 - steps) % size]
+            i, j = m.grid.free_cell_of(start)
+            self.belief = update_belief_window(
+                self.belief,
+                m.prior,
+                m.mixing_step,
+                m.q[i, j],
+                m.betas,
+                m.speeds,
+                m.directions,
+                m.time_step,
+                to_xy - start,
+                steps,
+                m.settings.window_noise_m,
+                m.settings.max_log_odds,
+            )
+            self.n_updates += 1
+            return
+        displacement = to_xy - from_xy
+        i, j = m.grid.free_cell_of(from_xy)
+        self.belief = update_belief(
+            self.belief,
+            m.prior,
+            m.mixing_step,
+            m.q[i, j],
+            m.betas,
+            m.speeds,
+            m.directions,
+            m.time_step,
+            displacement,
+            m.action_noise,
+            m.settings.outlier,
+        )
+        self.n_updates += 1
+
+    # -- prediction ---------------------------------------------------------------------
+
+    def _initial_mass(self, centre: tuple[int, int], i0: int, j0: int) -> np.ndarray:
+        """(W, W) starting distribution: the observed point split bilinearly over cell centres."""
+        m = self.model
+        size = m.window_size
+        grid = m.grid
+        mass = np.zeros((size, size), dtype=np.float64)
+        f = (self._last_xy - np.asarray(grid.origin)) / grid.resolution - 0.5
+        base = np.floor(f).astype(int)
+        frac = f - base
+        ci, cj = centre
+        for di in (0, 1):
+            for dj in (0, 1):
+                w = (frac[0] if di else 1 - frac[0]) * (frac[1] if dj else 1 - frac[1])
+                i, j = base[0] + di, base[1] + dj
+                if not (0 <= i < grid.shape[0] and 0 <= j < grid.shape[1] and grid.free[i, j]):
+                    i, j = ci, cj
+                a, b = i - i0, j - j0
+                if not (0 <= a < size and 0 <= b < size):
+                    a, b = ci - i0, cj - j0
+                mass[a, b] += w
+        return mass
+
+    def predict(self, t_now: float) -> HumanPrediction:
+        """Occupancy grids from the latest observation to at least ``t_now + horizon``."""
+        if self._last_t is None:
+            raise NoObservation(f"human {self.human_id!r}: predict() before any observation")
+        t_now = float(t_now)
+        if not math.isfinite(t_now):
+            raise PredictionError(f"t_now must be finite, got {t_now}")
+        m = self.model
+        dt = m.time_step
+        lag = max(0, min(m.n_steps, math.ceil((t_now - self._last_t) / dt - 1e-9)))
+        n_steps = m.n_steps + lag
+        chains, weights, rest = m.select_chains(self.belief)
+        per_speed = len(m.betas) * len(m.goals)
+        centre = m.grid.free_cell_of(self._last_xy)
+        i0 = centre[0] - m.window_radius
+        j0 = centre[1] - m.window_radius
+        origin = np.asarray(m.grid.origin) + m.grid.resolution * np.array([i0, j0])
+        start = self._initial_mass(centre, i0, j0)
+        initial = (weights[:, None, None] * start[None, :, :]).astype(np.float32)
+        occupancy, leaked = propagate(
+            m.policy,
+            m.grid.free,
+            chains % per_speed,
+            chains // per_speed,
+            m.split_slot,
+            m.split_weight,
+            i0,
+            j0,
+            initial,
+            n_steps,
+            m.stencil_radius,
+        )
+        if rest > 0.0:
+            at = (self._last_xy - origin) / m.grid.resolution - 0.5
+            add_reach_disc(
+                occupancy,
+                m.grid.free,
+                i0,
+                j0,
+                float(at[0]),
+                float(at[1]),
+                m.reach_speed * dt / m.grid.resolution,
+                rest,
+                centre[0] - i0,
+                centre[1] - j0,
+            )
+        speeds, betas, goals = marginals(self.belief, *m.shape)
+        best_goal = int(np.argmax(goals))
+        return HumanPrediction(
+            human_id=self.human_id,
+            times=self._last_t + dt * np.arange(n_steps + 1),
+            occupancy=occupancy,
+            leaked=leaked,
+            summed_area=summed_area_tables(occupancy),
+            origin=(float(origin[0]), float(origin[1])),
+            resolution=m.grid.resolution,
+            time_step=dt,
+            reach_speed_mps=m.reach_speed,
+            position=(float(self._last_xy[0]), float(self._last_xy[1])),
+            observed_at=self._last_t,
+            expected_beta=float(betas @ m.betas),
+            expected_speed_mps=float(speeds @ m.speeds),
+            beta_probabilities=betas,
+            goal_probabilities=goals,
+            most_likely_goal=(float(m.goals[best_goal, 0]), float(m.goals[best_goal, 1])),
+            most_likely_goal_index=best_goal,
+            n_chains_propagated=len(chains),
+        )

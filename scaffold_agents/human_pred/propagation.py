@@ -1,0 +1,286 @@
+"""Forward occupancy: push probability mass through the Boltzmann policy, on the grid.
+
+One step of chain ``c = (beta, theta)`` moves the mass ``p[x]`` of a cell by every
+action ``u`` with probability ``P(u | x; beta, theta)``. A move of ``l e_u`` is
+rarely a whole number of cells, so it is split bilinearly over the four cells
+around the exact landing point; this keeps the mean displacement exact and the
+mass non-negative (the price is some numerical spread, which only widens the
+prediction). Summing over actions gives, per source cell, a fixed stencil of
+``(2R + 1)^2`` neighbour weights, ``R = ceil(l / h)`` (here ``R = 1``):
+
+    p_{k+1}[x + o] += p_k[x] T_c[x, o],   sum_o T_c[x, o] = 1.
+
+``T`` is precomputed once per fleet for every chain (:func:`stencil_table`);
+weight that would land in a blocked cell stays in the source cell instead, so
+mass never enters an obstacle or leaves the arena. The predictor propagates all
+chains at once inside a square window around the human (chains innermost, so
+the inner loop is a contiguous vector), with the initial mass of each chain
+already multiplied by its posterior weight, so the mixture is a plain sum.
+Mass that would cross the window's edge is counted in ``leaked`` instead of
+being dropped silently (with a window of ``R * steps`` cells it is exactly 0).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def bilinear_split(displacement: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """Split moves (A, 2) in metres into 4 integer cell offsets each.
+
+    Returns ``offsets`` (A, 4, 2) int and ``weights`` (A, 4): the landing point
+    ``x + d`` is shared by the cells around it in proportion to the opposite area.
+    """
+    cells = np.asarray(displacement, dtype=np.float64) / resolution
+    base = np.floor(cells + 1e-12).astype(np.int64)
+    frac = np.clip(cells - base, 0.0, 1.0)
+    offsets = np.empty((len(cells), 4, 2), dtype=np.int64)
+    weights = np.empty((len(cells), 4), dtype=np.float64)
+    for k, (di, dj) in enumerate(((0, 0), (1, 0), (0, 1), (1, 1))):
+        offsets[:, k, 0] = base[:, 0] + di
+        offsets[:, k, 1] = base[:, 1] + dj
+        wx = frac[:, 0] if di else 1.0 - frac[:, 0]
+        wy = frac[:, 1] if dj else 1.0 - frac[:, 1]
+        weights[:, k] = wx * wy
+    return offsets, weights
+
+
+def stencil_radius(offsets: np.ndarray) -> int:
+    return int(np.max(np.abs(offsets))) if offsets.size else 0
+
+
+def speed_splits(moves: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray, int]:
+    """Bilinear splits of every speed class's moves (V, A, 2) as stencil entries.
+
+    Returns ``slot`` (V, A, 4) int (stencil entry ``s`` of each share), ``weight``
+    (V, A, 4) and the stencil radius R; entry ``s`` is the cell shift
+    ``(s // (2R + 1) - R, s % (2R + 1) - R)``.
+    """
+    moves = np.asarray(moves, dtype=np.float64)
+    parts = [bilinear_split(m, resolution) for m in moves]
+    radius = max(stencil_radius(offsets) for offsets, _ in parts)
+    side = 2 * radius + 1
+    slot = np.stack([(o[..., 0] + radius) * side + (o[..., 1] + radius) for o, _ in parts]).astype(np.int64)
+    weight = np.stack([w for _, w in parts])
+    return slot, weight, radius
+
+
+@njit(cache=True, fastmath=True)
+def _window_stencils(policy, free, chain_policy, chain_speed, slot, weight, i0, j0, size, radius):
+    """Each chain's stencils over the window, flat with a ``radius`` ring (0 off the arena).
+
+    ``policy`` (P, A, nx, ny) holds P(u | cell) per (beta, theta); a chain is one of
+    them at one speed class, whose moves split over stencil entries ``slot`` with
+    ``weight`` (V, A, 4). Weight aimed at a blocked or off-arena cell stays at the
+    source: the move is refused, the walker stays.
+    """
+    n = chain_policy.shape[0]
+    n_actions = policy.shape[1]
+    nx = policy.shape[2]
+    ny = policy.shape[3]
+    side = 2 * radius + 1
+    n_offsets = side * side
+    centre = radius * side + radius
+    pad = radius
+    wp = size + 2 * pad
+    local = np.zeros((n, n_offsets, wp * wp), dtype=np.float32)
+    a_lo = max(0, -i0)
+    a_hi = min(size, nx - i0)
+    b_lo = max(0, -j0)
+    b_hi = min(size, ny - j0)
+    if a_hi <= a_lo or b_hi <= b_lo:
+        return local
+    count = b_hi - b_lo
+    for c in range(n):
+        g = chain_policy[c]
+        v = chain_speed[c]
+        for u in range(n_actions):
+            for k in range(4):
+                w = np.float32(weight[v, u, k])
+                if w <= 0.0:
+                    continue
+                s = slot[v, u, k]
+                for a in range(a_lo, a_hi):
+                    start = (a + pad) * wp + pad + b_lo
+                    out = local[c, s, start : start + count]
+                    src = policy[g, u, i0 + a, j0 + b_lo : j0 + b_hi]
+                    for b in range(count):
+                        out[b] += w * src[b]
+    for a in range(a_lo, a_hi):
+        i = i0 + a
+        for b in range(b_lo, b_hi):
+            j = j0 + b
+            if not free[i, j]:
+                continue
+            idx = (a + pad) * wp + pad + b
+            for s in range(n_offsets):
+                if s == centre:
+                    continue
+                ti = i + s // side - radius
+                tj = j + s % side - radius
+                if not (0 <= ti < nx and 0 <= tj < ny and free[ti, tj]):
+                    for c in range(n):
+                        local[c, centre, idx] += local[c, s, idx]
+                        local[c, s, idx] = 0.0
+    return local
+
+
+@njit(cache=True, fastmath=True)
+def _step(local, src, dst, start, end, side, radius, wp):
+    """dst = one step of src for every chain, sources in the flat range [start, end)."""
+    n = src.shape[0]
+    count = end - start
+    for c in range(n):
+        dst[c, :] = 0.0
+        for s in range(side * side):
+            shift = (s // side - radius) * wp + (s % side - radius)
+            # Slices so the loop index is provably in range (no wrap-around test: SIMD).
+            out = dst[c, start + shift : start + shift + count]
+            inp = src[c, start : start + count]
+            weights = local[c, s, start : start + count]
+            for idx in range(count):
+                out[idx] += inp[idx] * weights[idx]
+
+
+@njit(cache=True)
+def propagate(policy, free, chain_policy, chain_speed, slot, weight, i0, j0, initial, n_steps, radius):
+    """Occupancy (n_steps + 1, W, W) float32 and leaked mass (n_steps + 1,) of the mixture.
+
+    The chains are (policy ``chain_policy[c]``, speed class ``chain_speed[c]``), see
+    :func:`_window_stencils`; the window's cell (0, 0) is global cell (i0, j0); ``initial`` (n, W, W) is
+    each chain's starting mass times its posterior weight. ``leaked[k]`` is the
+    total mass that has left the window by step k.
+
+    Each chain's plane is stored flat, with a ring of ``radius`` cells around the
+    window, so a stencil offset (da, db) is one constant index shift and the inner
+    loop is a single contiguous, vectorisable run over the occupied rows. Mass
+    landing in the ring has left the window: it is counted in ``leaked`` and removed.
+    """
+    n = initial.shape[0]
+    size = initial.shape[1]
+    side = 2 * radius + 1
+    pad = radius
+    wp = size + 2 * pad
+    occupancy = np.zeros((n_steps + 1, size, size), dtype=np.float32)
+    leaked = np.zeros(n_steps + 1, dtype=np.float64)
+    local = _window_stencils(policy, free, chain_policy, chain_speed, slot, weight, i0, j0, size, radius)
+    planes = np.zeros((2, n, wp * wp), dtype=np.float32)
+    lo_i, hi_i, lo_j, hi_j = size, -1, size, -1
+    for c in range(n):
+        for a in range(size):
+            for b in range(size):
+                v = initial[c, a, b]
+                if v != 0.0:
+                    planes[0, c, (a + pad) * wp + b + pad] = v
+                    occupancy[0, a, b] += v
+                    lo_i = min(lo_i, a)
+                    hi_i = max(hi_i, a)
+                    lo_j = min(lo_j, b)
+                    hi_j = max(hi_j, b)
+    if hi_i < 0:
+        return occupancy, leaked
+    mixture = np.zeros((n_steps + 1, wp * wp), dtype=np.float32)
+    lost = 0.0
+    for k in range(1, n_steps + 1):
+        src = planes[(k - 1) % 2]
+        dst = planes[k % 2]
+        start = (lo_i + pad) * wp + lo_j + pad
+        end = (hi_i + pad) * wp + hi_j + pad + 1
+        _step(local, src, dst, start, end, side, radius, wp)
+        # Where mass may have landed: the old box grown by the stencil radius.
+        land_lo_i = lo_i - radius
+        land_hi_i = hi_i + radius
+        land_lo_j = lo_j - radius
+        land_hi_j = hi_j + radius
+        if land_lo_i < 0 or land_lo_j < 0 or land_hi_i > size - 1 or land_hi_j > size - 1:
+            for c in range(n):
+                for a in range(land_lo_i + pad, land_hi_i + pad + 1):
+                    for b in range(land_lo_j + pad, land_hi_j + pad + 1):
+                        if a < pad or a >= size + pad or b < pad or b >= size + pad:
+                            lost += dst[c, a * wp + b]
+                            dst[c, a * wp + b] = 0.0
+        lo_i = max(land_lo_i, 0)
+        lo_j = max(land_lo_j, 0)
+        hi_i = min(land_hi_i, size - 1)
+        hi_j = min(land_hi_j, size - 1)
+        # The mixture: one contiguous sum per chain over the occupied rows.
+        mix = mixture[k]
+        start = (lo_i + pad) * wp
+        end = (hi_i + pad + 1) * wp
+        for c in range(n):
+            total = mix[start:end]
+            plane = dst[c, start:end]
+            for idx in range(end - start):
+                total[idx] += plane[idx]
+        leaked[k] = lost
+    for k in range(1, n_steps + 1):
+        for a in range(size):
+            base = (a + pad) * wp + pad
+            occupancy[k, a, :] = mixture[k, base : base + size]
+    return occupancy, leaked
+
+
+@njit(cache=True, fastmath=True)
+def summed_area_tables(occupancy):
+    """(S, W + 1, W + 1) float64 tables of (S, W, W) grids: ``T[k, a, b] = sum p_k[:a, :b]``.
+
+    Prefix sums first down the rows (vector adds of whole rows), then along each
+    row with the row index innermost, so no add waits for the previous one.
+    """
+    steps, nx, ny = occupancy.shape
+    table = np.zeros((steps, nx + 1, ny + 1), dtype=np.float64)
+    for k in range(steps):
+        t = table[k]
+        for a in range(nx):
+            above = t[a, 1:]
+            here = t[a + 1, 1:]
+            cells = occupancy[k, a]
+            for b in range(ny):
+                here[b] = above[b] + cells[b]
+        for b in range(ny):
+            for a in range(1, nx + 1):
+                t[a, b + 1] += t[a, b]
+    return table
+
+
+@njit(cache=True)
+def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_step, mass, fallback_a, fallback_b):
+    """Add ``mass`` spread evenly over the free window cells the human can reach by each step.
+
+    At step k the disc has radius ``reach_cells_per_step * k`` cells around the
+    observed point (``centre_a``, ``centre_b``, in window cell-centre coordinates),
+    plus half a cell diagonal so the human's own cell is always in it. If every
+    cell in the disc is blocked, the mass goes to the fallback (nearest free) cell.
+    """
+    steps = occupancy.shape[0]
+    size = occupancy.shape[1]
+    nx = free.shape[0]
+    ny = free.shape[1]
+    for k in range(steps):
+        r = reach_cells_per_step * k + 0.7072
+        a_lo = max(0, int(np.floor(centre_a - r)))
+        a_hi = min(size - 1, int(np.ceil(centre_a + r)))
+        b_lo = max(0, int(np.floor(centre_b - r)))
+        b_hi = min(size - 1, int(np.ceil(centre_b + r)))
+        count = 0
+        for a in range(a_lo, a_hi + 1):
+            i = i0 + a
+            if i < 0 or i >= nx:
+                continue
+            for b in range(b_lo, b_hi + 1):
+                j = j0 + b
+                if 0 <= j < ny and free[i, j] and (a - centre_a) ** 2 + (b - centre_b) ** 2 <= r * r:
+                    count += 1
+        if count == 0:
+            occupancy[k, fallback_a, fallback_b] += mass
+            continue
+        share = np.float32(mass / count)
+        for a in range(a_lo, a_hi + 1):
+            i = i0 + a
+            if i < 0 or i >= nx:
+                continue
+            for b in range(b_lo, b_hi + 1):
+                j = j0 + b
+                if 0 <= j < ny and free[i, j] and (a - centre_a) ** 2 + (b - centre_b) ** 2 <= r * r:
+                    occupancy[k, a, b] += share
