@@ -78,7 +78,8 @@ class RunData:
     truth: Truth | None
     plans: dict[str, list[PlanRecord]]  # robot id -> plans sorted by made_at
     statuses: dict[str, StatusSeries]
-    poses: dict[str, tuple[np.ndarray, np.ndarray]]  # body -> (t (K,), positions (K, 3)) in capture order
+    # body -> (t (K,), positions (K, 3)) in capture order; the robots' own poses are not kept
+    poses: dict[str, tuple[np.ndarray, np.ndarray]]
     liveliness: list[tuple[float, str, bool]]  # (receive time, robot id, alive)
     recorder_stats: dict | None
     message_counts: dict[str, int]
@@ -144,12 +145,18 @@ def load_run(run_dir: str | Path) -> RunData:
     stats = None
     unreadable = 0
     first = last = None
+    # Only the humans' poses feed the report (the prediction snapshot): skip decoding the rest.
+    known = _load_fleet(run_dir, None) if (run_dir / FLEET_COPY_NAME).exists() else None
+    skip_poses = None if known is None else {
+        keys.mocap(known.name, r.id) for r in known.robots}
     for record in read_log(log_path, contents=contents):
         first = record.log_time if first is None else min(first, record.log_time)
         last = record.log_time if last is None else max(last, record.log_time)
         counts[record.schema_name] += 1
         if record.topic == STATS_TOPIC:
             stats = json.loads(record.data)
+            continue
+        if skip_poses is not None and record.topic in skip_poses:
             continue
         if record.schema_name == LIVELINESS_SCHEMA_NAME:
             body = json.loads(record.data)
@@ -189,7 +196,7 @@ def load_run(run_dir: str | Path) -> RunData:
             series.plan_failures.append(message.plan_failures)
         elif isinstance(message, wire.Pose):
             poses[message.body].append((message.t, message.position))
-    fleet = _load_fleet(run_dir, contents)
+    fleet = known if known is not None else _load_fleet(run_dir, contents)
     for robot_plans in plans.values():
         robot_plans.sort(key=lambda p: (p.made_at, p.seq))
     pose_arrays = {}
