@@ -3,9 +3,9 @@
 Position loop (100 Hz, firmware ``position_controller_pid.c``), per drone and axis:
 
     v_ref = v_ff + kp_pos (p_ref - p)          (only v_ff in VELOCITY mode)
-    v_ref clipped to +-xy_vel_max / +-z_vel_max
+    v_ref clipped to +-1.1 xy_vel_max / +-1.1 z_vel_max
     tilt  = kp_vel (v_ref - v) + ki_vel integral(v_ref - v) + atan(a_ff / g)
-            clipped to +-tilt_limit                                 (x, y)
+            clipped to +-1.1 tilt_limit                             (x, y)
     T_pwm = thrust_base + 1000 (kp_vz e_vz + ki_vz integral e_vz) + m a_ff,z pwm_per_newton
             clipped to [thrust_min, pwm_max]                        (z)
 
@@ -36,6 +36,8 @@ from scaffold_agents.sim.physics import GRAVITY, QuadParams
 from scaffold_agents.sim.setpoint import SetpointTable
 
 THRUST_SCALE = 1000.0
+# The firmware lets the velocity and tilt limits be exceeded by 10 % (velMaxOverhead, rpLimitOverhead).
+LIMIT_OVERHEAD = 1.1
 XY_INTEGRAL_LIMIT_DEG = 5.0
 Z_INTEGRAL_LIMIT_PWM = 15000.0
 
@@ -69,7 +71,7 @@ def _position_loop(
             v = sp_vel[i, axis]
             if controlled_mode == _ABS:
                 v += gains[i, KP_POS_X + axis] * (sp_pos[i, axis] - est_pos[i, axis])
-            limit = gains[i, XY_VEL_MAX] if axis < 2 else gains[i, Z_VEL_MAX]
+            limit = LIMIT_OVERHEAD * (gains[i, XY_VEL_MAX] if axis < 2 else gains[i, Z_VEL_MAX])
             v = _clip(v, -limit, limit)
             v_ref[i, axis] = v
             error = v - est_vel[i, axis]
@@ -85,7 +87,7 @@ def _position_loop(
                     + gains[i, KI_VEL_X + axis] * integral[i, axis]
                     + math.degrees(math.atan(sp_acc[i, axis] / GRAVITY))
                 )
-                tilt_limit = gains[i, PITCH_LIMIT_DEG] if axis == 0 else gains[i, ROLL_LIMIT_DEG]
+                tilt_limit = LIMIT_OVERHEAD * (gains[i, PITCH_LIMIT_DEG] if axis == 0 else gains[i, ROLL_LIMIT_DEG])
                 tilt = math.radians(_clip(tilt, -tilt_limit, tilt_limit))
                 if axis == 0:
                     attitude_desired[i, 1] = tilt
