@@ -88,8 +88,11 @@ def paths_figure(path: Path, run, score, metrics: dict) -> None:
         for entry in score.contact_points.get(kind, []):
             ax.plot(entry[0], entry[1], marker, color="red", ms=10, mew=2)
     c = metrics["collisions"]
+    def shown(v):
+        return "n/a" if v is None else v
     ax.set_title(f"paths (truth), TEB boxes every {TEB_BOX_PERIOD_S:g} s, humans dashed; collisions "
-                 f"r-r {c['robot_robot']}, r-h {c['robot_human']}, r-static {c['robot_static']}", fontsize=9)
+                 f"r-r {shown(c['robot_robot'])}, r-h {shown(c['robot_human'])}, r-static {shown(c['robot_static'])}",
+                 fontsize=9)
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper left", fontsize=7, ncol=2, framealpha=0.8)
     fig.tight_layout()

@@ -200,12 +200,20 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         notes.append("replan_hz_min covers only robots that reported statuses while flying "
                      f"({len(hz_min)} of {len(fleet.robots)})")
 
+    collisions = {"robot_robot": rr["contacts"], "robot_human": rh["contacts"], "robot_static": rs["contacts"]}
+    if run.truth is None:
+        # Nothing was scored: say so rather than report zeros.
+        collisions = {kind: None for kind in collisions}
+        teb_total = None
+    elif fleet.humans and not score.truth_human_ids:
+        collisions["robot_human"] = None
+        notes.append("the fleet has humans but the ground truth has none: robot-human contacts were not scored")
     duration = (run.last_log_time - run.first_log_time) if run.first_log_time is not None else 0.0
     metrics = {
         "robots": len(fleet.robots),
         "robots_at_goal": sum(1 for a in reached if a is not None),
         "robots_reporting_goal": sum(1 for e in per_robot.values() if e["reported_goal_reached"]),
-        "collisions": {"robot_robot": rr["contacts"], "robot_human": rh["contacts"], "robot_static": rs["contacts"]},
+        "collisions": collisions,
         "min_sep_robot_robot_m": _round(rr["min_distance_m"]),
         "min_sep_robot_human_m": _round(rh["min_distance_m"]),
         "min_clearance_robot_robot_m": _round(rr["min_clearance_m"]),

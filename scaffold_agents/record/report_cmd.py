@@ -29,10 +29,11 @@ def summary_lines(metrics: dict) -> list[str]:
         return "n/a" if v is None else f"{v:g}{unit}"
     return [
         f"robots at goal: {metrics['robots_at_goal']}/{metrics['robots']}",
-        f"collisions: robot-robot {c['robot_robot']}, robot-human {c['robot_human']}, robot-static {c['robot_static']}",
+        f"collisions: robot-robot {fmt(c['robot_robot'])}, robot-human {fmt(c['robot_human'])}, "
+        f"robot-static {fmt(c['robot_static'])}",
         f"min separation: robot-robot {fmt(metrics['min_sep_robot_robot_m'], ' m')}, "
         f"robot-human {fmt(metrics['min_sep_robot_human_m'], ' m')}",
-        f"TEB violations: {metrics['teb_violations']}",
+        f"TEB violations: {fmt(metrics['teb_violations'])}",
         f"mission time: {fmt(metrics['mission_time_s'], ' s')} (paper: {metrics['paper_mission_time_s']:g} s)",
         f"planning: p50 {fmt(metrics['plan_ms_p50'], ' ms')}, p99 {fmt(metrics['plan_ms_p99'], ' ms')}; "
         f"prediction: p50 {fmt(metrics['predict_ms_p50'], ' ms')}, p99 {fmt(metrics['predict_ms_p99'], ' ms')}",

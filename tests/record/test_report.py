@@ -130,9 +130,34 @@ def test_a_run_without_truth_still_reports(tmp_path):
             writer.write_message(r.topic, key.message_type.model_validate(json.loads(r.data)), r.log_time)
     metrics = write_report(tmp_path)
     assert metrics["robots_at_goal"] == 0 and metrics["mission_time_s"] is None
-    assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
+    assert metrics["collisions"] == {"robot_robot": None, "robot_human": None, "robot_static": None}
+    assert metrics["teb_violations"] is None
     assert any("no ground truth" in note for note in metrics["notes"])
     assert metrics["plan_ms_p50"] is not None
+
+
+def test_humans_missing_from_truth_are_not_scored_as_safe(tmp_path):
+    scenario = Scenario(flights=[Flight("cf1", (1, 2, 0), (9, 2, 0))], walks=[Walk("h1", (3, 2.1), (3, 2.1))],
+                        duration_s=14.0)
+    scenario.write(tmp_path)
+    assert write_report(tmp_path, figures=False)["collisions"]["robot_human"] == 1  # cf1 flies through h1
+    from scaffold_agents.record.mcap_log import LOG_NAME, LogWriter, read_log
+    from scaffold_agents.runtime import keys, wire
+
+    records = list(read_log(tmp_path / LOG_NAME))
+    with LogWriter(tmp_path / LOG_NAME) as writer:
+        for r in records:
+            if not r.topic.startswith("scaffold/"):
+                continue
+            message = keys.parse(r.topic).message_type.model_validate(json.loads(r.data))
+            if isinstance(message, wire.Truth):  # a lab that leaves the humans out of its truth
+                message = wire.Truth(t=message.t, ids=message.ids[:1], kinds=message.kinds[:1],
+                                     positions=message.positions[:1], velocities=message.velocities[:1],
+                                     radii=message.radii[:1], motors_on=message.motors_on[:1])
+            writer.write_message(r.topic, message, r.log_time)
+    metrics = write_report(tmp_path, figures=False)
+    assert metrics["collisions"] == {"robot_robot": 0, "robot_human": None, "robot_static": 0}
+    assert any("ground truth has none" in note for note in metrics["notes"])
 
 
 def test_not_a_run_folder(tmp_path):
