@@ -328,6 +328,7 @@ class Bridge:
             state=self.state, frame_rate_hz=max(rate, 0.0), expected_rate_hz=self.settings.expected_rate_hz,
             frame_period_ms=(snap["period_s"] or 0.0) * 1e3, frames=snap["frames"],
             dropped_frames=snap["dropped"], gaps=snap["gaps"] + snap["bursts"], held_frames=snap["held"],
+            repeated_frames=snap["repeated"],
             reconnects=self.reconnects, capture_latency_ms=self.processor.settings.latency_s * 1e3,
             age_p50_ms=max(ms(ages, 50), 0.0), age_p99_ms=max(ms(ages, 99), 0.0),
             processing_p99_ms=max(ms(processing, 99), 0.0), poses=snap["poses"],

@@ -120,6 +120,7 @@ def build(args: argparse.Namespace, console=None) -> tuple[Bridge, Transport]:
     transform = FrameTransform(_vector(args.origin, "--origin"), math.radians(args.yaw_deg), args.up)
     settings = TrackerSettings(
         source=system, latency_s=latency_s, lost_after_s=args.lost_after_ms / 1e3, frozen_after_s=frozen_s,
+        drop_repeated_frames=not mock,
         velocity_window_s=args.velocity_window_ms / 1e3, max_speed_mps=args.max_speed,
     )
     processor = FrameProcessor(body_map, settings, transform, fleet.arena)

@@ -42,6 +42,7 @@ class MocapStatus(wire.Message):
     dropped_frames: Count = 0  # estimated from the arrival rhythm
     gaps: Count = 0  # breaks in the rhythm that held frames back
     held_frames: Count = 0  # frames not published because their time could not be trusted
+    repeated_frames: Count = 0  # the previous frame again (every body bit-identical): skipped
     reconnects: Count = 0
     capture_latency_ms: NonNegative = 0.0  # declared: camera exposure -> frame delivered
     age_p50_ms: NonNegative = 0.0  # capture -> Pose on Zenoh, last status period

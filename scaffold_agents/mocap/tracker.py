@@ -20,7 +20,10 @@ and after ``lost_after_s`` without it the processor records a "lost" event
 ``frozen_after_s`` (a backend repeating a last-known pose; real cameras
 always jitter in the last bits) is treated as missing too. Unknown names are
 counted, never published; invalid samples (non-finite numbers, a degenerate
-quaternion) are counted and skipped.
+quaternion; qualisys reports an occluded body as NaN) are counted and
+skipped. With ``drop_repeated_frames``, a frame in which every body is
+bit-identical to its previous sample is a repeat of the last frame (a backend
+polled faster than its cameras) and is skipped whole.
 """
 
 from __future__ import annotations
@@ -48,6 +51,9 @@ class TrackerSettings:
     latency_s: float = 0.0  # camera exposure -> frame delivered, declared for the system
     lost_after_s: float = 0.1
     frozen_after_s: float = 0.0  # 0: off (the mock backend's bodies never move)
+    # Skip a frame in which every body is bit-identical to its previous sample: a backend
+    # polled faster than its cameras (qualisys asks for the current frame) repeats frames.
+    drop_repeated_frames: bool = False
     velocity_window_s: float = 0.05
     velocity_reset_gap_s: float = 0.25
     max_speed_mps: float = 10.0
@@ -84,6 +90,7 @@ class Counters:
     published_frames: int = 0
     poses: int = 0
     invalid: int = 0
+    repeated: int = 0
     unknown: Counter = field(default_factory=Counter)
 
 
@@ -110,6 +117,21 @@ class FrameProcessor:
 
     def process(self, arrival_wall: float, arrival_mono: float, rigid_bodies: Mapping[str, Any]) -> list[wire.Pose]:
         with self._lock:
+            samples = []
+            for name, rigid_body in rigid_bodies.items():
+                fid = self.body_map.id_for(name)
+                if fid is None:
+                    self._unknown(name)
+                    continue
+                sample = self._read(fid, rigid_body)
+                if sample is not None:
+                    samples.append((fid, sample))
+            if self.settings.drop_repeated_frames and samples and all(
+                self._bodies[fid].last_raw == (*p, *q) for fid, (p, q) in samples
+            ):
+                # The same frame again (a backend polled faster than the cameras): not news.
+                self.counters.repeated += 1
+                return []
             verdict = self.clock.on_frame(arrival_mono)
             self.counters.frames += 1
             if verdict is Verdict.HOLD:
@@ -119,15 +141,7 @@ class FrameProcessor:
             seen: set[str] = set()
             out: list[wire.Pose] = []
             t_capture = arrival_wall - self.settings.latency_s
-            for name, rigid_body in rigid_bodies.items():
-                fid = self.body_map.id_for(name)
-                if fid is None:
-                    self._unknown(name)
-                    continue
-                sample = self._read(fid, rigid_body)
-                if sample is None:
-                    continue
-                position, q_wxyz = sample
+            for fid, (position, q_wxyz) in samples:
                 body = self._bodies[fid]
                 if self._frozen(fid, body, arrival_mono, position, q_wxyz):
                     continue
@@ -174,10 +188,11 @@ class FrameProcessor:
         return position, q
 
     def _frozen(self, fid: str, body: _Body, now: float, position: tuple, q: tuple) -> bool:
+        raw = (*position, *q)
         limit = self.settings.frozen_after_s
         if limit <= 0:
+            body.last_raw = raw
             return False
-        raw = (*position, *q)
         if raw != body.last_raw:
             body.last_raw = raw
             body.raw_since = now
@@ -266,6 +281,7 @@ class FrameProcessor:
                 "published_frames": self.counters.published_frames,
                 "poses": self.counters.poses,
                 "invalid": self.counters.invalid,
+                "repeated": self.counters.repeated,
                 "unknown": dict(self.counters.unknown),
                 "dropped": clock.dropped,
                 "gaps": clock.gaps,

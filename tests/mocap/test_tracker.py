@@ -136,3 +136,27 @@ def test_transform_and_outside_arena_warning():
     outside = [e for e in proc.drain_events() if e.kind == "outside"]
     assert sorted(e.body for e in outside) == ["cf1", "cf2", "h1"]
     assert "--origin" in outside[0].detail
+
+
+def moving_frame(t: float) -> dict:
+    """cf1 flying at 0.5 m/s along x, as a real system reports it (float32 numbers, noise-free here)."""
+    import numpy as np
+
+    rotation = SimpleNamespace(w=1.0, x=0.0, y=0.0, z=0.0)
+    return {"cf1": SimpleNamespace(position=np.array([1.0 + 0.5 * t, 1.0, 1.0], dtype=np.float32), rotation=rotation)}
+
+
+def test_repeated_frames_of_a_polled_backend_are_skipped():
+    # qualisys asks QTM for the current frame: polled faster than the cameras, frames repeat.
+    proc = processor(drop_repeated_frames=True)
+    published = []
+    for k in range(60):  # camera frames at 100 Hz, each delivered three times 1 ms apart
+        frame = moving_frame(k * PERIOD)
+        for copy in range(3):
+            arrival = k * PERIOD + copy * 0.001
+            published += proc.process(T0 + arrival, arrival, frame)
+    assert proc.snapshot()["repeated"] == 60 * 2
+    assert len(published) == 60 - 11
+    assert [p.t for p in published] == pytest.approx([T0 + k * PERIOD for k in range(11, 60)])
+    assert all(p.velocity[0] == pytest.approx(0.5, rel=1e-3) for p in published[3:])
+
