@@ -56,6 +56,16 @@ def segment_hits_static(p0, p1, half_width, arena_lo, arena_hi, boxes, floor_exe
         if p0[a] < lo - 1e-12 or p0[a] > hi + 1e-12 or p1[a] < lo - 1e-12 or p1[a] > hi + 1e-12:
             return True
     for b in range(boxes.shape[0]):
+        # the ends first: float rounding must not lose a sliver that contains an end point
+        end_inside = True
+        for q in (p0, p1):
+            end_inside = True
+            for a in range(3):
+                if not (boxes[b, 0, a] - half_width[a] < q[a] < boxes[b, 1, a] + half_width[a]):
+                    end_inside = False
+                    break
+            if end_inside:
+                return True
         lo_s = 0.0
         hi_s = 1.0
         hit = True
@@ -108,6 +118,8 @@ def _piece_hits(ua, ub, t0, t1, p0, p1, ob_ts, ob_lo, ob_hi, start, count, H, lo
     lo_s = 0.0
     hi_s = 1.0
     point = ub - ua <= 1e-12
+    inside_a = True
+    inside_b = True
     for a in range(3):
         if span > 0.0:
             pa = p0[a] + (p1[a] - p0[a]) * (ua - t0) / span
@@ -123,11 +135,11 @@ def _piece_hits(ua, ub, t0, t1, p0, p1, ob_ts, ob_lo, ob_hi, start, count, H, lo
             continue
         f1b = pb - lo_b[a] + H[a]
         f2b = hi_b[a] + H[a] - pb
+        inside_a = inside_a and f1a > 0.0 and f2a > 0.0
+        inside_b = inside_b and f1b > 0.0 and f2b > 0.0
         lo_s, hi_s = _clip_open(lo_s, hi_s, f1a, f1b)
         lo_s, hi_s = _clip_open(lo_s, hi_s, f2a, f2b)
-        if lo_s >= hi_s:
-            return False
-    return True
+    return lo_s < hi_s or inside_a or inside_b
 
 
 @njit(cache=True)

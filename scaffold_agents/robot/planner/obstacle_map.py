@@ -64,11 +64,9 @@ def pack_obstacles(boxes: Sequence[MovingBox], t_ref: float) -> MovingObstacles:
         ta[o] = -FAR if not np.isfinite(box.valid_from) else box.valid_from - t_ref
         tb[o] = FAR if not np.isfinite(box.valid_until) else box.valid_until - t_ref
         half[o] = box.half_width
-        t_static = max(t_static, float(ts[s + counts[o] - 1]))
-        if ta[o] > -FAR:
-            t_static = max(t_static, ta[o])
-        if tb[o] < FAR:
-            t_static = max(t_static, tb[o])
+        # it changes until its last breakpoint (or appearance), and once more when it disappears
+        settles = max(float(ts[s + counts[o] - 1]), ta[o])
+        t_static = max(t_static, tb[o] if tb[o] < FAR else settles)
     return MovingObstacles(
         ts, lo, hi, starts, counts, ta, tb, half, tuple(f"{b.kind}:{b.robot_id}" for b in boxes), t_static
     )

@@ -207,6 +207,8 @@ class TrajectoryPlanner:
 
         # -- layer times (relative to t_now)
         first = sp.first_step
+        if sp.p_first is None:
+            first = self._first_step(sp.p0, v_p, dt)
         t_first = sp.t0 - t_now
         window_end = (request.human_window_end if request.human_window_end is not None else t_now + cfg.human_horizon_s) - t_now
         k_h = 0
@@ -341,8 +343,10 @@ class TrajectoryPlanner:
         positions = window_positions if tail.shape[0] == 0 else np.concatenate([window_positions, tail[1:]])
         n_layers = positions.shape[0]
         times = np.concatenate([t_layers[: k1 + 1], tg0 + dt * np.arange(k1 + 1, n_layers)])[:n_layers] + t_now
-        searched = Trajectory.from_waypoints(times, positions).simplified()
-        trajectory = sp.prefix.then(searched)
+        while n_layers > 1 and np.array_equal(positions[n_layers - 1], positions[n_layers - 2]):
+            n_layers -= 1  # waiting at the end is the hover tail itself
+        positions, times = positions[:n_layers], times[:n_layers]
+        trajectory = _tidy(sp.prefix.then(Trajectory.from_waypoints(times, positions)))
         used = np.array([self._edge_index(path_win[k], path_win[k + 1], e_src, e_dst) for k in range(k1)])
         path_risk = tables.risk[np.arange(k1), used] if request.risk is not None else np.zeros(k1)
         max_risk = max(float(np.max(path_risk[np.isfinite(path_risk)], initial=0.0)), 0.0)
@@ -359,6 +363,22 @@ class TrajectoryPlanner:
         return PlanResult(mode, plan, reason, reaches_goal, max_risk, exposure_total, stats)
 
     # -- helpers ----------------------------------------------------------------------------
+
+    def _first_step(self, p0: np.ndarray, v_p: float, dt: float) -> float:
+        """Without the previous plan's rhythm: just long enough to reach every surrounding node.
+
+        A robot holding off the lattice (after a hold or mid-escape) would
+        otherwise spend a whole step creeping to a node a fraction of a cell away.
+        """
+        lattice = self.lattice
+        if np.abs(lattice.levels - p0[2]).min() > 1e-7:
+            return dt  # the take-off column steps one resolution per layer
+        far = 0.0
+        for offset, origin in ((p0[0], lattice.x0), (p0[1], lattice.y0)):
+            f = (offset - origin) / lattice.resolution
+            f -= np.floor(f)
+            far = max(far, 1.0 if (f < 1e-7 or f > 1 - 1e-7) else max(f, 1.0 - f))
+        return far * lattice.resolution / v_p
 
     @staticmethod
     def _window_path(v: int, parents: np.ndarray, e_src: np.ndarray, k1: int) -> np.ndarray:
@@ -444,7 +464,7 @@ class TrajectoryPlanner:
                 if commit_end > sp.t0 and _segment_free(sp.t0 - t_now, commit_end - t_now, sp.p0, sp.p0,
                                                         *obstacles.kernel_args()):
                     committed = commit_end
-            plan = Plan(commitment.hold_trajectory(sp), made_at=t_now, committed_until=committed)
+            plan = Plan(_tidy(commitment.hold_trajectory(sp)), made_at=t_now, committed_until=committed)
         now = time.perf_counter()
         stats = PlanStats(
             total_ms=(now - started) * 1e3,
@@ -455,6 +475,17 @@ class TrajectoryPlanner:
             committed_max_risk=committed_risk,
         )
         return PlanResult("failed", plan, reason, False, float("nan"), 0.0, stats)
+
+
+def _tidy(trajectory: Trajectory) -> Trajectory:
+    """Straight runs merged and a trailing hover dropped: the same motion in fewer samples."""
+    trajectory = trajectory.simplified()
+    n = len(trajectory)
+    while n > 1 and np.array_equal(trajectory.positions[n - 1], trajectory.positions[n - 2]):
+        n -= 1
+    if n == len(trajectory):
+        return trajectory
+    return Trajectory.from_waypoints(trajectory.times[:n], trajectory.positions[:n])
 
 
 def _validate(request: PlanRequest, config: PlannerConfig) -> str:

@@ -37,7 +37,7 @@ def test_moving_box_test_matches_dense_sampling(ends, corners, half, grow):
     obstacle_step_bounds(0.0, 1.6, *ob.kernel_args(), active, bb, scratch)
     exact = segment_blocked(0.0, 1.6, p0, p1, active, bb, *ob.kernel_args(), scratch)
     sampled, depth = sampled_overlap(p0, p1, 0.0, 1.6, box)
-    if sampled:
+    if sampled and depth > 1e-9:
         assert exact
     elif exact:
         # a true overlap missed between samples can only be a sliver
@@ -54,11 +54,10 @@ def test_static_slab_test_matches_dense_sampling(ends, corners, half):
     exact = segment_hits_static(p0, p1, hw, np.full(3, -10.0), np.full(3, 10.0), box, False)
     s = np.linspace(0, 1, 4001)[:, None]
     p = p0 + (p1 - p0) * s
-    inside = np.all((p > box[0, 0] - hw) & (p < box[0, 1] + hw), axis=1)
-    if inside.any():
+    depth = np.minimum(p - box[0, 0] + hw, box[0, 1] + hw - p).min(axis=1).max()
+    if depth > 1e-9:  # clearly inside somewhere (float slivers at the boundary prove nothing)
         assert exact
     elif exact:
-        depth = np.minimum(p - box[0, 0] + hw, box[0, 1] + hw - p).min(axis=1).max()
         assert depth > -0.01
 
 

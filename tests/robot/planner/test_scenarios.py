@@ -1,0 +1,320 @@
+"""Named scenarios: priorities and plan age, take-off and landing, escapes, failures, replanning loops."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from scaffold_agents.robot.planner.checker import check_plan
+from scaffold_agents.robot.planner.planner import TrajectoryPlanner
+from scaffold_agents.robot.planner.problem import PeerPlan
+from tests.robot.planner import scenes as S
+
+T = S.T0
+HALF = S.TEB + S.RADIUS
+
+
+def gap_to(trajectory, other, t0, t1, dt=0.01) -> float:
+    ts = np.arange(t0, t1, dt)
+    return float(S.box_gap(trajectory.position_at(ts), HALF, other.position_at(ts), HALF).min())
+
+
+# -- priorities and plan age ---------------------------------------------------------------
+
+
+def crossing(age: float):
+    """A higher-priority robot crossing the lower one's straight path just when it gets there."""
+    made = T - age
+    high = S.peer("high", 0, [made, made + 12.0], [(5.0, 0.6, 1.0), (5.0, 5.4, 1.0)], made_at=made)
+    return high, S.request(T, (3.25, 3.25, 1.0), (8.75, 3.25, 1.0), priority=1, peers=(high,))
+
+
+def test_lower_priority_waits_or_detours_and_the_detour_grows_with_plan_age():
+    cfg = S.config((10.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    straight = planner.plan(S.request(T, (3.25, 3.25, 1.0), (8.75, 3.25, 1.0), priority=1))
+    assert straight.ok and np.allclose(straight.plan.trajectory.positions[:, 1], 3.25)
+    gaps, deviations, arrivals = [], [], []
+    for age in (0.0, 0.3, 0.6, 0.9, 1.2, 1.45):
+        high, req = crossing(age)
+        result = planner.plan(req)
+        assert result.ok, result.reason
+        assert not check_plan(req, result.plan, cfg)
+        tr = result.plan.trajectory
+        gap = gap_to(tr, high.trajectory, T, tr.end_time + 1.0)
+        # beyond the commitment the tube is inflated by v * age: the gap to the nominal plan covers it
+        assert gap >= 0.4 * age + cfg.clearance_m - 1e-6
+        gaps.append(gap)
+        deviations.append(float(np.abs(tr.positions[:, 1] - 3.25).max()))
+        arrivals.append(tr.end_time - T)
+    assert deviations[0] > 0.0  # it does not fly straight through
+    assert all(b >= a - 1e-9 for a, b in zip(gaps, gaps[1:])), gaps
+    assert gaps[-1] > gaps[0] + 0.4
+    assert all(b >= a - 1e-9 for a, b in zip(arrivals, arrivals[1:])), arrivals
+    assert arrivals[-1] > arrivals[0]
+
+
+def test_higher_priority_ignores_the_lower_ones_uncommitted_remainder():
+    cfg = S.config((10.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    made = T
+    low = S.peer("low", 3, [made, made + 12.0], [(5.0, 0.6, 1.0), (5.0, 5.4, 1.0)], made_at=made)
+    result = planner.plan(S.request(T, (3.25, 3.25, 1.0), (8.75, 3.25, 1.0), priority=1, peers=(low,)))
+    assert result.ok
+    assert np.allclose(result.plan.trajectory.positions[:, 1], 3.25)  # straight: it is the other's job to avoid
+
+
+def test_a_lower_priority_commitment_is_still_respected():
+    cfg = S.config((10.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    # the low-priority robot sits right in front of us, committed for 0.6 s
+    low = S.peer("low", 3, [T, T + 0.6, T + 10.0], [(3.9, 3.25, 1.0), (3.9, 3.25, 1.0), (3.9, 0.6, 1.0)], made_at=T)
+    req = S.request(T, (3.25, 3.25, 1.0), (8.75, 3.25, 1.0), priority=1, peers=(low,))
+    result = planner.plan(req)
+    assert result.ok
+    assert not check_plan(req, result.plan, cfg)
+    committed = result.plan.trajectory
+    assert gap_to(committed, low.trajectory, T, result.plan.committed_until) > 0.0
+
+
+# -- the whole flight ------------------------------------------------------------------------
+
+
+def test_take_off_and_landing_are_part_of_the_plan():
+    cfg = S.config((8.0, 6.0, 3.0), obstacles=(((3.5, 1.5, 0.0), (4.5, 6.0, 3.0)),))
+    result = TrajectoryPlanner(cfg).plan(S.request(T, (1.0, 3.0, 0.0), (7.0, 3.2, 0.0)))
+    assert result.ok
+    tr = result.plan.trajectory
+    assert np.allclose(tr.positions[0], [1.0, 3.0, 0.0]) and np.allclose(tr.positions[-1], [7.0, 3.2, 0.0])
+    # vertical on both pads: nothing moves sideways while the box is within reach of the floor
+    low = tr.positions[:, 2] < S.TEB[2] + S.RADIUS + cfg.clearance_m
+    assert np.all((np.abs(tr.positions[low, :2] - [1.0, 3.0]).max(axis=1) < 1e-9)
+                  | (np.abs(tr.positions[low, :2] - [7.0, 3.2]).max(axis=1) < 1e-9))
+    assert tr.positions[:, 2].max() == pytest.approx(cfg.flight_height_m)
+    assert not check_plan(S.request(T, (1.0, 3.0, 0.0), (7.0, 3.2, 0.0)), result.plan, cfg)
+
+
+def test_a_peer_taking_off_under_our_path_is_seen():
+    cfg = S.config((8.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    climbing = S.peer("up", 0, [T, T + 2.5, T + 5.0, T + 30.0], [(4.0, 3.0, 0.0), (4.0, 3.0, 1.0), (4.0, 3.0, 1.0), (4.0, 3.0, 1.0)])
+    req = S.request(T, (1.25, 3.25, 1.0), (6.75, 3.25, 1.0), priority=1, peers=(climbing,))
+    result = planner.plan(req)
+    assert result.ok and not check_plan(req, result.plan, cfg)
+    assert np.abs(result.plan.trajectory.positions[:, 1] - 3.25).max() > 0.3  # it goes around
+
+
+# -- humans ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("walk", [0.5, 1.2])
+def test_human_walking_at_a_hovering_drone_gets_the_least_risk_escape(walk):
+    cfg = S.config((8.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    # hovering at (4, 3); a human 0.4 m away walks straight at it
+    risk = S.WalkerRisk([S.Walker((3.6, 3.0), (walk, 0.0), T, sigma=0.25)])
+    hold = S.request(T, (4.0, 3.0, 1.0), (4.0, 3.0, 1.0), risk=risk)
+    result = planner.plan(hold)
+    assert result.status == "escape", result.reason
+    assert not check_plan(hold, result.plan, cfg, check_humans=False)
+    assert result.max_risk > cfg.p_th  # honest: it says it could not stay below P_th
+
+    ts = np.arange(T, T + cfg.human_horizon_s, 0.02)
+    fp = HALF[:2] + cfg.human_radius_m
+
+    def exposure(path: np.ndarray) -> float:
+        return float(np.maximum(risk(path[:, :2], ts, fp) - cfg.p_th, 0).sum() * 0.02)
+
+    stay = exposure(np.tile([4.0, 3.0, 1.0], (ts.size, 1)))
+    escape = exposure(result.plan.trajectory.position_at(ts))
+    assert escape < 0.75 * stay
+    # and no straight dash in one of the 8 directions does better
+    for direction in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]:
+        dash = np.array([4.0, 3.0, 1.0]) + 0.4 * np.outer(ts - T, [*direction, 0])
+        assert escape <= exposure(dash) + 1e-3
+
+
+def test_human_crossing_makes_the_plan_wait_or_swerve_below_p_th():
+    cfg = S.config((8.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    walker = S.Walker((3.0, 0.0), (0.0, 1.2), T, sigma=0.3)
+    req = S.request(T, (2.25, 3.25, 1.0), (6.75, 3.25, 1.0), risk=S.WalkerRisk([walker]))
+    result = planner.plan(req)
+    assert result.ok, result.reason
+    assert result.max_risk <= cfg.p_th
+    assert not check_plan(req, result.plan, cfg)
+
+
+# -- failing cleanly ----------------------------------------------------------------------
+
+
+def ring(cx: float, cy: float, inner: float, wall: float = 0.3) -> tuple:
+    return (
+        ((cx - inner - wall, cy - inner - wall, 0.0), (cx + inner + wall, cy - inner, 3.0)),
+        ((cx - inner - wall, cy + inner, 0.0), (cx + inner + wall, cy + inner + wall, 3.0)),
+        ((cx - inner - wall, cy - inner, 0.0), (cx - inner, cy + inner, 3.0)),
+        ((cx + inner, cy - inner, 0.0), (cx + inner + wall, cy + inner, 3.0)),
+    )
+
+
+def test_enclosed_goal_fails_cleanly_and_fast():
+    cfg = S.config((10.0, 8.0, 3.0), obstacles=ring(7.0, 4.0, 1.0))
+    planner = TrajectoryPlanner(cfg)
+    req = S.request(T, (1.0, 1.0, 0.0), (7.0, 4.0, 0.0))
+    result = planner.plan(req)
+    assert result.status == "failed" and result.reason == "goal_unreachable"
+    assert result.stats.steps == 0
+    hold = result.plan.trajectory
+    assert np.allclose(hold.position_at(T + 100.0), [1.0, 1.0, 0.0])  # rule 5: stay where the promise ends
+    # the same ring with a door is fine
+    door = list(ring(7.0, 4.0, 1.0))
+    door[2] = ((5.7, 2.7, 0.0), (6.0, 3.4, 3.0))
+    ok = TrajectoryPlanner(S.config((10.0, 8.0, 3.0), obstacles=tuple(door))).plan(req)
+    assert ok.ok, ok.reason
+
+
+def test_enclosed_by_a_peer_hovering_on_the_goal_forever():
+    cfg = S.config((8.0, 6.0, 3.0))
+    parked = S.peer("parked", 0, [T, T + 5.0], [(6.0, 3.0, 1.0), (6.0, 3.0, 1.0)])
+    result = TrajectoryPlanner(cfg).plan(S.request(T, (1.0, 3.0, 1.0), (6.0, 3.0, 1.0), priority=1, peers=(parked,)))
+    assert result.status == "failed" and result.reason == "goal_unreachable"
+
+
+@pytest.mark.parametrize(
+    "change, reason",
+    [
+        (dict(start=(np.nan, 1.0, 1.0)), "bad_request"),
+        (dict(goal=(30.0, 1.0, 0.0)), "goal_outside_arena"),
+        (dict(goal=(4.0, 3.0, 0.0)), "goal_in_static_obstacle"),
+        (dict(start=(4.0, 3.0, 1.0)), "start_in_static_obstacle"),
+        (dict(speed=0.0), "bad_request"),
+        (dict(teb=np.array([0.1, -1.0, 0.1])), "bad_request"),
+        (dict(risk=lambda xy, t, hw: 1 / 0), "risk_error"),
+        (dict(risk=lambda xy, t, hw: np.zeros(3)), "risk_error"),
+    ],
+)
+def test_bad_scenes_fail_with_a_reason_and_never_raise(change, reason):
+    cfg = S.config((8.0, 6.0, 3.0), obstacles=(((3.5, 2.5, 0.0), (4.5, 3.5, 3.0)),))
+    args = dict(start=(1.0, 1.0, 1.0), goal=(7.0, 5.0, 1.0))
+    args.update(change)
+    start, goal = args.pop("start"), args.pop("goal")
+    result = TrajectoryPlanner(cfg).plan(S.request(T, start, goal, **args))
+    assert result.status == "failed"
+    assert result.reason.startswith(reason), result.reason
+
+
+def test_a_malformed_peer_plan_fails_safe():
+    cfg = S.config((8.0, 6.0, 3.0))
+    good = S.peer("p", 0, [T, T + 5.0], [(6.0, 3.0, 1.0), (6.0, 4.0, 1.0)])
+    bad = PeerPlan("p", 0, good.trajectory, np.array([0.2, np.nan, 0.2]), 0.1, 0.4, T, T + 0.6)
+    result = TrajectoryPlanner(cfg).plan(S.request(T, (1.0, 3.0, 1.0), (6.0, 1.0, 1.0), priority=1, peers=(bad,)))
+    assert result.status == "failed" and result.reason.startswith("bad_peer_plan")
+
+
+# -- gone peers ---------------------------------------------------------------------------------
+
+
+def test_a_dead_peer_grows_and_is_kept_clear_of():
+    cfg = S.config((10.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    dead = S.peer("dead", 5, [T - 1.0, T + 20.0], [(5.0, 3.0, 1.0), (9.0, 3.0, 1.0)], made_at=T - 1.0,
+                  alive=False, max_growth_s=3.0)
+    req = S.request(T, (1.25, 3.25, 1.0), (8.75, 3.25, 1.0), priority=1, peers=(dead,))
+    result = planner.plan(req)
+    assert result.ok, result.reason
+    assert not check_plan(req, result.plan, cfg)
+    # it never comes within the dead peer's whole grown set (3 s at 0.4 m/s around its committed trace)
+    ts = np.arange(T, result.plan.trajectory.end_time + 1, 0.01)
+    p = result.plan.trajectory.position_at(ts)
+    assert (S.box_gap(p, HALF, np.array([5.0, 3.0, 1.0]), HALF + 1.2)).min() > 0
+    # with uncapped growth it eventually covers everything: no plan, but a clean answer
+    forever = S.peer("dead", 5, [T - 1.0, T + 20.0], [(5.0, 3.0, 1.0), (9.0, 3.0, 1.0)], made_at=T - 1.0, alive=False)
+    stuck = planner.plan(S.request(T, (1.25, 3.25, 1.0), (8.75, 3.25, 1.0), priority=1, peers=(forever,)))
+    assert stuck.status == "failed" and stuck.reason == "goal_unreachable"
+
+
+# -- replanning loops ------------------------------------------------------------------------
+
+
+def arrival(plan, goal) -> float:
+    at = np.nonzero(np.abs(plan.trajectory.positions - goal).max(axis=1) < 1e-9)[0]
+    return float(plan.trajectory.times[at[0]])
+
+
+def test_replanning_every_cycle_keeps_the_commitment_and_the_pace():
+    cfg = S.config((10.0, 8.0, 3.0), obstacles=(((4.0, 2.5, 0.0), (5.0, 6.0, 3.0)),))
+    planner = TrajectoryPlanner(cfg)
+    goal = (9.0, 7.0, 0.0)
+    first = planner.plan(S.request(T, (1.0, 1.0, 0.0), goal))
+    assert first.ok
+    plan = first.plan
+    arrivals = []
+    t = T
+    while t < first.plan.trajectory.end_time + 1.0:
+        t = round(t + 0.1, 9)
+        req = S.request(t, (0, 0, 0), goal, previous=plan)
+        result = planner.plan(req)
+        assert result.ok, result.reason
+        violations = check_plan(req, result.plan, cfg)
+        assert not violations, violations
+        assert result.plan.committed_until == pytest.approx(t + cfg.commit_horizon_s)
+        plan = result.plan
+        arrivals.append(arrival(result.plan, goal))
+    # a plan every 0.1 s never slows the robot down: it lands when the first plan said
+    assert np.allclose(arrivals, arrival(first.plan, goal), atol=1e-6)
+    assert np.allclose(plan.trajectory.final_position, goal)
+    assert len(plan.trajectory) == 1  # landed: one state, held
+
+
+def fly_fleet(robots, cfg, delay_s: float, cycle_s: float = 0.1, duration_s: float = 60.0):
+    """Every robot plans each cycle from what it has received; plans arrive delay_s late.
+
+    Returns the flown references as (times, positions (R, N, 3)) and the statuses seen.
+    """
+    planners = [TrajectoryPlanner(cfg) for _ in robots]
+    flying = [None] * len(robots)
+    outbox: list[tuple[float, int, object]] = []
+    inbox: list[dict[int, object]] = [dict() for _ in robots]
+    flown_t: list[float] = []
+    flown: list[list[np.ndarray]] = [[] for _ in robots]
+    statuses = []
+    t = T
+    while t < T + duration_s:
+        for when, sender, plan in list(outbox):
+            if when <= t + 1e-9:
+                for r in range(len(robots)):
+                    if r != sender:
+                        inbox[r][sender] = plan
+                outbox.remove((when, sender, plan))
+        for r, (start, goal, priority) in enumerate(robots):
+            peers = tuple(S.as_peer(f"r{s}", robots[s][2], p) for s, p in inbox[r].items())
+            result = planners[r].plan(S.request(t, start, goal, priority=priority, peers=peers, previous=flying[r]))
+            statuses.append(result.status)
+            flying[r] = result.plan
+            outbox.append((t + delay_s, r, result.plan))
+        for k in range(10):  # dense references over this cycle
+            tau = t + k * cycle_s / 10
+            flown_t.append(tau)
+            for r in range(len(robots)):
+                flown[r].append(flying[r].trajectory.position_at(tau))
+        if all(np.allclose(f.trajectory.position_at(t), g) for f, (_, g, _) in zip(flying, robots)):
+            break
+        t = round(t + cycle_s, 9)
+    return np.array(flown_t), np.array(flown), statuses
+
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.4, 1.0])
+def test_three_robots_crossing_under_delay_never_overlap(delay_s):
+    cfg = S.config((10.0, 8.0, 3.0))
+    robots = [
+        ((1.0, 4.0, 0.0), (9.0, 4.0, 0.0), 0),
+        ((9.0, 4.5, 0.0), (1.0, 3.5, 0.0), 1),
+        ((5.0, 0.8, 0.0), (5.0, 7.2, 0.0), 2),
+    ]
+    times, flown, statuses = fly_fleet(robots, cfg, delay_s)
+    for i in range(len(robots)):
+        for j in range(i + 1, len(robots)):
+            gap = S.box_gap(flown[i], HALF, flown[j], HALF)
+            airborne = (flown[i][:, 2] > 0.05) | (flown[j][:, 2] > 0.05)
+            assert gap[airborne].min() > 0.0, f"robots {i} and {j} overlap at delay {delay_s}"
+    assert np.allclose(flown[:, -1], [g for _, g, _ in robots])  # everyone landed on their pad
