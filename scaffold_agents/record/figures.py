@@ -151,11 +151,12 @@ def beta_figure(path: Path, run, score) -> bool:
         ax.set_yscale("log")
         ax.set_ylabel(f"{rid}\nbeta")
         ax.grid(alpha=0.3, which="both")
-    axes[0, 0].legend(fontsize=6, ncol=min(10, len(humans)), loc="upper left", bbox_to_anchor=(0, 1.35))
     axes[-1, 0].set_xlabel("time (s)")
-    fig.suptitle("model confidence beta per human, as each robot infers it (expected beta of its posterior)",
-                 fontsize=9, y=0.995)
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.suptitle("model confidence beta per human, as each robot reports it (Status.human_beta)", fontsize=9)
+    fig.tight_layout(rect=(0, 0, 0.9, 1))
+    if handles:
+        fig.legend(handles, labels, loc="center right", fontsize=7, title="human", title_fontsize=7)
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
     return True
