@@ -43,16 +43,10 @@ def snapshot_time(run, score) -> float | None:
 
 
 def build_model(fleet):
-    from scaffold_agents.human_pred.predictor import PredictionModel
+    """The same static model the robots build from the fleet file."""
+    from scaffold_agents.human_pred.fleet import model_from_fleet
 
-    p = fleet.prediction
-    return PredictionModel(
-        arena_min=fleet.arena.min[:2], arena_max=fleet.arena.max[:2],
-        obstacles=[(o.min[:2], o.max[:2]) for o in fleet.obstacles],
-        goals=fleet.candidate_goals(), betas=p.betas, resolution_m=p.grid_resolution_m,
-        horizon_s=p.horizon_s, time_step_s=p.time_step_s, speed_mps=p.human_speed_mps,
-        mixing_per_s=p.mixing_per_s,
-    )
+    return model_from_fleet(fleet)
 
 
 def predict_at(run, t_star: float, model) -> dict:
