@@ -1,0 +1,163 @@
+"""The lab's CPU budget, measured: ``python -m scaffold_agents.sim.bench [--fleet F] [--seconds S] [--json]``.
+
+Starts, as separate OS processes, a zenoh router, ``scaffold sim`` on a copy of
+the fleet file (free UDP ports, its own router endpoint), and the load
+generator (:mod:`scaffold_agents.sim.loadgen`: one cflib link per drone,
+100 Hz setpoints and extpose, a 100 ms log block, mocap from Zenoh), plus an
+observer here subscribed to every key of the fleet (as the recorder is).
+Once every drone hovers it reads the lab process's CPU time
+(``/proc/<pid>/stat``, user + system) over ``--seconds`` and reports it as a
+percentage of one core, with the message rates the observer saw.
+
+Bench module API (``add_arguments``, ``run -> dict``) so that ``scaffold bench``
+can expose it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+from scaffold_agents.errors import UserError
+from scaffold_agents.runtime import keys
+from scaffold_agents.runtime.config import Zenoh, load_fleet
+from scaffold_agents.runtime.net import free_port
+from scaffold_agents.runtime.transport import Transport
+
+RESERVED_UDP = range(19850, 19860)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fleet", default=str(Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"))
+    parser.add_argument("--seconds", type=float, default=30.0, help="measurement window")
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _free_udp() -> int:
+    import socket
+
+    while True:
+        port = free_port(socket.SOCK_DGRAM)
+        if port not in RESERVED_UDP:
+            return port
+
+
+def _say(text: str) -> None:
+    print(f"bench sim: {text}", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> dict:
+    fleet = load_fleet(args.fleet)
+    text = Path(args.fleet).read_text()
+    for robot in fleet.robots:
+        if robot.simulated:
+            text = text.replace(f'"{robot.uri}"', f'"udp://127.0.0.1:{_free_udp()}"')
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    children: list[subprocess.Popen] = []
+    counts: Counter[str] = Counter()
+    lock = threading.Lock()
+    with tempfile.TemporaryDirectory(prefix="scaffold-bench-sim-") as tmp:
+        fleet_path = Path(tmp) / "fleet.toml"
+        fleet_path.write_text(text)
+        fleet = load_fleet(fleet_path)
+        zenoh_args = ["--mode", "client", "--connect", endpoint]
+
+        def start(cmd: list[str], **kwargs) -> subprocess.Popen:
+            proc = subprocess.Popen(cmd, start_new_session=True, **kwargs)
+            children.append(proc)
+            return proc
+
+        try:
+            router = start([sys.executable, "-m", "scaffold_agents.launch.router", "--listen", endpoint],
+                           stdout=subprocess.PIPE, text=True)
+            if router.stdout.readline().strip() != "ready":
+                raise UserError("the zenoh router did not start")
+            lab = start([sys.executable, "-m", "scaffold_agents.cli", "sim", "--fleet", str(fleet_path),
+                         "--status-every", "0", *zenoh_args], stderr=subprocess.PIPE, text=True)
+            observer = Transport.open(Zenoh(mode="client"), connect=[endpoint])
+
+            def count(received) -> None:
+                with lock:
+                    counts[received.parsed.kind] += 1
+
+            observer.subscribe(keys.everything(fleet.name), count)
+            time.sleep(1.0)
+            load = start([sys.executable, "-m", "scaffold_agents.sim.loadgen", "--fleet", str(fleet_path),
+                          *zenoh_args], stdout=subprocess.PIPE, text=True)
+            _say(f"{len(fleet.robots)} drones, {len(fleet.humans)} humans: waiting for the load generator to hover")
+            flying = threading.Event()
+            threading.Thread(target=lambda: load.stdout.readline().strip() == "flying" and flying.set(),
+                             daemon=True).start()
+            if not flying.wait(60.0):
+                raise UserError("the load generator's drones did not take off within 60 s")
+            time.sleep(2.0)
+            with lock:
+                before = Counter(counts)
+            cpu0, load0, wall0 = _cpu_seconds(lab.pid), _cpu_seconds(load.pid), time.monotonic()
+            _say(f"measuring the lab's CPU for {args.seconds:g} s")
+            time.sleep(args.seconds)
+            cpu1, load1, wall1 = _cpu_seconds(lab.pid), _cpu_seconds(load.pid), time.monotonic()
+            with lock:
+                after = Counter(counts)
+            if lab.poll() is not None:
+                raise UserError(f"the lab exited during the measurement: {lab.stderr.read()[-500:]}")
+            observer.close()
+        finally:
+            for proc in reversed(children):  # load generator, lab, router: each gone before the next
+                if proc.poll() is None:
+                    os.killpg(proc.pid, signal.SIGINT)
+                try:
+                    proc.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait(timeout=5)
+    wall = wall1 - wall0
+    rates = {kind: round((after[kind] - before[kind]) / wall, 1) for kind in after}
+    return {
+        "lab_cpu_percent_of_one_core": round(100.0 * (cpu1 - cpu0) / wall, 1),
+        "load_generator_cpu_percent": round(100.0 * (load1 - load0) / wall, 1),
+        "seconds": round(wall, 1),
+        "robots": sum(r.simulated for r in fleet.robots),
+        "humans": len(fleet.humans),
+        "mocap_rate_hz": fleet.mocap.rate_hz,
+        "physics_rate_hz": fleet.sim.physics_rate_hz,
+        "observed_messages_per_s": rates,
+        "cores": os.cpu_count(),
+        "load_average_1min": round(os.getloadavg()[0], 2),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.sim.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        result = run(args)
+    except UserError as exc:
+        print(f"bench sim: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(result, separators=(",", ":")))
+    else:
+        for key, value in result.items():
+            print(f"{key}: {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

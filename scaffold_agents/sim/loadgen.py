@@ -1,0 +1,118 @@
+"""Stand-ins for the robot processes' traffic, to load the simulated lab the way a mission does.
+
+``python -m scaffold_agents.sim.loadgen --fleet F`` opens one real cflib link per
+simulated robot and, like ``scaffold robot`` does (``robot/crazyflie_link.py``):
+a 100 ms health log block (``pm.vbat``, ``supervisor.info``), the Kalman
+estimator reset for mocap, the thrust unlock, then every 10 ms per drone one
+``send_extpose`` with its latest mocap pose (from Zenoh) and one
+``send_setpoint`` (roll, pitch, thrust) from a PD hover controller at
+``--height`` above its start. It is a load generator, not a controller to
+fly missions with; it prints ``flying`` once every drone is above half the
+height, and runs until SIGINT/SIGTERM or ``--duration``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.config import load_fleet
+from scaffold_agents.runtime.transport import Transport
+
+GRAVITY = 9.81
+KP_XY, KD_XY = 1.5, 1.2  # rad per m, rad per m/s (small-angle PD)
+KP_Z, KD_Z = 4.0, 3.0
+MAX_TILT_DEG = 10.0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fleet", required=True)
+    parser.add_argument("--height", type=float, default=1.0)
+    parser.add_argument("--duration", type=float, default=None)
+    parser.add_argument("--mode", default=None)
+    parser.add_argument("--connect", action="append", default=None)
+    args = parser.parse_args(argv)
+    fleet = load_fleet(args.fleet)
+    robots = [r for r in fleet.robots if r.simulated]
+
+    import cflib.crtp
+    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie.log import LogConfig
+    from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    cflib.crtp.init_drivers()
+    latest: dict[str, wire.Pose] = {}
+    transport = Transport.open(fleet.zenoh, mode=args.mode, connect=args.connect)
+    transport.subscribe(keys.mocap_all(fleet.name), lambda r: latest.__setitem__(r.message.body, r.message),
+                        expected=wire.Pose)
+    links = []
+    try:
+        for robot in robots:
+            scf = SyncCrazyflie(robot.uri, cf=Crazyflie(rw_cache=None))
+            scf.open_link()
+            scf.wait_for_params()
+            config = LogConfig("health", 100)
+            config.add_variable("pm.vbat", "float")
+            config.add_variable("supervisor.info", "uint16_t")
+            scf.cf.log.add_config(config)
+            config.start()
+            scf.cf.param.set_value("stabilizer.estimator", "2")
+            scf.cf.param.set_value("kalman.resetEstimation", "1")
+            scf.cf.param.set_value("kalman.resetEstimation", "0")
+            scf.cf.commander.send_setpoint(0.0, 0.0, 0.0, 0)
+            links.append((robot, scf))
+        announced = False
+        period = 0.01
+        next_time = time.monotonic()
+        end = None if args.duration is None else next_time + args.duration
+        while not stop.is_set() and (end is None or time.monotonic() < end):
+            airborne = 0
+            for robot, scf in links:
+                rtype = fleet.robot_types[robot.type]
+                pose = latest.get(robot.id)
+                if pose is None:
+                    continue
+                cf = scf.cf
+                p, v = np.array(pose.position), np.array(pose.velocity)
+                cf.extpos.send_extpose(*p, *pose.orientation)
+                ref = np.array([robot.start[0], robot.start[1], robot.start[2] + args.height])
+                e = ref - p
+                pitch = np.clip(math.degrees(KP_XY * e[0] - KD_XY * v[0]), -MAX_TILT_DEG, MAX_TILT_DEG)
+                roll = np.clip(-math.degrees(KP_XY * e[1] - KD_XY * v[1]), -MAX_TILT_DEG, MAX_TILT_DEG)
+                accel = GRAVITY + KP_Z * e[2] - KD_Z * v[2]
+                thrust = int(np.clip(accel * rtype.mass_kg * rtype.pwm_per_newton, 0, rtype.pwm_max))
+                cf.commander.send_setpoint(float(roll), float(pitch), 0.0, thrust)
+                airborne += p[2] > robot.start[2] + 0.5 * args.height
+            if not announced and airborne == len(links):
+                print("flying", flush=True)
+                announced = True
+            next_time += period
+            delay = next_time - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                next_time = time.monotonic()
+    finally:
+        for _, scf in links:
+            try:
+                scf.cf.commander.send_stop_setpoint()
+                scf.close_link()
+            except Exception:
+                pass
+        transport.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
