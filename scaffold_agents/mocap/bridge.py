@@ -291,6 +291,7 @@ class Bridge:
         stuck = [r for r in self._abandoned if r.thread.is_alive()]
         self._abandoned = stuck
         if len(stuck) >= self.settings.max_stuck_calls:
+            self.detail = f"{len(stuck)} calls into the {self.settings.system} library never returned: exiting for a restart"
             log.error("%d calls into the %s library never returned; exiting so that the service manager "
                       "restarts the bridge", len(stuck), self.settings.system)
             return EXIT_STUCK

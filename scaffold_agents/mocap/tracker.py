@@ -76,12 +76,10 @@ class _Body:
     published: int = 0
     last_seen: float | None = None  # monotonic arrival of the last valid sample
     lost: bool = False
-    lost_count: int = 0
     last_raw: tuple | None = None
     raw_since: float = 0.0  # when last_raw first appeared
     frozen: bool = False
     outside_reported: bool = False
-    last_t: float | None = None  # capture time of the last published Pose
 
 
 @dataclass
@@ -164,7 +162,6 @@ class FrameProcessor:
                 )
                 body.seq += 1
                 body.published += 1
-                body.last_t = t_capture
                 out.append(pose)
             self._expire(arrival_mono, seen)
             if out:
@@ -174,7 +171,8 @@ class FrameProcessor:
 
     def _read(self, fid: str, rigid_body: Any) -> tuple[tuple[float, float, float], tuple[float, float, float, float]] | None:
         try:
-            x, y, z = rigid_body.position.tolist()
+            p = rigid_body.position
+            x, y, z = p.tolist() if hasattr(p, "tolist") else p
             rotation = rigid_body.rotation
             q = (float(rotation.w), float(rotation.x), float(rotation.y), float(rotation.z))
             position = (float(x), float(y), float(z))
@@ -237,7 +235,6 @@ class FrameProcessor:
                 continue
             if now - body.last_seen > limit:
                 body.lost = True
-                body.lost_count += 1
                 body.estimator.reset()
                 self._events.append(Event("lost", fid, f"not in the frames for {now - body.last_seen:.2f} s: "
                                           "no poses until it is back"))
@@ -255,7 +252,6 @@ class FrameProcessor:
             for fid, body in self._bodies.items():
                 if body.last_seen is not None and not body.lost:
                     body.lost = True
-                    body.lost_count += 1
                     body.estimator.reset()
                     self._events.append(Event("lost", fid, f"{why}: no poses until it is back"))
 

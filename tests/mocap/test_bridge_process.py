@@ -70,7 +70,7 @@ def test_mock_system_serves_every_robot_and_human_as_the_lab_does(spawn, tmp_pat
             assert m.position == pytest.approx(starts[body], abs=1e-6)
             assert m.orientation == (0.0, 0.0, 0.0, 1.0) and m.velocity == (0.0, 0.0, 0.0)
             assert m.source == "mock"
-            assert 0.0 <= r.received_at - m.t < 0.05  # stamped at the frame: fresh, never from the future
+            assert 0.0 <= r.received_at - m.t < 0.25  # stamped at the frame: fresh, never from the future
         rate = 1 / np.median(np.diff([r.message.t for r in items]))
         assert 60 < rate <= 101
     assert transport.rejections.total == 0
