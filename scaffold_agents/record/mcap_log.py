@@ -67,6 +67,10 @@ class LogWriter:
         self.messages_written = 0
         self._closed = False
 
+    @property
+    def channel_count(self) -> int:
+        return len(self._channel_ids)
+
     def _schema(self, name: str, schema: dict) -> int:
         schema_id = self._schema_ids.get(name)
         if schema_id is None:

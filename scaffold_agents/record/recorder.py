@@ -166,7 +166,7 @@ class Recorder:
                 writer.close()
         self._summary = RecordingSummary(
             path=self.path, received=written + self.dropped, written=written, dropped=self.dropped,
-            rejected=rejected, channels=len(getattr(writer, "_channel_ids", {})), duration_s=wall, cpu_s=cpu,
+            rejected=rejected, channels=writer.channel_count if writer is not None else 0, duration_s=wall, cpu_s=cpu,
         )
         return self._summary
 
