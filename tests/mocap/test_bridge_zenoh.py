@@ -121,6 +121,7 @@ def test_a_stopped_backend_is_detected_reported_and_reconnected(fleet, link, run
     # between the last real frame and the new connection (nothing frozen, nothing replayed).
     assert max(r.received_at - r.message.t for r in items) < 0.25  # stale would be the 0.4 s stall or more
     assert not [r for r in items if stopped_at + 1e-3 < r.message.t < connects[1]]
+    assert not [r for r in items if stopped_at + 0.05 < r.received_at < connects[1]]  # not even with old stamps
     for body, records in by_body(items).items():
         seqs = [r.message.seq for r in records]
         assert seqs == list(range(len(seqs)))  # numbering continues across the reconnection
@@ -169,6 +170,7 @@ def test_a_vanished_body_is_reported_and_not_frozen(fleet, link, run_bridge, bac
         time.sleep(0.5)
     items = by_body(poses.snapshot())
     assert not [r for r in items["cf2"] if hidden_at + 0.015 < r.message.t < shown_at]
+    assert not [r for r in items["cf2"] if hidden_at + 0.05 < r.received_at < shown_at]  # nor old ones resent
     cf1_during = [r for r in items["cf1"] if hidden_at + 0.015 < r.message.t < shown_at]
     assert len(cf1_during) > 0.5 * 100 * (shown_at - hidden_at - 0.015) * 0.6  # the others carry on
     assert [r.message.seq for r in items["cf2"]] == list(range(len(items["cf2"])))
