@@ -53,6 +53,7 @@ class Mission:
     detail: str = ""
     goal_reached: bool = False
     _stale_since: float | None = None
+    _airborne_seen: bool = False
     _takeoff_requested: bool = False
     events: list[str] = field(default_factory=list)
 
@@ -142,9 +143,13 @@ class Mission:
             else:
                 self._enter("flying", "mocap back")
         position = inputs.position
+        if position is not None and position[2] > 0.15:
+            self._airborne_seen = True
         if position is not None and self._at_goal(inputs):
             self.goal_reached = True
-        if position is not None and position[2] < 0.05 and (inputs.reference_z is not None and inputs.reference_z <= 0.02):
+        if self._airborne_seen and position is not None and position[2] < 0.05 \
+                and (inputs.reference_z is not None and inputs.reference_z <= 0.02):
+            self._airborne_seen = False
             self._enter("landed", "on the pad" if self.goal_reached else "on the ground")
             return Drive.MOTORS_OFF
         if inputs.reference_z is not None and position is not None:

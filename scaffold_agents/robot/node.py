@@ -304,7 +304,7 @@ class RobotNode:
             self._publish_static(now, pose, "grounded")
             return None
         teb = self.teb + self._stale_pose_inflation(pose_age)
-        risk = CollisionRisk(predictions) if predictions else None
+        risk = CollisionRisk(predictions).probability if predictions else None
         previous = self._plan if self._plan_is_flight else self._last_static
         request = PlanRequest(
             t_now=now,

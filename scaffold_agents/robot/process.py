@@ -70,6 +70,7 @@ class _Loop(threading.Thread):
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format=f"%(asctime)s {args.id} %(name)s %(levelname)s: %(message)s")
+    logging.getLogger("cflib").setLevel(logging.WARNING)
     fleet = load_fleet(args.fleet)
     robot = fleet.robot(args.id)
     if not 0 <= args.loss < 1:
