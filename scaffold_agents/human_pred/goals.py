@@ -5,7 +5,8 @@ trajectories are known, the same points show up as the two ends of the tracks
 that cross the scene: each track's first and last positions are collected
 (tracks that barely move are skipped: standing is not a goal), grouped by
 average-linkage clustering with a distance cut, and every group holding at
-least ``min_share`` of all end points becomes a goal at its mean.
+least ``min_share`` of all end points becomes a goal: at the group's outer
+edge, where people leave the view (see :func:`infer_goals`).
 """
 
 from __future__ import annotations
@@ -33,14 +34,15 @@ def infer_goals(
     min_share: float = 0.02,
     max_goals: int = 8,
     min_travel_m: float = 1.5,
-    outward_quantile: float | None = 0.9,
+    outward_quantile: float | None = 1.0,
 ) -> np.ndarray:
     """(G, 2) candidate goals, most used first; raises ValueError when no track crosses the scene.
 
     People leave the view at the far side of an exit area, not at its middle, and
     a modelled walker stops at its goal; so with ``outward_quantile`` each goal is
     moved from the group's mean outward (away from the centre of all end points)
-    to that quantile of the group's spread along that direction.
+    to that quantile of the group's spread along that direction (1.0: the
+    farthest point where anyone was still seen). ``None`` keeps the means.
     """
     ends = track_ends(tracks, min_travel_m)
     if len(ends) < 2:

@@ -116,7 +116,7 @@ def update_belief_window(
     Chain c's ``n_steps``-step displacement is approximated by its central-limit
     Gaussian: mean ``n l_v m1``, covariance ``n l_v^2 (m2 - m1 m1^T) + floor_std^2 I``
     with ``m1``, ``m2`` the first two moments of the heading ``e_u`` under
-    ``P(u | x_start; beta, theta)``. The log-likelihood is divided by ``n_steps``
+    ``P(u | x_start; beta, theta)``; ``floor_std`` is tracking noise and body sway. The log-likelihood is divided by ``n_steps``
     (the windows of consecutive steps overlap, so each step's evidence is counted
     once), and no chain falls more than ``max_log_odds`` behind the best one in a
     single step (a tracking glitch cannot wipe out a hypothesis).

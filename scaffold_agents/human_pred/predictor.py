@@ -14,9 +14,10 @@ time and the track restarts from the new position. ``predict(t_now)`` starts at
 the latest observation ``t_obs`` and covers at least ``[t_now, t_now + horizon]``
 (more steps when the observation is old, up to one extra horizon).
 
-Chains. A chain is (walking-speed class v, beta, theta). The forward
-propagation runs only the chains that carry mass: the heaviest ones (weight >=
-``min_chain_weight``, at most ``max_chains``). The mass of all the others is
+Chains. The belief ranges over (walking-speed class v, beta, theta). The
+forward propagation runs one chain per (beta, theta) pair, walking at that
+pair's mixture of speed classes, and only the pairs that carry mass: the
+heaviest ones (weight >= ``min_chain_weight``, at most ``max_chains``). The mass of all the others is
 not dropped and not assumed to follow any one model: it is spread evenly over
 the free cells the human can reach by each step (a disc growing at the fastest
 speed class). Right after the first observation, when the belief is still the
@@ -35,7 +36,7 @@ import numpy as np
 from scaffold_agents.human_pred.grid import ArenaGrid, Box2
 from scaffold_agents.human_pred.inference import marginals, mix, mixing_fraction, update_belief, update_belief_window
 from scaffold_agents.human_pred.model import ActionSet, boltzmann, q_table
-from scaffold_agents.human_pred.propagation import add_reach_disc, propagate, speed_splits, summed_area_tables
+from scaffold_agents.human_pred.propagation import add_reach_disc, edge_cells, propagate, speed_splits, summed_area_tables
 from scaffold_agents.human_pred.shortest_path import VisibilityGraph
 
 
@@ -83,6 +84,8 @@ class HumanPrediction:
     most_likely_goal: tuple[float, float]
     most_likely_goal_index: int
     n_chains_propagated: int
+    # Belief mass not propagated by a chain but spread over the reachable disc.
+    unpropagated_mass: float
 
     @property
     def horizon_end(self) -> float:
@@ -106,8 +109,9 @@ class ModelSettings:
     """Numbers the fleet file does not set, with the reasons for their defaults."""
 
     n_headings: int = 8
-    # Walking-speed classes the belief ranges over, as fractions of the model speed.
-    speed_factors: tuple[float, ...] = (0.35, 0.7, 1.0, 1.3)
+    # Walking-speed classes the belief ranges over, as fractions of the model speed:
+    # geometric steps of 1.25 from a slow stroll (0.46 m/s at 1.4) to a jog (2.19 m/s).
+    speed_factors: tuple[float, ...] = tuple(1.25**k for k in range(-5, 3))
     # Paths keep this far from obstacle corners (about a human's radius).
     clearance_m: float = 0.3
     # Evidence: "window" compares the displacement over the last evidence_window_s with
@@ -205,6 +209,7 @@ class PredictionModel:
         )  # (B * G, A, nx, ny)
         moves = self.speeds[:, None, None] * self.time_step * self.actions.directions[None]  # (V, A, 2)
         self.split_slot, self.split_weight, self.stencil_radius = speed_splits(moves, self.grid.resolution)
+        self.edge = edge_cells(self.grid.free, self.stencil_radius)
         self.window_radius = self.stencil_radius * self.n_steps
         self.window_size = 2 * self.window_radius + 1
         self.directions = self.actions.directions
@@ -213,15 +218,24 @@ class PredictionModel:
     def n_chains(self) -> int:
         return int(np.prod(self.shape))
 
-    def select_chains(self, belief: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """Chains to propagate, their weights, and the mass left over (see the module docstring)."""
+    def select_chains(self, belief: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(beta, theta) chains to propagate, their weights and speed mixtures, and the mass left over.
+
+        A propagated chain is a (beta, theta) pair walking at the belief's mixture of
+        speed classes for that pair (each step's speed drawn from it): the speed
+        spread this loses is far below the grid's own numerical spread, and it keeps
+        the number of chains to propagate at most beta x theta.
+        """
         s = self.settings
-        order = np.argsort(-belief, kind="stable")[: s.max_chains]
-        keep = order[belief[order] >= s.min_chain_weight]
+        cube = belief.reshape(len(self.speeds), -1)  # (V, B * G)
+        pair = cube.sum(axis=0)
+        order = np.argsort(-pair, kind="stable")[: s.max_chains]
+        keep = order[pair[order] >= s.min_chain_weight]
         if len(keep) == 0:
             keep = order[:1]
-        weights = belief[keep]
-        return keep.astype(np.int64), weights, max(0.0, 1.0 - float(weights.sum()))
+        weights = pair[keep]
+        mix = (cube[:, keep] / np.maximum(weights, 1e-300)).T  # (n, V)
+        return keep.astype(np.int64), weights, np.ascontiguousarray(mix), max(0.0, 1.0 - float(weights.sum()))
 
 
 class HumanPredictor:
@@ -390,8 +404,7 @@ class HumanPredictor:
         dt = m.time_step
         lag = max(0, min(m.n_steps, math.ceil((t_now - self._last_t) / dt - 1e-9)))
         n_steps = m.n_steps + lag
-        chains, weights, rest = m.select_chains(self.belief)
-        per_speed = len(m.betas) * len(m.goals)
+        chains, weights, speed_mix, rest = m.select_chains(self.belief)
         centre = m.grid.free_cell_of(self._last_xy)
         i0 = centre[0] - m.window_radius
         j0 = centre[1] - m.window_radius
@@ -401,8 +414,9 @@ class HumanPredictor:
         occupancy, leaked = propagate(
             m.policy,
             m.grid.free,
-            chains % per_speed,
-            chains // per_speed,
+            m.edge,
+            chains,
+            speed_mix,
             m.split_slot,
             m.split_weight,
             i0,
@@ -446,4 +460,5 @@ class HumanPredictor:
             most_likely_goal=(float(m.goals[best_goal, 0]), float(m.goals[best_goal, 1])),
             most_likely_goal_index=best_goal,
             n_chains_propagated=len(chains),
+            unpropagated_mass=rest,
         )

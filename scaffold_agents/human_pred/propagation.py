@@ -50,6 +50,17 @@ def stencil_radius(offsets: np.ndarray) -> int:
     return int(np.max(np.abs(offsets))) if offsets.size else 0
 
 
+def edge_cells(free: np.ndarray, radius: int) -> np.ndarray:
+    """Free cells with a blocked or off-arena cell within ``radius`` (their stencils need care)."""
+    padded = np.pad(free, radius, constant_values=False)
+    blocked_near = np.zeros_like(free)
+    nx, ny = free.shape
+    for di in range(-radius, radius + 1):
+        for dj in range(-radius, radius + 1):
+            blocked_near |= ~padded[radius + di : radius + di + nx, radius + dj : radius + dj + ny]
+    return free & blocked_near
+
+
 def speed_splits(moves: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray, int]:
     """Bilinear splits of every speed class's moves (V, A, 2) as stencil entries.
 
@@ -67,15 +78,19 @@ def speed_splits(moves: np.ndarray, resolution: float) -> tuple[np.ndarray, np.n
 
 
 @njit(cache=True, fastmath=True)
-def _window_stencils(policy, free, chain_policy, chain_speed, slot, weight, i0, j0, size, radius):
+def _window_stencils(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0, size, radius):
     """Each chain's stencils over the window, flat with a ``radius`` ring (0 off the arena).
 
-    ``policy`` (P, A, nx, ny) holds P(u | cell) per (beta, theta); a chain is one of
-    them at one speed class, whose moves split over stencil entries ``slot`` with
-    ``weight`` (V, A, 4). Weight aimed at a blocked or off-arena cell stays at the
-    source: the move is refused, the walker stays.
+    ``policy`` (P, A, nx, ny) holds P(u | cell) per (beta, theta). A chain is one of
+    them with a distribution ``speed_mix[c]`` (V,) over speed classes; class v's
+    move u splits over stencil entries ``slot[v, u]`` with ``weight[v, u]`` (V, A, 4),
+    so a chain's stencil entry s collects ``sum_u P(u | cell) sum_v mix_v weight``.
+    Weight aimed at a blocked or off-arena cell stays at the source: the move is
+    refused, the walker stays (only cells marked in ``edge``, which have such a
+    neighbour, need the check).
     """
     n = chain_policy.shape[0]
+    n_speeds = slot.shape[0]
     n_actions = policy.shape[1]
     nx = policy.shape[2]
     ny = policy.shape[3]
@@ -92,15 +107,22 @@ def _window_stencils(policy, free, chain_policy, chain_speed, slot, weight, i0, 
     if a_hi <= a_lo or b_hi <= b_lo:
         return local
     count = b_hi - b_lo
+    share = np.zeros((n_actions, n_offsets))
     for c in range(n):
         g = chain_policy[c]
-        v = chain_speed[c]
+        share[:, :] = 0.0
+        for v in range(n_speeds):
+            mv = speed_mix[c, v]
+            if mv <= 0.0:
+                continue
+            for u in range(n_actions):
+                for k in range(4):
+                    share[u, slot[v, u, k]] += mv * weight[v, u, k]
         for u in range(n_actions):
-            for k in range(4):
-                w = np.float32(weight[v, u, k])
-                if w <= 0.0:
+            for s in range(n_offsets):
+                w = np.float32(share[u, s])
+                if w <= 1e-12:
                     continue
-                s = slot[v, u, k]
                 for a in range(a_lo, a_hi):
                     start = (a + pad) * wp + pad + b_lo
                     out = local[c, s, start : start + count]
@@ -111,7 +133,7 @@ def _window_stencils(policy, free, chain_policy, chain_speed, slot, weight, i0, 
         i = i0 + a
         for b in range(b_lo, b_hi):
             j = j0 + b
-            if not free[i, j]:
+            if not edge[i, j]:
                 continue
             idx = (a + pad) * wp + pad + b
             for s in range(n_offsets):
@@ -144,10 +166,10 @@ def _step(local, src, dst, start, end, side, radius, wp):
 
 
 @njit(cache=True)
-def propagate(policy, free, chain_policy, chain_speed, slot, weight, i0, j0, initial, n_steps, radius):
+def propagate(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0, initial, n_steps, radius):
     """Occupancy (n_steps + 1, W, W) float32 and leaked mass (n_steps + 1,) of the mixture.
 
-    The chains are (policy ``chain_policy[c]``, speed class ``chain_speed[c]``), see
+    The chains are (policy ``chain_policy[c]``, speed distribution ``speed_mix[c]``), see
     :func:`_window_stencils`; the window's cell (0, 0) is global cell (i0, j0); ``initial`` (n, W, W) is
     each chain's starting mass times its posterior weight. ``leaked[k]`` is the
     total mass that has left the window by step k.
@@ -164,7 +186,7 @@ def propagate(policy, free, chain_policy, chain_speed, slot, weight, i0, j0, ini
     wp = size + 2 * pad
     occupancy = np.zeros((n_steps + 1, size, size), dtype=np.float32)
     leaked = np.zeros(n_steps + 1, dtype=np.float64)
-    local = _window_stencils(policy, free, chain_policy, chain_speed, slot, weight, i0, j0, size, radius)
+    local = _window_stencils(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0, size, radius)
     planes = np.zeros((2, n, wp * wp), dtype=np.float32)
     lo_i, hi_i, lo_j, hi_j = size, -1, size, -1
     for c in range(n):
