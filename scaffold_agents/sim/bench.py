@@ -102,8 +102,14 @@ def run(args: argparse.Namespace) -> dict:
             flying = threading.Event()
             threading.Thread(target=lambda: load.stdout.readline().strip() == "flying" and flying.set(),
                              daemon=True).start()
-            if not flying.wait(60.0):
-                raise UserError("the load generator's drones did not take off within 60 s")
+            deadline = time.monotonic() + 60.0
+            while not flying.wait(0.2):
+                for name, proc in (("lab", lab), ("load generator", load)):
+                    if proc.poll() is not None:
+                        tail = proc.stderr.read()[-800:] if proc.stderr else ""
+                        raise UserError(f"the {name} exited (code {proc.returncode}) before the drones flew: {tail}")
+                if time.monotonic() > deadline:
+                    raise UserError("the load generator's drones did not take off within 60 s")
             time.sleep(2.0)
             with lock:
                 before = Counter(counts)

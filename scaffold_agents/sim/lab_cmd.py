@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     def stop(signum: int, frame: FrameType | None) -> None:
         lab._stop.set()
 
-    previous = signal.signal(signal.SIGTERM, stop)
+    previous = {signum: signal.signal(signum, stop) for signum in (signal.SIGINT, signal.SIGTERM)}
     wall0, cpu0 = time.monotonic(), time.process_time()
     udp = ", ".join(f"{link.robot_id}@{link.address[0]}:{link.address[1]}" for link in lab.server.links)
     print(f"scaffold sim: {len(lab.core.robot_ids)} Crazyflies ({udp}), {len(lab.core.human_ids)} humans, "
@@ -95,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
         print(_status_line(lab, wall, cpu), file=sys.stderr, flush=True)
         lab.close()
