@@ -92,12 +92,12 @@ def check_plan(
     if abs(trajectory.start_time - t_now) > 1e-6:
         out.append(Violation("start", trajectory.start_time, f"plan starts at {trajectory.start_time}, not t_now {t_now}"))
     expected_start = previous.trajectory.position_at(t_now) if previous is not None else request.position
-    if np.abs(trajectory.positions[0] - expected_start).max() > 1e-6:
+    if np.abs(trajectory.positions[0] - expected_start).max() > 1e-5:
         out.append(Violation("start", t_now, f"plan starts at {trajectory.positions[0]}, the reference is at {expected_start}"))
     if len(trajectory) > 1:
         speeds = np.abs(np.diff(trajectory.positions, axis=0)) / np.diff(trajectory.times)[:, None]
         worst = int(np.argmax(speeds.max(axis=1)))
-        if speeds[worst].max() > v_p * (1 + 1e-6) + 1e-9:
+        if speeds[worst].max() > v_p * (1 + 1e-5) + 1e-5:  # absolute-time rounding: ~1e-6 m over short segments
             out.append(Violation("speed", float(trajectory.times[worst]), f"{speeds[worst].max():.4f} m/s > {v_p}"))
     if np.abs(trajectory.velocities[-1]).max() > 1e-12:
         out.append(Violation("hover", trajectory.end_time, "last velocity is not zero"))
@@ -109,7 +109,7 @@ def check_plan(
         if t_new > t_now:
             kept = np.concatenate([np.arange(t_now, t_new, sample_dt), [t_new]])
             gap = np.abs(trajectory.position_at(kept) - previous.trajectory.position_at(kept)).max(axis=1)
-            if gap.max() > 1e-6:
+            if gap.max() > 1e-5:
                 i = int(np.argmax(gap))
                 out.append(Violation("commitment", float(kept[i]), f"leaves the committed part by {gap[i]:.4f} m"))
 
@@ -167,8 +167,8 @@ def check_samples(
     pads = [trajectory.positions[0, :2], trajectory.positions[-1, :2]]
     on_pad = np.zeros(times.shape[0], dtype=bool)
     for pad in pads:
-        on_pad |= np.abs(p[:, :2] - pad).max(axis=1) < 1e-6
-    vertical = np.abs(v[:, :2]).max(axis=1) < 1e-12
+        on_pad |= np.abs(p[:, :2] - pad).max(axis=1) < 1e-5  # absolute-time rounding moves points ~1e-7 m
+    vertical = np.abs(v[:, :2]).max(axis=1) < 1e-5
     bad_floor = low & ~(on_pad & vertical)
     for kind, mask in (("arena", bad_xy | bad_top), ("floor", bad_floor)):
         if mask.any():

@@ -81,7 +81,7 @@ class Lattice:
             return -1
         return self.node_id(ix, iy, int(matches[0]))
 
-    def nodes_within(self, p: np.ndarray, reach: float, tol: float = 1e-9) -> np.ndarray:
+    def nodes_within(self, p: np.ndarray, reach: float, tol: float = 1e-6) -> np.ndarray:
         """Ids of every node within Chebyshev distance ``reach`` of p (sorted)."""
         r = self.resolution
         ix0 = max(0, int(np.ceil((p[0] - reach - tol - self.x0) / r)))

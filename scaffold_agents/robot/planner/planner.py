@@ -45,6 +45,9 @@ from scaffold_agents.robot.planner.search import FOUND, UNREACHABLE, backtrack, 
 from scaffold_agents.robot.planner.trajectory import Trajectory
 
 _TOL = 1e-9
+# Positions closer than this are the same point: absolute Unix times carry ~2e-7 s of rounding,
+# so interpolated positions wander by ~1e-7 m.
+_SNAP = 1e-6
 
 
 @njit(cache=True)
@@ -83,7 +86,7 @@ def _column(base: np.ndarray, target_z: float, step: float) -> list[np.ndarray]:
     while abs(target_z - z) > step + _TOL:
         z += sign * step
         out.append(np.array([base[0], base[1], z]))
-    if abs(target_z - z) > 1e-7:
+    if abs(target_z - z) > _SNAP:
         out.append(np.array([base[0], base[1], target_z]))
     return out
 
@@ -100,7 +103,7 @@ class _Nodes:
         if node >= 0:
             return node
         for j, q in enumerate(self.special):
-            if np.abs(q - p).max() < 1e-7:
+            if np.abs(q - p).max() < _SNAP:
                 return self.lattice.size + j
         self.special.append(np.asarray(p, dtype=np.float64).copy())
         return self.lattice.size + len(self.special) - 1
@@ -194,7 +197,7 @@ class TrajectoryPlanner:
         base = sp.p0 if sp.p_first is None else sp.p_first
         nodes.add(base)
         pads = [sp.p0[:2], base[:2], goal[:2]]
-        if np.abs(lattice.levels - base[2]).min() > 1e-7:
+        if np.abs(lattice.levels - base[2]).min() > _SNAP:
             level = lattice.levels[np.argmin(np.abs(lattice.levels - base[2]))]
             for p in _column(base, float(level), res)[1:]:
                 nodes.add(p)
@@ -223,18 +226,22 @@ class TrajectoryPlanner:
         # -- phase 1 graph around the start
         reach = first * v_p + (k1 - 1) * res
         win_lat = lattice.nodes_within(sp.p0, reach)
-        win_sp = [lattice.size + j for j, q in enumerate(nodes.special) if _chebyshev(q, sp.p0) <= reach + 1e-7]
+        win_sp = [lattice.size + j for j, q in enumerate(nodes.special) if _chebyshev(q, sp.p0) <= reach + _SNAP]
         win_ids = np.concatenate([win_lat, np.asarray(win_sp, dtype=np.int64)])
         if start_id not in set(win_ids.tolist()):
             win_ids = np.concatenate([win_ids, [start_id]])
         win_pos = nodes.positions(win_ids)
         cheb = _chebyshev(win_pos[:, None, :], win_pos[None, :, :])
-        e_src, e_dst = np.nonzero(cheb <= res + 1e-7)
+        e_src, e_dst = np.nonzero(cheb <= res + _SNAP)
+        # waits first: the first edge to reach a node is its parent, so a node reached early waits
+        # there (the goal inside the window is arrived at as early as possible)
+        order = np.argsort(e_src != e_dst, kind="stable")
+        e_src, e_dst = e_src[order], e_dst[order]
         e_len = cheb[e_src, e_dst]
-        e_reach = np.stack([e_len <= v_p * (first if k == 0 else dt) + 1e-7 for k in range(k1)]).astype(np.uint8)
+        e_reach = np.stack([e_len <= v_p * (first if k == 0 else dt) + _SNAP for k in range(k1)]).astype(np.uint8)
         d0 = _chebyshev(win_pos, sp.p0)
         source_layer = np.where(
-            d0 <= 1e-7, 0, np.where(d0 <= first * v_p + 1e-7, 1, 1 + np.ceil((d0 - first * v_p) / res - 1e-7))
+            d0 <= _SNAP, 0, np.where(d0 <= first * v_p + _SNAP, 1, 1 + np.ceil((d0 - first * v_p - _SNAP) / res))
         ).astype(np.int64)
         e_static = _edges_static_free(
             win_pos[e_src], win_pos[e_dst], self._exempt(win_pos[e_src], win_pos[e_dst], pads), h_static,
@@ -371,13 +378,14 @@ class TrajectoryPlanner:
         otherwise spend a whole step creeping to a node a fraction of a cell away.
         """
         lattice = self.lattice
-        if np.abs(lattice.levels - p0[2]).min() > 1e-7:
+        if np.abs(lattice.levels - p0[2]).min() > _SNAP:
             return dt  # the take-off column steps one resolution per layer
         far = 0.0
         for offset, origin in ((p0[0], lattice.x0), (p0[1], lattice.y0)):
             f = (offset - origin) / lattice.resolution
             f -= np.floor(f)
-            far = max(far, 1.0 if (f < 1e-7 or f > 1 - 1e-7) else max(f, 1.0 - f))
+            tiny = _SNAP / lattice.resolution
+            far = max(far, 1.0 if (f < tiny or f > 1 - tiny) else max(f, 1.0 - f))
         return far * lattice.resolution / v_p
 
     @staticmethod
@@ -397,10 +405,10 @@ class TrajectoryPlanner:
     @staticmethod
     def _exempt(p0: np.ndarray, p1: np.ndarray, pads: list[np.ndarray]) -> np.ndarray:
         """Vertical (or no) motion on a pad: the floor is not an obstacle there (take-off, landing)."""
-        vertical = np.abs(p0[:, :2] - p1[:, :2]).max(axis=1) < 1e-9
+        vertical = np.abs(p0[:, :2] - p1[:, :2]).max(axis=1) < _SNAP
         on_pad = np.zeros(p0.shape[0], dtype=bool)
         for pad in pads:
-            on_pad |= np.abs(p0[:, :2] - pad).max(axis=1) < 1e-6
+            on_pad |= np.abs(p0[:, :2] - pad).max(axis=1) < 10 * _SNAP
         return vertical & on_pad
 
     def _point_free(self, p: np.ndarray, half_width: np.ndarray, exempt: bool) -> bool:
@@ -418,7 +426,7 @@ class TrajectoryPlanner:
                 src += [me, int(n)]
                 dst += [int(n), me]
             for i, r in enumerate(sp_pos):
-                if np.abs(r - q).max() <= res + 1e-7:
+                if np.abs(r - q).max() <= res + _SNAP:
                     src.append(me)
                     dst.append(lattice.size + i)
         if not src:

@@ -1,0 +1,278 @@
+"""``scaffold bench planning``: plan time per robot on the paper's scenario, every priority rank.
+
+A kinematic replay of the whole mission of a fleet file (default
+``deploy/paper.toml``: 5 robots, 10 humans, 4 static obstacles), one
+planning cycle every ``1 / planning_rate_hz``:
+
+- humans walk their configured routes (shortest paths around the obstacles, at
+  their speeds); the real predictor (``scaffold_agents.human_pred``) observes
+  them every cycle (from 3 s before take-off, so beliefs have formed) and
+  predicts; that cost is reported apart (``predict_ms_*``), as the issue asks;
+- every robot plans with the real planner from the plan it is flying, the
+  other robots' plans published the cycle before (so every peer plan is one
+  cycle old), and a :class:`~scaffold_agents.human_pred.risk.CollisionRisk`
+  built from the predictions; then it flies its reference exactly.
+
+Plan time is one robot's whole cycle after the predictions exist: building the
+collision-risk tables from them, turning peers' plans into obstacles, the
+search and the output. ``success_rate`` is the fraction of cycles that ended
+"ok" (a plan to the goal with every constraint held); a sample of plans is
+also run through the independent dense-time checker (``checker_violations``).
+The TEB comes from the FaSTrack block (``scaffold_agents.robot.fastrack``);
+if that cannot be loaded, a stand-in of 1.25 x the closed-form bound is used
+and ``teb_source`` says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from scaffold_agents.errors import UserError
+
+T0 = 1_700_000_000.0
+PREROLL_S = 3.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--fleet", default="deploy/paper.toml", help="fleet file (default: deploy/paper.toml)")
+    parser.add_argument("--resolution", type=float, default=None, help="planner resolution in m (default: the fleet's)")
+    parser.add_argument("--max-cycles", type=int, default=1200, help="stop the replay after this many cycles")
+    parser.add_argument("--check-every", type=int, default=4, help="run the dense-time checker on every n-th plan")
+    parser.add_argument("--no-cold-compile", action="store_true", help="skip measuring the JIT compile time from an empty cache")
+
+
+def _log(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _percentile(values, q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q)) if len(values) else float("nan")
+
+
+def _teb(robot_type) -> tuple[np.ndarray, str]:
+    """The tracking error bound for a robot type: FaSTrack's, or a labelled stand-in."""
+    try:
+        from scaffold_agents.robot.fastrack.cache import load_or_compute
+        from scaffold_agents.robot.fastrack.params import FastrackParams
+
+        solution = load_or_compute(FastrackParams.from_robot_type(robot_type), margin_m=robot_type.teb_margin_m)
+        teb = np.asarray(solution.tracking_error_bound_m, dtype=np.float64).reshape(3)
+        if np.isfinite(teb).all() and (teb > 0).all():
+            return teb, "fastrack"
+    except Exception as exc:  # the FaSTrack block may not be there yet: say so in the output
+        _log(f"bench planning: FaSTrack TEB unavailable ({type(exc).__name__}: {exc}); using 1.25 x the closed-form bound")
+    g = 9.81
+    a_xy = g * math.tan(robot_type.max_tilt_rad)
+    a_z = min(robot_type.thrust_max_mps2 - g, g - robot_type.thrust_min_mps2)
+    v = robot_type.planner_speed_mps + robot_type.disturbance_velocity_mps
+    closed = np.array([v * v / (a - robot_type.disturbance_accel_mps2) for a in (a_xy, a_xy, a_z)])
+    return 1.25 * closed + robot_type.teb_margin_m, "stand-in: 1.25 x (v_p + d_v)^2 / (a_max - d_a)"
+
+
+class _Walker:
+    """A simulated human: the shortest path through its goals at its speed, then standing (or looping)."""
+
+    def __init__(self, human, graph) -> None:
+        points = [np.asarray(human.start, dtype=np.float64)]
+        for goal in human.goals:
+            path = graph.path(tuple(points[-1]), tuple(goal))
+            points.extend(np.asarray(path[1:], dtype=np.float64))
+        self.points = np.asarray(points)
+        seg = np.linalg.norm(np.diff(self.points, axis=0), axis=1)
+        self.arc = np.concatenate([[0.0], np.cumsum(seg)])
+        self.speed = human.speed_mps
+        self.loop = human.after_last_goal == "loop"
+        self.radius = human.radius_m
+
+    def at(self, elapsed: float) -> np.ndarray:
+        s = max(0.0, elapsed) * self.speed
+        if self.loop and self.arc[-1] > 0:
+            s = s % self.arc[-1]
+        s = min(s, self.arc[-1])
+        return np.array([np.interp(s, self.arc, self.points[:, 0]), np.interp(s, self.arc, self.points[:, 1])])
+
+
+def _cold_compile_seconds() -> float:
+    """Compile every planner kernel from an empty numba cache, in a fresh interpreter."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        code = "from scaffold_agents.robot.planner.planner import warm_up; print(warm_up())"
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+        if out.returncode != 0:
+            raise RuntimeError(out.stderr.strip().splitlines()[-1] if out.stderr else "warm-up failed")
+        return float(out.stdout.strip().splitlines()[-1])
+
+
+def run(args: argparse.Namespace) -> dict:
+    from scaffold_agents.human_pred.fleet import model_from_fleet
+    from scaffold_agents.human_pred.predictor import HumanPredictor
+    from scaffold_agents.human_pred.risk import CollisionRisk
+    from scaffold_agents.robot.planner.checker import check_plan
+    from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
+    from scaffold_agents.robot.planner.problem import PeerPlan, PlannerConfig, PlanRequest
+    from scaffold_agents.runtime.config import load_fleet
+
+    if not Path(args.fleet).exists():
+        raise UserError(f"fleet file {args.fleet}: no such file")
+    fleet = load_fleet(args.fleet)
+    if args.resolution is not None and not (0.05 < args.resolution <= 2.0):
+        raise UserError("--resolution must be in (0.05, 2] m")
+    if args.check_every < 1 or args.max_cycles < 1:
+        raise UserError("--check-every and --max-cycles must be >= 1")
+
+    cold = None
+    if not args.no_cold_compile:
+        _log("bench planning: compiling the planner from an empty numba cache (reported as compile_cold_s) ...")
+        cold = _cold_compile_seconds()
+    started = time.perf_counter()
+    warm_up()
+    first_call = time.perf_counter() - started
+
+    _log("bench planning: building the prediction model ...")
+    model = model_from_fleet(fleet)
+    overrides = dict(human_speed_mps=max(fleet.prediction.human_speed_mps, float(model.reach_speed)))
+    if args.resolution is not None:
+        overrides["resolution_m"] = args.resolution
+    cfg = PlannerConfig.from_fleet(fleet, **overrides)
+    walkers = [_Walker(h, model.graph) for h in fleet.humans]
+    predictors = [HumanPredictor(model, h.id) for h in fleet.humans]
+
+    robots = sorted(fleet.robots, key=lambda r: r.priority)
+    rank = {r.id: i for i, r in enumerate(robots)}
+    types = {r.id: fleet.robot_type(r.id) for r in robots}
+    tebs = {}
+    teb_source = ""
+    for r in robots:
+        tebs[r.id], teb_source = _teb(types[r.id])
+    planners = {r.id: TrajectoryPlanner(cfg) for r in robots}
+    cycle = 1.0 / fleet.timing.planning_rate_hz
+
+    def observe(t: float) -> None:
+        for walker, predictor in zip(walkers, predictors):
+            predictor.observe(t, walker.at(t - (T0 - PREROLL_S)))
+
+    for k in range(int(round(PREROLL_S / cycle))):
+        observe(T0 - PREROLL_S + k * cycle)
+
+    flying = {r.id: None for r in robots}
+    published: dict[str, object] = {}
+    plan_ms = []
+    by_rank: list[list[float]] = [[] for _ in robots]
+    parts = {"map": [], "risk": [], "search": []}
+    predict_ms = []
+    statuses = Counter()
+    reasons = Counter()
+    checked = violations = 0
+    violation_kinds = Counter()
+    arrived_at = {}
+    min_rr = math.inf
+    min_rh = math.inf
+    n_plans = 0
+    t = T0
+    _log(f"bench planning: replaying {len(robots)} robots and {len(walkers)} humans at {cfg.resolution_m} m ...")
+    for c in range(args.max_cycles):
+        t = T0 + c * cycle
+        observe(t)
+        tick = time.perf_counter()
+        predictions = [p.predict(t) for p in predictors]
+        predict_ms.append((time.perf_counter() - tick) * 1e3)
+        outbox = {}
+        for robot in robots:
+            rt = types[robot.id]
+            tick = time.perf_counter()
+            risk = CollisionRisk(predictions)
+            peers = tuple(
+                PeerPlan(other, next(o.priority for o in robots if o.id == other), plan.trajectory, tebs[other],
+                         fleet.robot(other).body_radius_m, types[other].planner_speed_mps, plan.made_at,
+                         plan.committed_until)
+                for other, plan in published.items() if other != robot.id
+            )
+            request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64), np.asarray(robot.goal, dtype=np.float64),
+                                  rt.planner_speed_mps, tebs[robot.id], robot.body_radius_m, robot.priority,
+                                  peers=peers, risk=risk.probability, previous=flying[robot.id])
+            result = planners[robot.id].plan(request)
+            elapsed = (time.perf_counter() - tick) * 1e3
+            n_plans += 1
+            plan_ms.append(elapsed)
+            by_rank[rank[robot.id]].append(elapsed)
+            parts["map"].append(result.stats.map_ms)
+            parts["risk"].append(result.stats.risk_ms)
+            parts["search"].append(result.stats.search_ms)
+            statuses[result.status] += 1
+            if result.status != "ok":
+                reasons[result.reason.split(":")[0]] += 1
+            if n_plans % args.check_every == 0 and result.status != "failed":
+                checked += 1
+                found = check_plan(request, result.plan, cfg, check_humans=result.status == "ok")
+                if found:
+                    violations += 1
+                    violation_kinds.update(v.kind for v in found)
+            flying[robot.id] = result.plan
+            outbox[robot.id] = result.plan
+        published = outbox
+        # what was flown during this cycle: separations at ten instants
+        for s in range(10):
+            tau = t + s * cycle / 10
+            refs = {r.id: flying[r.id].trajectory.position_at(tau) for r in robots}
+            half = {r.id: tebs[r.id] + r.body_radius_m for r in robots}
+            airborne = [r.id for r in robots if refs[r.id][2] > 0.05]
+            for i, a in enumerate(airborne):
+                for b in airborne[i + 1:]:
+                    gap = float((np.abs(refs[a] - refs[b]) - half[a] - half[b]).max())
+                    min_rr = min(min_rr, gap)
+                for walker in walkers:
+                    if refs[a][2] - half[a][2] < fleet.safety.human_height_m:
+                        d = float(np.linalg.norm(refs[a][:2] - walker.at(tau - (T0 - PREROLL_S))))
+                        min_rh = min(min_rh, d - walker.radius - fleet.robot(a).body_radius_m)
+        for r in robots:
+            if r.id not in arrived_at and np.allclose(flying[r.id].trajectory.position_at(t), r.goal, atol=1e-6):
+                arrived_at[r.id] = t - T0
+        if c % 100 == 0:
+            _log(f"  cycle {c}: t = {t - T0:.1f} s, {len(arrived_at)}/{len(robots)} robots landed, "
+                 f"plan p50 {_percentile(plan_ms, 50):.2f} ms")
+        if len(arrived_at) == len(robots):
+            break
+
+    ok = statuses["ok"]
+    return {
+        "plan_ms_p50": round(_percentile(plan_ms, 50), 3),
+        "plan_ms_p99": round(_percentile(plan_ms, 99), 3),
+        "plan_ms_max": round(max(plan_ms), 3),
+        "plan_ms_p50_by_rank": [round(_percentile(v, 50), 3) for v in by_rank],
+        "plan_ms_p99_by_rank": [round(_percentile(v, 99), 3) for v in by_rank],
+        "resolution_m": cfg.resolution_m,
+        "success_rate": round(ok / n_plans, 4),
+        "plans": n_plans,
+        "statuses": dict(statuses),
+        "not_ok_reasons": dict(reasons),
+        "checked": checked,
+        "checker_violations": violations,
+        "checker_violation_kinds": dict(violation_kinds),
+        "map_ms_p50": round(_percentile(parts["map"], 50), 3),
+        "risk_ms_p50": round(_percentile(parts["risk"], 50), 3),
+        "search_ms_p50": round(_percentile(parts["search"], 50), 3),
+        "search_ms_p99": round(_percentile(parts["search"], 99), 3),
+        "predict_ms_p50_all_humans": round(_percentile(predict_ms, 50), 3),
+        "compile_cold_s": None if cold is None else round(cold, 2),
+        "first_call_s": round(first_call, 3),
+        "robots": len(robots),
+        "humans": len(walkers),
+        "robots_at_goal": len(arrived_at),
+        "mission_time_s": round(max(arrived_at.values()), 2) if len(arrived_at) == len(robots) else None,
+        "min_sep_robot_robot_m": round(min_rr, 3) if math.isfinite(min_rr) else None,
+        "min_sep_robot_human_m": round(min_rh, 3) if math.isfinite(min_rh) else None,
+        "teb_m": [round(float(x), 4) for x in tebs[robots[0].id]],
+        "teb_source": teb_source,
+        "planner_speed_mps": types[robots[0].id].planner_speed_mps,
+        "cycle_s": cycle,
+    }
