@@ -21,6 +21,8 @@ BENCHMARKS: dict[str, str] = {
     "planning": "planner: plan time per robot on a snapshot of the paper's scenario",
     "scale": "per-robot cycle time as humans and robots grow",
     "delay": "delay sweep: collision-free rate vs one-way delay, with and without age-aware inflation",
+    "mocap": "mocap bridge: pose age and rate from the mock backend through zenoh",
+    "record": "flight recorder: messages per second recorded, drops and CPU",
 }
 
 

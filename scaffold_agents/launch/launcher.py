@@ -18,7 +18,7 @@ from datetime import datetime
 from pathlib import Path
 
 from scaffold_agents.errors import UserError
-from scaffold_agents.launch.processes import Child, ProcessGroup, scaffold_command, wait_crtp, wait_tcp
+from scaffold_agents.launch.processes import Child, ProcessGroup, scaffold_command, wait_crtp, wait_log_line, wait_tcp
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet, LinkDelay, load_fleet
 from scaffold_agents.runtime.net import free_port
@@ -164,7 +164,9 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
                     raise UserError(f"the delay proxy did not come up:\n{proxy.tail()}")
             progress.say("delay proxy: " + ", ".join(
                 f"{rid} {link.delay_ms:g}±{link.jitter_ms:g} ms" for rid, link in delayed.items()))
-        group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)))
+        recorder = group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)))
+        if not wait_log_line(recorder, "recording", 20.0):
+            raise UserError(f"the recorder did not start:\n{recorder.tail()}")
         sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)))
         for robot in fleet.robots:
             if robot.simulated and not wait_crtp("127.0.0.1", robot.udp_port, 20.0, sim):

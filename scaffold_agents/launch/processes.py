@@ -127,3 +127,18 @@ def wait_crtp(host: str, port: int, timeout_s: float, child: Child | None = None
             except OSError:
                 time.sleep(0.05)
     return False
+
+
+def wait_log_line(child: Child, text: str, timeout_s: float) -> bool:
+    """Wait until ``text`` appears in the child's log (its "ready" line)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if text in child.log_path.read_text(errors="replace"):
+                return True
+        except OSError:
+            pass
+        if child.returncode() is not None:
+            return False
+        time.sleep(0.05)
+    return False

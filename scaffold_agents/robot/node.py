@@ -136,6 +136,7 @@ class RobotNode:
         self._tracking_error = np.zeros(3)
         self._last_status_at = -math.inf
         self._peer_trajectories: dict[str, tuple[float, Trajectory]] = {}
+        self._last_plan_outcome: tuple[str, str] | None = None
         self.counters = _Counters()
         self.tracking_periods = PeriodStats(1.0 / fleet.timing.tracking_rate_hz)
         self.replan_rate = RateMeter(window_s=2.0)
@@ -324,9 +325,12 @@ class RobotNode:
         self.replan_rate.tick(now)
         if result.status == "failed":
             self.counters.plan_failures += 1
-            log.warning("planning failed: %s", result.reason)
         elif result.status == "escape":
             self.counters.escapes += 1
+        if (result.status, result.reason) != self._last_plan_outcome:
+            level = logging.WARNING if result.status == "failed" else logging.INFO
+            log.log(level, "plan %s: %s (max risk %.3f)", result.status, result.reason, result.max_risk)
+            self._last_plan_outcome = (result.status, result.reason)
         self._plan = result.plan
         self._plan_is_flight = True
         self._publish_plan(result.plan, teb, "nominal" if result.status != "failed" else "fallback", goal)

@@ -6,6 +6,8 @@
     scaffold/<fleet>/cmd/<id>, cmd/all     Command    operator
     scaffold/<fleet>/alive/robot/<id>      liveliness token
     scaffold/<fleet>/truth/<name>          Truth      lab only
+    scaffold/<fleet>/bridge/<name>/status  MocapStatus mocap bridge
+    scaffold/<fleet>/alive/bridge/<name>   liveliness token of a mocap bridge
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import functools
 import re
 from dataclasses import dataclass
 
-from scaffold_agents.runtime.wire import Command, Message, Plan, Pose, Status, Truth
+from scaffold_agents.runtime.wire import Command, Message, MocapStatus, Plan, Pose, Status, Truth
 
 ROOT = "scaffold"
 ALL = "all"
@@ -88,10 +90,18 @@ def truth_all(fleet: str) -> str:
     return f"{prefix(fleet)}/truth/**"
 
 
+def bridge_status(fleet: str, name: str = "mocap") -> str:
+    return f"{prefix(fleet)}/bridge/{_check_id(name, 'bridge')}/status"
+
+
+def alive_bridge(fleet: str, name: str = "mocap") -> str:
+    return f"{prefix(fleet)}/alive/bridge/{_check_id(name, 'bridge')}"
+
+
 @dataclass(frozen=True)
 class ParsedKey:
     fleet: str
-    kind: str  # "mocap" | "plan" | "status" | "cmd" | "alive" | "truth"
+    kind: str  # "mocap" | "plan" | "status" | "cmd" | "alive" | "truth" | "bridge_status" | "alive_bridge"
     name: str  # body, robot id, command target, or truth stream
 
     @property
@@ -100,7 +110,7 @@ class ParsedKey:
 
 
 _MESSAGE_FOR_KIND: dict[str, type[Message]] = {
-    "mocap": Pose, "plan": Plan, "status": Status, "cmd": Command, "truth": Truth,
+    "mocap": Pose, "plan": Plan, "status": Status, "cmd": Command, "truth": Truth, "bridge_status": MocapStatus,
 }
 
 
@@ -118,6 +128,10 @@ def parse(key: str) -> ParsedKey:
         kind, name = rest[2], rest[1]
     elif len(rest) == 3 and rest[:2] == ["alive", "robot"]:
         kind, name = "alive", rest[2]
+    elif len(rest) == 3 and rest[0] == "bridge" and rest[2] == "status":
+        kind, name = "bridge_status", rest[1]
+    elif len(rest) == 3 and rest[:2] == ["alive", "bridge"]:
+        kind, name = "alive_bridge", rest[2]
     else:
         raise KeyLayoutError(f"{key!r}: unknown key layout {'/'.join(shape)!r}")
     if not _ID.match(name):

@@ -253,8 +253,47 @@ class Truth(Message):
         return self
 
 
-MESSAGE_TYPES: dict[str, type[Message]] = {cls.TYPE: cls for cls in (Pose, Plan, Status, Command, Truth)}
-AnyMessage = Union[Pose, Plan, Status, Command, Truth]
+BridgeState = Literal["connecting", "learning", "resyncing", "streaming", "stalled", "stopped"]
+ShortText = Annotated[str, Field(max_length=64)]
+
+
+class MocapStatus(Message):
+    """A mocap bridge's health (counters are totals since the bridge started)."""
+
+    TYPE: ClassVar[str] = "mocap_status"
+    OWNER_FIELD: ClassVar[str | None] = "bridge"
+    bridge: Identifier
+    t: UnixTime
+    system: Annotated[str, Field(max_length=32)]
+    host: Annotated[str, Field(max_length=128)]
+    state: BridgeState
+    frame_rate_hz: NonNegative = 0.0  # frames received per second over the last status period
+    expected_rate_hz: NonNegative = 0.0  # the rate the fleet file (or --rate-hz) declares
+    frame_period_ms: NonNegative = 0.0  # the learned frame period (0 while learning)
+    frames: Count = 0
+    dropped_frames: Count = 0  # estimated from the arrival rhythm
+    gaps: Count = 0  # breaks in the rhythm that held frames back
+    held_frames: Count = 0  # frames not published because their time could not be trusted
+    repeated_frames: Count = 0  # the previous frame again (every body bit-identical): skipped
+    reconnects: Count = 0
+    capture_latency_ms: NonNegative = 0.0  # declared: camera exposure -> frame delivered
+    age_p50_ms: NonNegative = 0.0  # capture -> Pose on Zenoh, last status period
+    age_p99_ms: NonNegative = 0.0
+    processing_p99_ms: NonNegative = 0.0  # frame delivered -> last Pose of it published
+    poses: Count = 0
+    bodies_tracked: Annotated[list[Identifier], Field(max_length=MAX_BODIES)] = []
+    bodies_lost: Annotated[list[Identifier], Field(max_length=MAX_BODIES)] = []
+    bodies_never_seen: Annotated[list[Identifier], Field(max_length=MAX_BODIES)] = []
+    unknown_bodies: Annotated[dict[ShortText, Count], Field(max_length=MAX_MAP_ENTRIES)] = {}
+    invalid_samples: Count = 0
+    velocity_resets: Count = 0
+    detail: Annotated[str, Field(max_length=256)] = ""
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.TYPE: cls for cls in (Pose, Plan, Status, Command, Truth, MocapStatus)
+}
+AnyMessage = Union[Pose, Plan, Status, Command, Truth, MocapStatus]
 
 
 def _pack_default(value: Any) -> Any:

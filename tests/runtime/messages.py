@@ -23,6 +23,8 @@ def examples() -> list[wire.Message]:
                     rejected={"schema": 2}, human_beta={"h1": 3.0}),
         wire.Command(target="all", action="estop", sender="operator", t=now),
         wire.Command(target="cf1", action="goto", sender="operator", t=now, goal=(2.0, 2.0, 1.0)),
+        wire.MocapStatus(bridge="mocap", t=now, system="vicon", host="10.0.0.5", state="streaming",
+                         frame_rate_hz=100.0, frames=1000, bodies_tracked=["cf1", "h1"], unknown_bodies={"wand": 3}),
         wire.Truth(t=now, ids=["cf1", "h1"], kinds=["robot", "human"], positions=np.zeros((2, 3)),
                    velocities=np.zeros((2, 3)), radii=np.array([0.1, 0.25]), motors_on=[True, False]),
     ]

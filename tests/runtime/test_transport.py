@@ -78,6 +78,7 @@ def test_every_message_type_crosses(pair):
             "status": lambda m: keys.status("lab", m.robot_id),
             "command": lambda m: keys.command("lab", m.target),
             "truth": lambda m: keys.truth("lab"),
+            "mocap_status": lambda m: keys.bridge_status("lab", m.bridge),
         }[message.TYPE](message)
         a.publish(key, message)
     assert wait_for(lambda: len(inbox) == len(sent))

@@ -1,0 +1,3 @@
+"""``scaffold bench mocap``: see :mod:`scaffold_agents.mocap.bench`."""
+
+from scaffold_agents.mocap.bench import add_arguments, run  # noqa: F401
