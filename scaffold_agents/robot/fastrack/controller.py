@@ -216,7 +216,10 @@ def control_kernel(
                 out_cmd[n, 0] = math.degrees(roll)
                 applied[axis] = -g * math.tan(roll)
             else:
+                # Round to the nearest PWM step that stays inside [u_lo, u_hi] (and the PWM range):
+                # the game never sees more authority than it was given.
                 pwm = float(round(mass * (u + g) * pwm_per_n))
+                pwm = min(max(pwm, math.ceil(mass * (u_lo + g) * pwm_per_n - 1e-9)), math.floor(mass * (u_hi + g) * pwm_per_n + 1e-9))
                 pwm = min(max(pwm, 0.0), pwm_max)
                 out_cmd[n, 2] = pwm
                 applied[axis] = pwm / pwm_per_n / mass - g
@@ -247,7 +250,8 @@ class BatchTrackingController:
         self.solution = solution
         self.actuator = actuator
         self.batch = batch
-        self.period_s = params.hold_s
+        self.period_s = 1.0 / params.control_rate_hz
+        self.calls_per_decision = params.calls_per_decision
         self.max_pose_age_s = params.pose_latency_s
         xy, z = solution.axes
         if xy.hold_values.shape[1:] != z.hold_values.shape[1:] or len(xy.controls) != len(z.controls):
@@ -268,7 +272,7 @@ class BatchTrackingController:
         consts[_C_G] = GRAVITY_MPS2
         consts[_C_BLEND] = 1.0 if blend else 0.0
         self._consts = consts
-        self.history_depth = int(math.ceil(self.max_pose_age_s / self.period_s)) + 3
+        self.history_depth = int(math.ceil(self.max_pose_age_s / params.hold_s)) + 3
         self.state_in = np.zeros((batch, 4, 3))
         self.out_cmd = np.zeros((batch, 3))
         self.out_diag = np.zeros((batch, 3, N_DIAG))
@@ -285,6 +289,7 @@ class BatchTrackingController:
         self._hist_alpha[:] = accel[:, None, :]
         self._hist_t[:] = -np.inf
         self._now = None if now_s is None else float(now_s)
+        self._calls = 0
 
     def step(self, now_s: float | None = None, pose_age_s: float | None = None) -> None:
         """Run the kernel on ``self.state_in``; results in ``out_cmd`` and ``out_diag``."""
@@ -293,6 +298,12 @@ class BatchTrackingController:
         else:
             now = 0.0 if self._now is None else self._now + self.period_s
         age = self.max_pose_age_s if pose_age_s is None else max(0.0, float(pose_age_s))
+        decide = self._calls % self.calls_per_decision == 0
+        self._calls += 1
+        if not decide:
+            # Between decisions the command (and so the command history) carries on unchanged.
+            self._now = now
+            return
         control_kernel(
             self.state_in,
             now,

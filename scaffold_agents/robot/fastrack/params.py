@@ -23,6 +23,9 @@ import math
 from dataclasses import dataclass
 
 GRAVITY_MPS2 = 9.81
+# The controller re-decides at most this often; a faster loop repeats each decision
+# (see FastrackParams.calls_per_decision).
+MAX_DECISION_RATE_HZ = 200.0
 
 
 @dataclass(frozen=True)
@@ -58,9 +61,19 @@ class FastrackParams:
                 raise ValueError(f"{game.name}: control authority must exceed the acceleration disturbance")
 
     @property
+    def calls_per_decision(self) -> int:
+        """Control calls per decision: 1 up to 200 Hz, then enough to keep decisions >= 5 ms apart.
+
+        Holding a decision for less than ~5 ms buys a few millimetres of bound, while every
+        extra decision per second adds a dynamic-programming step whose interpolation
+        dissipation inflates the computed bound (and its compute time) more than that.
+        """
+        return max(1, math.ceil(self.control_rate_hz / MAX_DECISION_RATE_HZ - 1e-9))
+
+    @property
     def hold_s(self) -> float:
-        """How long each command is held: one control period."""
-        return 1.0 / self.control_rate_hz
+        """How long each decision is held: ``calls_per_decision`` control periods."""
+        return self.calls_per_decision / self.control_rate_hz
 
     def games(self) -> tuple["AxisGame", "AxisGame"]:
         """The two per-axis games: ("xy", "z")."""

@@ -43,6 +43,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from scaffold_agents.robot.fastrack import hj_solver
 from scaffold_agents.robot.fastrack.dynamics import RelativeDoubleIntegrator
 from scaffold_agents.robot.fastrack.grid import Grid2D
 from scaffold_agents.robot.fastrack.params import AxisGame, FastrackParams
@@ -64,7 +65,7 @@ class SolverSettings:
     # The tracker's held controls: u_min, u_max and, if set, hover (u = 0).
     include_hover: bool = True
     # Values are capped at this multiple of the rough bound estimate (only levels below matter).
-    cap_factor: float = 1.6
+    cap_factor: float = 1.35
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -164,6 +165,31 @@ def solve_axis(game: AxisGame, settings: SolverSettings) -> AxisSolution:
         bound_terms=terms,
         horizon_s=solution.horizon_s,
         last_period_rise_m=last_rise,
+    )
+
+
+@dataclass(frozen=True)
+class ContinuousGameBound:
+    bound_m: float  # smallest value of the continuous-time game: its TEB
+    grid: Grid2D
+    values: np.ndarray
+    horizon_s: float
+    steps: int
+
+
+def continuous_game_bound(game: AxisGame, grid_points: int = 121, horizon_periods: float = 2.0) -> ContinuousGameBound:
+    """The continuous-time game (control applied continuously, no hold) solved with the upwind
+    HJ PDE solver; its smallest value is the TEB of that game. With ``game.ideal()`` this is the
+    analytic case (v_p + d_v)^2 / (a_max - d_a), which the numerical bound approaches from above
+    as the grid is refined."""
+    system = RelativeDoubleIntegrator.from_game(game)
+    cap = 1.6 * rough_bound(game)
+    grid = axis_grid(game, SolverSettings(grid_points=grid_points), cap)
+    result = hj_solver.solve(
+        grid, system.hamiltonian(grid), system.cost(grid), horizon_periods * game.worst_case_period(), mode="max"
+    )
+    return ContinuousGameBound(
+        bound_m=float(result.values.min()), grid=grid, values=result.values, horizon_s=result.horizon_s, steps=result.steps
     )
 
 
