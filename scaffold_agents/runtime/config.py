@@ -247,11 +247,20 @@ class Zenoh(_Strict):
         return endpoints
 
 
+class Occlusion(_Strict):
+    """The simulated mocap loses ``body`` for ``duration_s`` from ``start_s`` after the lab starts."""
+
+    body: Identifier
+    start_s: NonNegativeFloat
+    duration_s: PositiveFloat
+
+
 class Mocap(_Strict):
     rate_hz: Annotated[float, Field(gt=1, le=1000)] = 100.0
     noise_m: NonNegativeFloat = 0.001
     latency_s: NonNegativeFloat = 0.004
     dropout_probability: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    occlusions: list[Occlusion] = []
 
 
 class Sim(_Strict):
@@ -321,6 +330,10 @@ class Fleet(_Strict):
             if not self.arena.contains(goal):
                 raise ValueError(f"prediction.goals[{j}]: {list(goal)} must be inside the arena")
         robot_ids = {r.id for r in self.robots}
+        body_ids = robot_ids | {h.id for h in self.humans}
+        for i, occlusion in enumerate(self.mocap.occlusions):
+            if occlusion.body not in body_ids:
+                raise ValueError(f"mocap.occlusions[{i}].body: {occlusion.body!r} is not a robot or human of this fleet")
         for i, link in enumerate(self.links):
             if link.robot not in robot_ids:
                 raise ValueError(f"links[{i}].robot: {link.robot!r} is not a robot of this fleet")

@@ -1,0 +1,103 @@
+"""Faults handled on purpose, with real processes: e-stop, a killed peer, hostile messages, mocap loss."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import time
+
+import numpy as np
+
+from scaffold_agents.runtime import keys, wire
+from tests.fleets import localized_fleet
+
+AIRBORNE_Z = 0.6
+
+
+def _airborne(lab, robot_id):
+    position = lab.watch.truth_position(robot_id)
+    return position is not None and position[2] > AIRBORNE_Z
+
+
+def test_estop_on_all_stops_every_drone_within_100_ms(lab_factory, tmp_path):
+    lab = lab_factory(localized_fleet("pair", tmp_path))
+    for robot in lab.fleet.robots:
+        lab.start_robot(robot.id)
+    lab.watch.wait(lambda: all(_airborne(lab, r.id) for r in lab.fleet.robots), 60, "both drones airborne")
+    time.sleep(1.0)
+    sent_at = lab.command("all", "estop")
+    lab.watch.wait(lambda: all(lab.watch.mode(r.id) == "estopped" for r in lab.fleet.robots), 5, "estopped")
+    time.sleep(0.5)
+    truths = [t for t in lab.watch.truth_history() if t.t >= sent_at - 0.05]
+    robot_rows = [truths[0].ids.index(r.id) for r in lab.fleet.robots]
+    off_at = []
+    for row in robot_rows:
+        first_off = next(t.t for t in truths if not t.motors_on[row])
+        off_at.append(first_off - sent_at)
+    assert max(off_at) < 0.100, f"motors off {np.round(off_at, 3)} s after the e-stop"
+    # Latching: a takeoff afterwards changes nothing.
+    lab.command("all", "takeoff")
+    time.sleep(1.0)
+    assert all(lab.watch.mode(r.id) == "estopped" for r in lab.fleet.robots)
+    final = lab.watch.truth_history()[-1]
+    assert not any(final.motors_on[row] for row in robot_rows)
+
+
+def test_killed_peer_is_avoided_and_the_other_finishes(lab_factory, tmp_path):
+    lab = lab_factory(localized_fleet("pair", tmp_path))
+    victim, survivor = "cf1", "cf2"
+    children = {r.id: lab.start_robot(r.id) for r in lab.fleet.robots}
+    lab.watch.wait(lambda: all(_airborne(lab, r.id) for r in lab.fleet.robots), 60, "both drones airborne")
+    time.sleep(3.0)  # mid-flight, heading for the crossing
+    os.kill(children[victim].pid, signal.SIGKILL)
+    lab.watch.wait(lambda: lab.watch.mode(survivor) == "landed", 90, f"{survivor} landed")
+    status = lab.watch.last_status(survivor)
+    assert status.goal_reached
+    truths = lab.watch.truth_history()
+    ids = truths[0].ids
+    a, b = ids.index(victim), ids.index(survivor)
+    radii = truths[0].radii
+    separation = min(float(np.linalg.norm(t.positions[a] - t.positions[b])) for t in truths)
+    assert separation > radii[a] + radii[b], f"the survivor came within {separation:.3f} m of the dead drone"
+
+
+def test_hostile_messages_are_rejected_and_flight_goes_on(lab_factory, tmp_path):
+    lab = lab_factory(localized_fleet("pair", tmp_path))
+    lab.start_robot("cf1")
+    lab.watch.wait(lambda: _airborne(lab, "cf1"), 60, "cf1 airborne")
+    rng = random.Random(7)
+    name = lab.fleet.name
+    now = time.time()
+    forged = [
+        (keys.plan(name, "cf2"), wire.encode(wire.Pose(body="cf2", t=now, position=(1.0, 1.0, 1.0)))),
+        (keys.mocap(name, "cf1"), wire.encode(wire.Pose(body="cf2", t=now, position=(5.0, 5.0, 1.0)))),
+        (keys.command(name, "cf1"), wire.encode(wire.Command(target="all", action="estop", sender="x", t=now))),
+    ]
+    for _ in range(300):
+        for key in (keys.plan(name, "cf2"), keys.mocap(name, "cf1"), keys.command(name, "cf1")):
+            lab.transport.publish_raw(key, rng.randbytes(rng.randint(0, 200)))
+    for key, payload in forged:
+        lab.transport.publish_raw(key, payload)
+    time.sleep(1.5)
+    status = lab.watch.last_status("cf1")
+    assert status.mode in ("flying", "taking_off", "landing")
+    assert sum(status.rejected.values()) >= 900
+    assert status.rejected.get("key_mismatch", 0) >= 3
+    lab.watch.wait(lambda: lab.watch.mode("cf1") == "landed", 90, "cf1 landed")
+    assert lab.watch.last_status("cf1").goal_reached
+
+
+def test_own_mocap_dropout_holds_then_lands(lab_factory, tmp_path):
+    # The lab stops seeing cf2 from 8 s after it starts, for good (an occluded marker set).
+    lab = lab_factory(localized_fleet("pair", tmp_path, append=(
+        "[[mocap.occlusions]]\nbody = \"cf2\"\nstart_s = 8.0\nduration_s = 1000.0\n")))
+    lab.start_robot("cf2")
+    lab.watch.wait(lambda: lab.watch.mode("cf2") == "holding", 60, "cf2 holding")
+    at_hold = lab.watch.truth_position("cf2").copy()
+    lab.watch.wait(lambda: lab.watch.mode("cf2") == "landed", 30, "cf2 landed on its onboard estimator")
+    status = lab.watch.last_status("cf2")
+    assert not status.goal_reached
+    final = lab.watch.truth_position("cf2")
+    assert final[2] < 0.1
+    assert np.linalg.norm(final[:2] - at_hold[:2]) < 0.5, "drifted while descending blind"
