@@ -85,13 +85,8 @@ def load_crowd(fleet: Fleet) -> CrowdLike | None:
     """The crowd simulator for the fleet's humans, or None if it has none."""
     if not fleet.humans:
         return None
-    try:
-        from scaffold_agents.sim.humans import Crowd  # the crowd simulator (prediction engineer's module)
-    except ModuleNotFoundError as exc:
-        if exc.name != "scaffold_agents.sim.humans":
-            raise
-        log.warning("the crowd simulator (scaffold_agents.sim.humans) is not built yet: no humans in this lab")
-        return None
+    from scaffold_agents.sim.humans import Crowd  # the social-force crowd (the prediction engineer's module)
+
     return Crowd.from_fleet(fleet)
 
 

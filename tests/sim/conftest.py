@@ -110,11 +110,19 @@ def links():
         return scf
 
     yield connect
-    for scf in opened:
+
+    def close(scf) -> None:
         try:
             scf.close_link()
         except Exception:
             pass
+
+    # cflib's close_link can take ~1 s (its packet thread's queue timeout): close them all at once.
+    closers = [threading.Thread(target=close, args=(scf,), daemon=True) for scf in opened]
+    for thread in closers:
+        thread.start()
+    for thread in closers:
+        thread.join(timeout=5.0)
 
 
 def wait_until(predicate, timeout_s: float, period_s: float = 0.01) -> bool:

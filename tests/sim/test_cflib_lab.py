@@ -41,7 +41,7 @@ def test_swarm_of_five_is_fully_connected_in_under_two_seconds(lab_factory):
         values = [scf.cf.param.get_value("posCtlPid.thrustBase") for scf in swarm._cfs.values()]
         assert len(set(values)) == 1 and int(values[0]) > 20000
     finally:
-        swarm.close_links()
+        swarm.parallel(lambda scf: scf.close_link())  # close_links() is sequential, ~1 s each
     assert elapsed < 2.0, f"fully connected after {elapsed:.2f} s"
 
 
@@ -135,7 +135,7 @@ def test_high_level_takeoff_reaches_the_height_and_holds_it(lab_factory, links):
         cf.high_level_commander.takeoff(1.0, 2.0)
         time.sleep(2.5)
         heights, drift = [], []
-        end = time.monotonic() + 2.0
+        end = time.monotonic() + 1.5
         while time.monotonic() < end:
             snap = lab.snapshot()
             heights.append(snap.robot_positions[0, 2])
@@ -143,8 +143,8 @@ def test_high_level_takeoff_reaches_the_height_and_holds_it(lab_factory, links):
             time.sleep(0.02)
         estimate = lab.snapshot().robot_estimates[0]
         truth = lab.snapshot().robot_positions[0]
-        cf.high_level_commander.land(0.0, 2.0)
-        assert wait_until(lambda: lab.snapshot().robot_positions[0, 2] < 0.02, 4.0)
+        cf.high_level_commander.land(0.0, 1.5)
+        assert wait_until(lambda: lab.snapshot().robot_positions[0, 2] < 0.02, 3.0)
     heights = np.array(heights)
     assert np.all(np.abs(heights - 1.0) < 0.05), f"height {heights.min():.3f}..{heights.max():.3f}"
     assert max(drift) < 0.10

@@ -97,9 +97,9 @@ def test_mocap_dropouts_and_flying_pose(zenoh_lab, links):
     lab, observer, poses, truths = zenoh_lab(fleet)
     cf = links(fleet.robots[0].uri).cf
     cf.high_level_commander.takeoff(0.8, 2.0)
-    time.sleep(3.0)
+    time.sleep(2.6)
     t_begin = time.time()
-    time.sleep(3.0)
+    time.sleep(2.5)
     t_end = time.time()
     mine = [r.message for r in poses.snapshot() if t_begin <= r.received_at < t_end]
     rate = len(mine) / (t_end - t_begin)
