@@ -106,7 +106,7 @@ class Lab:
             crowd = load_crowd(fleet)
         t0 = self.clock()
         self.core = SimCore(fleet, t0, crowd=crowd if not isinstance(crowd, str) else None, robots=simulated)
-        self.mocap = MocapSystem(fleet.mocap, self.core.rng_mocap, self.core.robot_ids + self.core.human_ids)
+        self.mocap = MocapSystem(fleet.mocap, self.core.rng_mocap, self.core.robot_ids + self.core.human_ids, t0)
         self.core.add_sampler(fleet.mocap.rate_hz, self._capture_mocap)
         self._truth_pending: list[TruthSnapshot] = []
         self.core.add_sampler(fleet.sim.truth_rate_hz, self._capture_truth)

@@ -4,7 +4,9 @@ Every 1 / ``Mocap.rate_hz`` seconds of simulated time the system captures
 every body (robots and humans): the true position plus white Gaussian noise
 of std ``Mocap.noise_m`` per axis, and the true attitude. Each body is
 missing from a frame with probability ``Mocap.dropout_probability``
-(occlusion), independently. A frame is delivered ``Mocap.latency_s`` after
+(occlusion), independently, and is missing from every frame captured during
+its scheduled ``Mocap.occlusions`` (``start_s`` after the lab starts, for
+``duration_s``). A frame is delivered ``Mocap.latency_s`` after
 its capture time and carries the capture time, as a real system's frame
 does; consumers judge its age by that time.
 
@@ -92,10 +94,16 @@ class WindowVelocity:
 
 
 class MocapSystem:
-    def __init__(self, config: Mocap, rng: np.random.Generator, body_ids: list[str]) -> None:
+    def __init__(self, config: Mocap, rng: np.random.Generator, body_ids: list[str], t0: float = 0.0) -> None:
+        """``t0`` is when the lab started: occlusion windows are relative to it."""
         self.config = config
         self.rng = rng
         self.body_ids = list(body_ids)
+        index = {body: k for k, body in enumerate(self.body_ids)}
+        self._occlusions = [
+            (index[o.body], t0 + o.start_s, t0 + o.start_s + o.duration_s)
+            for o in config.occlusions if o.body in index
+        ]
         self._velocity = WindowVelocity(len(body_ids), config.rate_hz)
         self._sequence = np.zeros(len(body_ids), dtype=np.int64)
         self._queue: deque[tuple[float, MocapFrame]] = deque()
@@ -116,6 +124,9 @@ class MocapSystem:
             seen = self.rng.random(n) >= self.config.dropout_probability
         else:
             seen = np.ones(n, dtype=bool)
+        for k, begin, end in self._occlusions:
+            if begin <= t < end:
+                seen[k] = False
         self.bodies_dropped += int(n - seen.sum())
         velocities = self._velocity.update(t, seen, noisy)
         frame = MocapFrame(

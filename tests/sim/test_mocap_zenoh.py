@@ -114,3 +114,16 @@ def test_mocap_dropouts_and_flying_pose(zenoh_lab, links):
         np.testing.assert_allclose(pose.position, true, atol=1e-9)
     zs = np.array([p.position[2] for p in mine])
     assert np.all(np.abs(zs - 0.8) < 0.03), (zs.min(), zs.max())
+
+
+def test_scheduled_occlusion_hides_one_body_for_its_window(zenoh_lab):
+    fleet = make_fleet(2, extra="[mocap]\nrate_hz = 100.0\n[[mocap.occlusions]]\nbody = \"cf2\"\n"
+                                 "start_s = 1.0\nduration_s = 1.0\n")
+    lab, observer, poses, truths = zenoh_lab(fleet)
+    t0 = lab.started_at
+    assert wait_until(lambda: any(r.message.t > t0 + 2.5 for r in poses.snapshot()), 10.0)
+    cf2 = np.array([r.message.t - t0 for r in poses.snapshot() if r.message.body == "cf2"])
+    cf1 = np.array([r.message.t - t0 for r in poses.snapshot() if r.message.body == "cf1"])
+    assert not np.any((cf2 >= 1.0 + 1e-6) & (cf2 < 2.0 - 1e-6))
+    assert np.any(cf2 < 1.0) and np.any(cf2 >= 2.0)
+    assert np.sum((cf1 >= 1.0) & (cf1 < 2.0)) >= 95  # the other body is still seen
