@@ -272,7 +272,9 @@ class BatchTrackingController:
         consts[_C_G] = GRAVITY_MPS2
         consts[_C_BLEND] = 1.0 if blend else 0.0
         self._consts = consts
-        self.history_depth = int(math.ceil(self.max_pose_age_s / params.hold_s)) + 3
+        # Enough remembered commands to replay a pose up to 0.25 s old (older than the
+        # configured latency voids the guarantee, but the prediction is still the best guess).
+        self.history_depth = int(math.ceil(max(self.max_pose_age_s, 0.25) / params.hold_s)) + 2
         self.state_in = np.zeros((batch, 4, 3))
         self.out_cmd = np.zeros((batch, 3))
         self.out_diag = np.zeros((batch, 3, N_DIAG))

@@ -9,7 +9,8 @@ The near-hover quadcopter, per world axis i (yaw held at 0):
 with |pitch|, |roll| <= max_tilt and thrust / mass in [thrust_min, thrust_max]. The commanded
 acceleration u_i reaches alpha_i through a first-order lag (time constant ``attitude_time_constant_s``
 on x and y; thrust acts at once on z). The planner is a 3D point with |w_i| <= v_p. The controller
-holds each command for 1 / control_rate_hz and acts on a pose that is up to pose_latency_s old.
+runs at control_rate_hz, holds each decision for ``hold_s`` (one period, up to 200 Hz) and acts
+on a pose that is up to pose_latency_s old.
 
 x and y are the same game (same authority, bounds and lag), so there are two games: "xy" and "z".
 """

@@ -9,12 +9,12 @@ planner point moves with |w| <= v_p; r = p - p_planner.
    command it sent since, so it predicts the present state with d_v = d_a = 0: p_hat, v_hat
    (and alpha_hat, which is exact: alpha depends on the commands only). The prediction error is
    |p - p_hat| <= d_v L + d_a L^2 / 2 (a margin, term 3 below), and the predicted state obeys
-       (p_hat - p_planner)' = v_hat - w + d_v(t - L) - L d_a(t - L),  v_hat' = alpha - d_a(t - L)
+       (p_hat - p_planner)' = v_hat - w + d_v(t - L) + L d_a(t - L),  v_hat' = alpha + d_a(t - L)
    (differentiate the prediction integral): the same dynamics, with the velocity disturbance
    grown by L d_a.
 2. *Attitude lag, folded into the state.* zeta_r = (p_hat - p_planner) + tau v_hat and
-   zeta_v = v_hat + tau alpha_hat give exactly
-       zeta_r' = zeta_v - beta,  zeta_v' = u - delta,
+   zeta_v = v_hat + tau alpha_hat give exactly (with tau alpha' = u - alpha)
+       zeta_r' = zeta_v - beta,  zeta_v' = u - delta,  beta = w - d_v - (L + tau) d_a, delta = -d_a,
        |beta| <= v_p + d_v + (L + tau) d_a = beta_bar,  |delta| <= d_a,
    a double integrator driven by the command itself (dynamics.py). The physical error is
    r = (zeta_r - tau zeta_v) + tau^2 alpha_hat + (p - p_hat): the game's running cost is
@@ -29,11 +29,14 @@ with c the invariant level the controller keeps (smallest value of the sampled g
 little slack, so the smooth controller has room) and e_interp the largest change of the value
 inside one grid cell around that level (what a bilinear table lookup can be off by).
 
-How long to iterate: the exact value stops changing once every state near the bound has been
-driven through a full worst-case oscillation (``AxisGame.worst_case_period``); we stop after
-``horizon_periods`` of them. Iterating further only accumulates the scheme's numerical
-dissipation, which in a max-over-time problem acts like a small random disturbance and makes
-the bound creep up without end (slower on finer grids) - conservative, but not informative.
+How long to iterate: value iteration from V = l rises towards the infinite-horizon value; a
+sublevel set of a value that has not converged is not invariant (measured: after 2-5 worst-case
+periods (``AxisGame.worst_case_period``) the closed-loop Monte Carlo still pushes states a few
+millimetres past the level; after 8 it does not). But the iteration never quite stops: the
+interpolation in each step is a little numerical dissipation, which in a max-over-time problem
+acts like a small random disturbance and makes the value creep up without end (about 0.5 % per
+period on the default grid, less on finer ones). So we iterate a fixed ``horizon_periods`` = 8
+periods and report the last period's rise; the creep only makes the bound conservative.
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ from scaffold_agents.robot.fastrack import hj_solver
 from scaffold_agents.robot.fastrack.dynamics import RelativeDoubleIntegrator
 from scaffold_agents.robot.fastrack.grid import Grid2D
 from scaffold_agents.robot.fastrack.params import AxisGame, FastrackParams
-from scaffold_agents.robot.fastrack.sampled_game import SampledGameSolution, solve_sampled_game
+from scaffold_agents.robot.fastrack.sampled_game import solve_sampled_game
 
 AXES = ("x", "y", "z")
 AXIS_GROUP = (0, 0, 1)  # x and y share the "xy" game, z has its own

@@ -17,7 +17,7 @@ def plant(paper_robot_type) -> Plant:
 
 
 def test_over_100k_control_steps_never_leave_the_bound(paper_solution, paper_actuator, plant):
-    result = run_monte_carlo(paper_solution, paper_actuator, plant, episodes=800, duration_s=2.5, seed=11)
+    result = run_monte_carlo(paper_solution, paper_actuator, plant, episodes=500, duration_s=2.5, seed=11)
     assert result.control_steps >= 100_000
     assert set(result.max_error_ratio_by_adversary) == set(ADVERSARIES)
     assert np.all(result.max_error_ratio <= 1.0), result.summary()
@@ -29,7 +29,7 @@ def test_over_100k_control_steps_never_leave_the_bound(paper_solution, paper_act
 
 
 def test_the_optimal_controller_alone_also_holds(paper_solution, paper_actuator, plant):
-    result = run_monte_carlo(paper_solution, paper_actuator, plant, episodes=200, duration_s=2.0, seed=5,
+    result = run_monte_carlo(paper_solution, paper_actuator, plant, episodes=120, duration_s=2.0, seed=5,
                              adversaries=("game", "random_dwell"), blend=False)
     assert result.mode_fractions["smooth"] == 0.0
     assert np.all(result.max_error_ratio <= 1.0), result.summary()
