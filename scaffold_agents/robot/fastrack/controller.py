@@ -282,6 +282,21 @@ class BatchTrackingController:
         self._hist_u = np.zeros((batch, self.history_depth, 3))
         self._hist_alpha = np.zeros((batch, self.history_depth, 3))
         self.reset()
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load the cached compilation of) the kernel now, not in the first
+        tracking-loop call: that takes a second or two the very first time."""
+        scratch = BatchTrackingController.__new__(BatchTrackingController)
+        scratch.__dict__.update(self.__dict__)
+        scratch.state_in = np.zeros((1, 4, 3))
+        scratch.out_cmd = np.zeros((1, 3))
+        scratch.out_diag = np.zeros((1, 3, N_DIAG))
+        scratch._hist_t = self._hist_t.copy()
+        scratch._hist_u = self._hist_u[:1].copy()
+        scratch._hist_alpha = self._hist_alpha[:1].copy()
+        scratch._calls = 0
+        scratch.step(now_s=0.0)
 
     def reset(self, now_s: float | None = None, acceleration_mps2: np.ndarray | None = None) -> None:
         """Forget the command history: assume ``acceleration_mps2`` (default 0: hover) was
