@@ -46,6 +46,9 @@ from scaffold_agents.runtime.transport import Impairment, Received
 log = logging.getLogger("scaffold.robot")
 
 ONBOARD_DESCENT_MPS = 0.25
+# A drone whose process is gone gets no setpoints: the firmware levels it out after 0.5 s and
+# cuts its motors after 2 s (crtp.md, setpoint watchdog); a margin for the fall on top.
+DEAD_DRONE_GROWTH_S = 2.5
 GROUND_Z_M = 0.05
 
 
@@ -381,25 +384,34 @@ class RobotNode:
         return out
 
     def _peer_plan(self, peer: PeerState) -> PeerPlan | None:
-        """A peer's latest plan for the planner; a peer we only see in mocap is a plan of one point."""
+        """A peer as the planner sees it.
+
+        Alive: its latest plan, which the planner inflates for the plan's age.
+        Gone (liveliness lost) or never heard from: nobody commands that drone, so its
+        firmware watchdog levels it out and cuts its motors within DEAD_DRONE_GROWTH_S; it
+        is an obstacle at its freshest known position (mocap if newer than its plan),
+        growing at its speed limit for that long.
+        """
         peer_config = self.fleet.robot(peer.robot_id)
         peer_type = self.fleet.robot_types[peer_config.type]
-        alive = peer.alive is not False
-        if peer.plan is not None:
-            plan = peer.plan
+        plan = peer.plan
+        alive = peer.alive is not False and plan is not None
+        if alive:
             cached = self._peer_trajectories.get(peer.robot_id)
             if cached is None or cached[0] != plan.made_at:
-                trajectory = Trajectory(plan.times, plan.positions, plan.velocities)
-                self._peer_trajectories[peer.robot_id] = (plan.made_at, trajectory)
-            else:
-                trajectory = cached[1]
-            return PeerPlan(peer.robot_id, plan.priority, trajectory, np.asarray(plan.teb_m), plan.body_radius_m,
-                            plan.speed_limit_mps, plan.made_at, plan.committed_until, alive=alive)
-        if peer.pose is not None:
-            # Never heard its plan: it is wherever mocap saw it, free to move since then.
-            return PeerPlan(peer.robot_id, peer_config.priority, Trajectory.hover(peer.pose.t, np.asarray(peer.pose.position)),
-                            self.teb, peer_config.body_radius_m, peer_type.planner_speed_mps,
-                            peer.pose.t, peer.pose.t, alive=False)
+                cached = (plan.made_at, Trajectory(plan.times, plan.positions, plan.velocities))
+                self._peer_trajectories[peer.robot_id] = cached
+            return PeerPlan(peer.robot_id, plan.priority, cached[1], np.asarray(plan.teb_m), plan.body_radius_m,
+                            plan.speed_limit_mps, plan.made_at, plan.committed_until, alive=True)
+        pose = peer.pose
+        if pose is not None and (plan is None or pose.t > plan.made_at):
+            return PeerPlan(peer.robot_id, peer_config.priority, Trajectory.hover(pose.t, np.asarray(pose.position)),
+                            np.asarray(plan.teb_m) if plan is not None else self.teb, peer_config.body_radius_m,
+                            peer_type.planner_speed_mps, pose.t, pose.t, alive=False, max_growth_s=DEAD_DRONE_GROWTH_S)
+        if plan is not None:
+            return PeerPlan(peer.robot_id, plan.priority, Trajectory(plan.times, plan.positions, plan.velocities),
+                            np.asarray(plan.teb_m), plan.body_radius_m, plan.speed_limit_mps, plan.made_at,
+                            plan.committed_until, alive=False, max_growth_s=DEAD_DRONE_GROWTH_S)
         return None
 
     # -- publishing ---------------------------------------------------------------------------

@@ -83,7 +83,7 @@ def test_hostile_messages_are_rejected_and_flight_goes_on(lab_factory, tmp_path)
     status = lab.watch.last_status("cf1")
     assert status.mode in ("flying", "taking_off", "landing")
     assert sum(status.rejected.values()) >= 900
-    assert status.rejected.get("key_mismatch", 0) >= 3
+    assert status.rejected.get("key_mismatch", 0) >= 2 and status.rejected.get("type", 0) >= 1
     lab.watch.wait(lambda: lab.watch.mode("cf1") == "landed", 90, "cf1 landed")
     assert lab.watch.last_status("cf1").goal_reached
 
