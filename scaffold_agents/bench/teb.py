@@ -119,7 +119,8 @@ def run(args: argparse.Namespace) -> dict:
         "bound_terms_m": {GROUPS[g]: {k: round(v, 5) for k, v in solution.axes[g].bound_terms.items()} for g in range(2)},
         "last_period_rise_m": {GROUPS[g]: round(solution.axes[g].last_period_rise_m, 6) for g in range(2)},
         "grid_points": solution.settings.grid_points,
-        "horizon_periods": solution.settings.horizon_periods,
+        "horizon_periods": {GROUPS[g]: round(solution.axes[g].horizon_s / solution.axes[g].game.worst_case_period(), 2) for g in range(2)},
+        "converged": all(axis.converged for axis in solution.axes),
     }
     if not args.skip_pde:
         print("continuous-time game on the upwind PDE solver (cross-check)...", file=sys.stderr, flush=True)

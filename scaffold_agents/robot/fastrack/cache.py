@@ -29,7 +29,7 @@ from scaffold_agents.robot.fastrack.tracking_error_bound import (
 )
 
 # Bump when the meaning of the tables changes (solver, coordinates, file layout).
-TABLE_VERSION = 1
+TABLE_VERSION = 2
 LOCK_WAIT_S = 60.0
 
 
@@ -64,6 +64,7 @@ def _to_arrays(solution: FastrackSolution, key: str) -> dict[str, np.ndarray]:
                 "bound_terms": ax.bound_terms,
                 "horizon_s": ax.horizon_s,
                 "last_period_rise_m": ax.last_period_rise_m,
+                "converged": ax.converged,
             }
             for ax in solution.axes
         ],
@@ -103,6 +104,7 @@ def _from_arrays(arrays, params: FastrackParams, settings: SolverSettings, key: 
                 bound_terms=terms,
                 horizon_s=float(info["horizon_s"]),
                 last_period_rise_m=float(info["last_period_rise_m"]),
+                converged=bool(info["converged"]),
             )
         )
     return tuple(axes), float(meta["compute_s"])

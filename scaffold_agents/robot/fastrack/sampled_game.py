@@ -48,6 +48,8 @@ class SampledGameSolution:
     iterations: int
     horizon_s: float
     min_value_history: np.ndarray  # min V after each iteration
+    rise_per_period: np.ndarray  # largest rise on the level set over each period, / level
+    converged: bool
 
 
 def running_max_abs_quadratic(q0: np.ndarray, q1: np.ndarray, q2: np.ndarray, t_end: float) -> np.ndarray:
@@ -98,15 +100,28 @@ def build_transitions(
     return stacked, np.array(floors).reshape(len(controls), 4, -1)
 
 
+@dataclass(frozen=True)
+class Convergence:
+    """When to stop iterating: every ``period_s`` of horizon, compare the values on the level
+    set {V <= (1 + level_slack) min V} with one period earlier; stop once none rose by more
+    than ``rise_tol`` times the level (and at least ``min_horizon_s`` has been iterated)."""
+
+    period_s: float
+    min_horizon_s: float
+    max_horizon_s: float
+    rise_tol: float = 0.005
+    level_slack: float = 0.01
+
+
 def solve_sampled_game(
     system: RelativeDoubleIntegrator,
     grid: Grid2D,
     hold_s: float,
     controls: np.ndarray,
-    horizon_s: float,
+    convergence: Convergence,
     value_cap: float,
 ) -> SampledGameSolution:
-    """Iterate the held-control DP from V = l for ``horizon_s`` of time to go.
+    """Iterate the held-control DP from V = l until ``convergence`` says stop.
 
     Values are kept as min(V, value_cap), and a node that reaches the cap is not updated again
     (values only grow). Max and min commute with the cap; a bilinear average can differ only in
@@ -125,11 +140,15 @@ def solve_sampled_game(
     matrix, floor = build_transitions(system, grid, hold_s, controls, value_cap)
     # float32 halves the memory traffic of the mat-vec; values are O(0.1 m) with O(1e-5) steps.
     values = np.minimum(cost.ravel(), value_cap).astype(np.float32)
-    n_iter = max(1, int(np.ceil(horizon_s / hold_s - 1e-9)))
-    history = np.empty(n_iter)
-    active = np.nonzero(values < value_cap)[0]
+    per_period = max(1, int(round(convergence.period_s / hold_s)))
+    min_iter = int(np.ceil(convergence.min_horizon_s / hold_s - 1e-9))
+    max_iter = max(min_iter, int(np.ceil(convergence.max_horizon_s / hold_s - 1e-9)))
+    history = []
+    rises = []
+    snapshot = values.copy()
     sub_matrix = sub_floor = None
-    for k in range(n_iter):
+    k = 0
+    while k < max_iter:
         if sub_matrix is None or k % 64 == 0:
             active = np.nonzero(values < value_cap)[0]
             rows = (np.arange(n_u * 4)[:, None] * n + active[None, :]).ravel()
@@ -138,7 +157,15 @@ def solve_sampled_game(
         successor = (sub_matrix @ values).reshape(n_u, 4, -1)
         np.maximum(successor, sub_floor, out=successor)
         values[active] = successor.max(axis=1).min(axis=0)
-        history[k] = values.min()
+        history.append(float(values.min()))
+        k += 1
+        if k % per_period == 0:
+            level = (1.0 + convergence.level_slack) * history[-1]
+            on_level_set = values <= level
+            rises.append(float((values - snapshot)[on_level_set].max()) / level)
+            snapshot = values.copy()
+            if k >= min_iter and rises[-1] <= convergence.rise_tol:
+                break
     # Final tables in full double precision: one more step over every node.
     successor = (matrix @ values.astype(float)).reshape(n_u, 4, n)
     hold_values = np.minimum(np.maximum(successor, floor).max(axis=1), value_cap)
@@ -149,7 +176,9 @@ def solve_sampled_game(
         values=hold_values.min(axis=0).reshape(grid.shape),
         cost=cost,
         value_cap=value_cap,
-        iterations=n_iter + 1,
-        horizon_s=(n_iter + 1) * hold_s,
-        min_value_history=history,
+        iterations=k + 1,
+        horizon_s=(k + 1) * hold_s,
+        min_value_history=np.array(history),
+        rise_per_period=np.array(rises),
+        converged=bool(rises and rises[-1] <= convergence.rise_tol),
     )

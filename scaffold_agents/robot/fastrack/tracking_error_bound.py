@@ -29,14 +29,15 @@ with c the invariant level the controller keeps (smallest value of the sampled g
 little slack, so the smooth controller has room) and e_interp the largest change of the value
 inside one grid cell around that level (what a bilinear table lookup can be off by).
 
-How long to iterate: value iteration from V = l rises towards the infinite-horizon value; a
-sublevel set of a value that has not converged is not invariant (measured: after 2-5 worst-case
-periods (``AxisGame.worst_case_period``) the closed-loop Monte Carlo still pushes states a few
-millimetres past the level; after 8 it does not). But the iteration never quite stops: the
+How long to iterate: value iteration from V = l rises towards the infinite-horizon value, and a
+sublevel set of a value that has not converged is not invariant (measured: stopping after 2-5
+worst-case periods, ``AxisGame.worst_case_period``, the closed-loop Monte Carlo still pushed
+states a few millimetres past the level). But the iteration never quite stops: the
 interpolation in each step is a little numerical dissipation, which in a max-over-time problem
-acts like a small random disturbance and makes the value creep up without end (about 0.5 % per
-period on the default grid, less on finer ones). So we iterate a fixed ``horizon_periods`` = 8
-periods and report the last period's rise; the creep only makes the bound conservative.
+acts like a small random disturbance and makes the value creep up without end (slower on finer
+grids). So every period we compare the values on the level set with one period earlier and
+stop once none rose by more than ``rise_tol`` (0.5 %) of the level - after at least
+``min_periods`` and at most ``max_periods`` periods. The creep only makes the bound conservative.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ from scaffold_agents.robot.fastrack import hj_solver
 from scaffold_agents.robot.fastrack.dynamics import RelativeDoubleIntegrator
 from scaffold_agents.robot.fastrack.grid import Grid2D
 from scaffold_agents.robot.fastrack.params import AxisGame, FastrackParams
-from scaffold_agents.robot.fastrack.sampled_game import solve_sampled_game
+from scaffold_agents.robot.fastrack.sampled_game import Convergence, solve_sampled_game
 
 AXES = ("x", "y", "z")
 AXIS_GROUP = (0, 0, 1)  # x and y share the "xy" game, z has its own
@@ -62,7 +63,11 @@ class SolverSettings:
     """Numerical settings (part of the cache key)."""
 
     grid_points: int = 161
-    horizon_periods: float = 8.0
+    # Iterate at least min, at most max worst-case periods; stop when no value on the level
+    # set rose by more than rise_tol (fraction of the level) over the last period.
+    min_periods: float = 8.0
+    max_periods: float = 30.0
+    rise_tol: float = 0.005
     # Slack above the smallest value for the level the controller keeps (fraction of it).
     level_slack: float = 0.01
     # The tracker's held controls: u_min, u_max and, if set, hover (u = 0).
@@ -114,7 +119,8 @@ class AxisSolution:
     value_cap: float  # table values are min(V, cap)
     bound_terms: dict  # name -> metres; their sum is bound_m
     horizon_s: float
-    last_period_rise_m: float  # how much the smallest value still rose over the last period
+    last_period_rise_m: float  # the largest rise on the level set over the last period (m)
+    converged: bool = True  # False: stopped at max_periods with values still rising
 
     @property
     def values(self) -> np.ndarray:
@@ -136,11 +142,18 @@ def level_and_interpolation_margin(grid: Grid2D, values: np.ndarray, level_slack
 
 def solve_axis(game: AxisGame, settings: SolverSettings) -> AxisSolution:
     system = RelativeDoubleIntegrator.from_game(game)
-    horizon = settings.horizon_periods * game.worst_case_period()
+    period = game.worst_case_period()
+    convergence = Convergence(
+        period_s=period,
+        min_horizon_s=settings.min_periods * period,
+        max_horizon_s=settings.max_periods * period,
+        rise_tol=settings.rise_tol,
+        level_slack=settings.level_slack,
+    )
     cap = settings.cap_factor * rough_bound(game)
     for _ in range(4):
         grid = axis_grid(game, settings, cap)
-        solution = solve_sampled_game(system, grid, game.hold_s, held_controls(game, settings), horizon, cap)
+        solution = solve_sampled_game(system, grid, game.hold_s, held_controls(game, settings), convergence, cap)
         level, interpolation = level_and_interpolation_margin(grid, solution.values, settings.level_slack)
         # The level must sit well below the cap (sampled_game.py): else widen and redo.
         if level + 4.0 * interpolation < 0.9 * cap:
@@ -155,9 +168,7 @@ def solve_axis(game: AxisGame, settings: SolverSettings) -> AxisSolution:
         "attitude_lag": game.lag_s**2 * a_max,
         "pose_latency": game.disturbance_velocity * game.latency_s + 0.5 * game.disturbance_accel * game.latency_s**2,
     }
-    history = solution.min_value_history
-    per_period = int(round(game.worst_case_period() / game.hold_s))
-    last_rise = float(history[-1] - history[-1 - per_period]) if len(history) > per_period else float("nan")
+    last_rise = float(solution.rise_per_period[-1] * level) if len(solution.rise_per_period) else float("nan")
     return AxisSolution(
         game=game,
         grid=grid,
@@ -168,6 +179,7 @@ def solve_axis(game: AxisGame, settings: SolverSettings) -> AxisSolution:
         bound_terms=terms,
         horizon_s=solution.horizon_s,
         last_period_rise_m=last_rise,
+        converged=solution.converged,
     )
 
 

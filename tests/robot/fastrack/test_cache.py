@@ -15,7 +15,7 @@ from scaffold_agents.robot.fastrack.cache import cache_path, default_cache_dir, 
 from scaffold_agents.robot.fastrack.tracking_error_bound import SolverSettings
 from tests.conftest import ROOT
 
-FAST = SolverSettings(grid_points=61, horizon_periods=3.0)  # the cache does not care how good the tables are
+FAST = SolverSettings(grid_points=61, min_periods=2.0, max_periods=3.0)  # the cache does not care how good the tables are
 
 
 def test_default_dir_follows_the_environment(monkeypatch, tmp_path):
@@ -84,7 +84,7 @@ from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.params import FastrackParams
 from scaffold_agents.robot.fastrack.tracking_error_bound import SolverSettings
 params = FastrackParams(**json.loads(sys.argv[1]))
-s = load_or_compute(params, cache_dir=sys.argv[2], settings=SolverSettings(grid_points=61, horizon_periods=3.0))
+s = load_or_compute(params, cache_dir=sys.argv[2], settings=SolverSettings(grid_points=61, min_periods=2.0, max_periods=3.0))
 print(json.dumps({"teb": list(s.tracking_error_bound_m), "cache": s.extra["cache"]}))
 """
 

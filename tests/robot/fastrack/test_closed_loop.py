@@ -58,3 +58,24 @@ def test_without_disturbance_the_smooth_controller_does_most_of_the_work(paper_s
                              adversaries=("random",))
     assert np.all(result.max_error_ratio <= 1.0)
     assert result.mode_fractions["smooth"] > 0.5
+
+
+def test_an_asymmetric_thrust_range_iterates_longer_and_still_holds(tmp_path):
+    """With more push up than down the z game converges more slowly; iterating until the level
+    set stops rising (not a fixed horizon) keeps it invariant."""
+    from scaffold_agents.robot.fastrack.cache import load_or_compute
+    from scaffold_agents.robot.fastrack.controller import ActuatorMap
+    from scaffold_agents.robot.fastrack.params import FastrackParams
+    from scaffold_agents.runtime.config import RobotType
+
+    robot_type = RobotType(thrust_min_mps2=8.81, thrust_max_mps2=12.81, mass_kg=0.03, planner_speed_mps=0.3,
+                           disturbance_velocity_mps=0.1)
+    solution = load_or_compute(FastrackParams.from_robot_type(robot_type), cache_dir=tmp_path)
+    xy, z = solution.axes
+    assert xy.converged and z.converged
+    assert z.horizon_s / z.game.worst_case_period() > 1.5 * xy.horizon_s / xy.game.worst_case_period()
+    assert np.all(solution.tracking_error_bound_m >= solution.analytic_bound_m)
+    result = run_monte_carlo(solution, ActuatorMap.from_robot_type(robot_type), Plant.from_robot_type(robot_type),
+                             episodes=200, duration_s=2.0, seed=8)
+    assert np.all(result.max_error_ratio <= 1.0), result.summary()
+    assert np.all(result.max_value_over_level <= 1e-3), result.summary()
