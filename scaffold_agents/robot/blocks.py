@@ -1,5 +1,8 @@
-"""Build the pure blocks one robot runs, from the fleet file (shared by the robot process
-and the evaluation harness, so both fly exactly the same controller, predictor and planner)."""
+"""Build the pure blocks one robot runs, from the fleet file.
+
+Shared by the robot process and the evaluation harness, so both fly exactly
+the same controller, predictor and planner.
+"""
 
 from __future__ import annotations
 
@@ -7,21 +10,31 @@ from scaffold_agents.human_pred.fleet import model_from_fleet
 from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.controller import ActuatorMap, TrackingController
 from scaffold_agents.robot.fastrack.params import FastrackParams
-from scaffold_agents.robot.node import Blocks
+from scaffold_agents.robot.node import Blocks, PlanningFn
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
 from scaffold_agents.robot.planner.problem import PlannerConfig
+from scaffold_agents.robot.planning import PlanningCycle, RobotPlanningSpec
 from scaffold_agents.runtime.config import Fleet
 
 
-def build_blocks(fleet: Fleet, robot_id: str) -> Blocks:
+def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
+    robot = fleet.robot(robot_id)
+    config = PlannerConfig.from_fleet(fleet)
+    warm_up(config)
+    spec = RobotPlanningSpec(
+        priority=robot.priority,
+        speed_mps=fleet.robot_type(robot_id).planner_speed_mps,
+        body_radius_m=robot.body_radius_m,
+        commit_horizon_s=fleet.timing.commit_horizon_s,
+    )
+    return PlanningCycle(spec, TrajectoryPlanner(config), model_from_fleet(fleet))
+
+
+def build_blocks(fleet: Fleet, robot_id: str, planning: PlanningFn | None = None) -> Blocks:
+    """The blocks for one robot; ``planning`` defaults to a cycle in this process."""
     robot_type = fleet.robot_type(robot_id)
     solution = load_or_compute(FastrackParams.from_robot_type(robot_type))
     controller = TrackingController(solution, ActuatorMap.from_robot_type(robot_type))
-    config = PlannerConfig.from_fleet(fleet)
-    warm_up(config)
-    return Blocks(
-        controller=controller,
-        tracking_error_bound_m=solution.tracking_error_bound_m,
-        prediction_model=model_from_fleet(fleet),
-        planner=TrajectoryPlanner(config),
-    )
+    if planning is None:
+        planning = build_planning_cycle(fleet, robot_id).run
+    return Blocks(controller=controller, tracking_error_bound_m=solution.tracking_error_bound_m, planning=planning)

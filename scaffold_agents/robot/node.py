@@ -29,14 +29,14 @@ from typing import Protocol
 
 import numpy as np
 
-from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionError, PredictionModel
-from scaffold_agents.human_pred.risk import CollisionRisk
+from typing import Callable
+
 from scaffold_agents.robot.mission import Drive, Mission, MissionInputs
 from scaffold_agents.robot.peers import PeerState, PeerTable
-from scaffold_agents.robot.planner.planner import TrajectoryPlanner
+from scaffold_agents.robot.planner.problem import PeerPlan
 from scaffold_agents.robot.planner.problem import Plan as PlannedTrajectory
-from scaffold_agents.robot.planner.problem import PeerPlan, PlanRequest, PlanResult
 from scaffold_agents.robot.planner.trajectory import Trajectory
+from scaffold_agents.robot.planning import OwnPose, PlanningInputs, PlanningOutputs
 from scaffold_agents.robot.timing import PeriodStats, RateMeter
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.bus import Bus, Clock
@@ -70,14 +70,20 @@ class Controller(Protocol):
     def reset(self, now_s: float | None = None) -> None: ...
 
 
+PlanningFn = Callable[[PlanningInputs], PlanningOutputs]
+
+
 @dataclass
 class Blocks:
-    """The pure libraries one robot runs, built once (see :mod:`scaffold_agents.robot.blocks`)."""
+    """The pure libraries one robot runs, built once (see :mod:`scaffold_agents.robot.blocks`).
+
+    ``planning`` is a :class:`~scaffold_agents.robot.planning.PlanningCycle`'s ``run``, in
+    this process or behind a :class:`~scaffold_agents.robot.planning_worker.PlanningWorker`.
+    """
 
     controller: Controller
     tracking_error_bound_m: np.ndarray
-    prediction_model: PredictionModel
-    planner: TrajectoryPlanner
+    planning: PlanningFn
 
 
 @dataclass
@@ -128,7 +134,6 @@ class RobotNode:
         self._pose_forwarded_seq: int | None = None
         self._pose_age_at_receipt_s = 0.0
         self._human_obs: dict[str, deque] = {}
-        self._predictors: dict[str, HumanPredictor] = {}
         self._plan: PlannedTrajectory | None = None  # what the tracker flies
         self._plan_is_flight = False
         self._plan_seq = 0
@@ -173,7 +178,7 @@ class RobotNode:
                 queue = self._human_obs.get(body)
                 if queue is None:
                     queue = self._human_obs[body] = deque(maxlen=1000)
-                queue.append((pose.t, (pose.position[0], pose.position[1])))
+                queue.append((pose.t, pose.position[0], pose.position[1]))
         elif body in self.robot_ids:
             self.peers.on_pose(pose)
 
@@ -282,89 +287,56 @@ class RobotNode:
         self.link.send_position_setpoint(float(x), float(y), float(self._descent_z), 0.0)
 
     # -- planning loop ------------------------------------------------------------------------
-    def planning_tick(self) -> PlanResult | None:
+    def planning_tick(self) -> PlanningOutputs | None:
         now = self.clock.now()
-        predictions = self._predict(now)
         with self._lock:
             pose = self._pose
+            observations = {hid: list(q) for hid, q in self._human_obs.items() if q}
+            for queue in self._human_obs.values():
+                queue.clear()
             mode = self.mission.mode
-            goal = np.array(self.mission.goal, dtype=float)
+            goal = tuple(float(v) for v in self.mission.goal)
             wants_flight = self.mission.wants_flight()
-        if pose is None:
-            return None
-        if mode in ("estopped", "failed"):
-            self._publish_static(now, pose, "estopped" if mode == "estopped" else "grounded")
-            return None
-        pose_age = now - pose.t + self.skew
-        if mode == "holding":
-            # Flying blind on the onboard estimator: promise only to stay near where we were,
-            # with the tube grown by how far we may have drifted since the last good pose.
-            self._publish_static(now, pose, "fallback", self.teb + self._stale_pose_inflation(pose_age))
-            return None
-        if not wants_flight:
-            # On the pad (before take-off, after landing): a standing promise to stay put.
-            self._plan_is_flight = False
-            self._plan = None
-            self._publish_static(now, pose, "grounded")
-            return None
-        teb = self.teb + self._stale_pose_inflation(pose_age)
-        risk = CollisionRisk(predictions).probability if predictions else None
-        previous = self._plan if self._plan_is_flight else self._last_static
-        request = PlanRequest(
-            t_now=now,
-            position=np.asarray(pose.position),
-            velocity=np.asarray(pose.velocity) if previous is None else np.zeros(3),
-            goal=goal,
-            speed_mps=self.robot_type.planner_speed_mps,
-            teb_m=teb,
-            body_radius_m=self.robot.body_radius_m,
-            priority=self.robot.priority,
-            peers=tuple(self._peer_plans(now)),
-            risk=risk,
-            previous=previous,
+        own = None
+        teb = self.teb
+        if pose is not None:
+            own = OwnPose(pose.t, pose.position, pose.velocity)
+            teb = self.teb + self._stale_pose_inflation(now - pose.t + self.skew)
+        inputs = PlanningInputs(
+            t_now=now, mode=mode, wants_flight=wants_flight, goal=goal, pose=own,
+            teb_m=tuple(float(v) for v in teb), observations=observations,
+            peers=tuple(self._peer_plans(now)) if wants_flight else (),
         )
-        result = self.blocks.planner.plan(request)
-        self.plan_ms.append(result.stats.total_ms)
-        self.replan_rate.tick(now)
-        if result.status == "failed":
+        try:
+            outputs = self.blocks.planning(inputs)
+        except Exception as exc:
+            # Keep flying the last plan: it is committed and ends in a hover (DESIGN.md rule 5).
             self.counters.plan_failures += 1
-        elif result.status == "escape":
-            self.counters.escapes += 1
-        if (result.status, result.reason) != self._last_plan_outcome:
-            level = logging.WARNING if result.status == "failed" else logging.INFO
-            log.log(level, "plan %s: %s (max risk %.3f)", result.status, result.reason, result.max_risk)
-            self._last_plan_outcome = (result.status, result.reason)
-        self._plan = result.plan
-        self._plan_is_flight = True
-        self._publish_plan(result.plan, teb, "nominal" if result.status != "failed" else "fallback", goal)
-        return result
+            log.error("planning cycle failed: %s", exc)
+            return None
+        self._apply(outputs, now, goal)
+        return outputs
 
-    def _predict(self, now: float) -> list:
-        started = self.clock.now()
-        with self._lock:
-            drained = {hid: list(q) for hid, q in self._human_obs.items() if q}
-            for q in self._human_obs.values():
-                q.clear()
-        for human_id, observations in drained.items():
-            predictor = self._predictors.get(human_id)
-            if predictor is None:
-                predictor = self._predictors[human_id] = HumanPredictor(self.blocks.prediction_model, human_id)
-            for t, xy in observations:
-                try:
-                    predictor.observe(t, xy)
-                except PredictionError as exc:
-                    self.counters.human_rejects += 1
-                    log.debug("observation of %s rejected: %s", human_id, exc)
-        predictions = []
-        for human_id, predictor in self._predictors.items():
-            try:
-                prediction = predictor.predict(now)
-            except PredictionError:
-                continue
-            predictions.append(prediction)
-            self.human_beta[human_id] = float(prediction.expected_beta)
-        self.predict_ms.append((self.clock.now() - started) * 1e3)
-        return predictions
+    def _apply(self, outputs: PlanningOutputs, now: float, goal) -> None:
+        self.predict_ms.append(outputs.predict_ms)
+        self.human_beta.update(outputs.human_beta)
+        self.counters.human_rejects += outputs.rejected_observations
+        if outputs.plan_ms is not None:
+            self.plan_ms.append(outputs.plan_ms)
+            self.replan_rate.tick(now)
+            if outputs.status == "failed":
+                self.counters.plan_failures += 1
+            elif outputs.status == "escape":
+                self.counters.escapes += 1
+            if (outputs.status, outputs.reason) != self._last_plan_outcome:
+                level = logging.WARNING if outputs.status == "failed" else logging.INFO
+                log.log(level, "plan %s: %s (max risk %.3f)", outputs.status, outputs.reason, outputs.max_risk)
+                self._last_plan_outcome = (outputs.status, outputs.reason)
+        if outputs.plan is None:
+            return
+        self._plan = outputs.plan
+        self._plan_is_flight = outputs.is_flight
+        self._publish_plan(outputs.plan, np.asarray(outputs.teb_m), outputs.state, np.asarray(goal, dtype=float))
 
     def _stale_pose_inflation(self, pose_age_s: float) -> float:
         """A stale own pose: we may be anywhere the drone could have drifted since (DESIGN.md 4)."""
@@ -415,21 +387,6 @@ class RobotNode:
         return None
 
     # -- publishing ---------------------------------------------------------------------------
-    _last_static: PlannedTrajectory | None = None
-
-    def _publish_static(self, now: float, pose: wire.Pose, state: str, teb: np.ndarray | None = None) -> None:
-        """A plan that holds the current position (on the pad, holding blind, or a cut drone falling)."""
-        position = np.asarray(pose.position, dtype=float)
-        teb = (self.teb if teb is None else teb).copy()
-        if state == "estopped" and position[2] > GROUND_Z_M:
-            teb[2] += position[2] / 2
-            position = position.copy()
-            position[2] /= 2
-        static = PlannedTrajectory(Trajectory.hover(now, position), made_at=now,
-                                   committed_until=now + self.fleet.timing.commit_horizon_s)
-        self._last_static = static
-        self._publish_plan(static, teb, state, np.array(self.mission.goal, dtype=float))
-
     def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: str, goal: np.ndarray) -> None:
         self._plan_seq += 1
         trajectory = plan.trajectory

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -19,6 +20,7 @@ from scaffold_agents.errors import UserError
 from scaffold_agents.robot.blocks import build_blocks
 from scaffold_agents.robot.crazyflie_link import CrazyflieLink, LinkError
 from scaffold_agents.robot.node import NodeOptions, RobotNode
+from scaffold_agents.robot.planning_worker import PlanningWorker
 from scaffold_agents.runtime.bus import WallClock
 from scaffold_agents.runtime.config import load_fleet
 from scaffold_agents.runtime.transport import Impairment, Transport
@@ -45,14 +47,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class _Loop(threading.Thread):
     """Calls ``fn`` every ``period_s`` on an absolute schedule; a tick that overruns is not made up."""
 
-    def __init__(self, name: str, period_s: float, fn, stop: threading.Event) -> None:
+    def __init__(self, name: str, period_s: float, fn, stop: threading.Event, realtime: bool = False) -> None:
         super().__init__(name=name, daemon=True)
         self.period_s = period_s
         self.fn = fn
         self.stop = stop
+        self.realtime = realtime
         self.errors = 0
 
     def run(self) -> None:
+        if self.realtime:
+            _make_realtime(self.name)
         next_tick = time.monotonic()
         while not self.stop.is_set():
             try:
@@ -66,6 +71,16 @@ class _Loop(threading.Thread):
                 time.sleep(delay)
             else:
                 next_tick = time.monotonic()
+
+
+def _make_realtime(name: str) -> None:
+    """Give the calling thread a real-time priority if the OS lets us (root or CAP_SYS_NICE):
+    the tracking loop must wake on time even when the machine is busy."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        log.info("%s loop runs at real-time priority (SCHED_FIFO)", name)
+    except (PermissionError, OSError, AttributeError) as exc:
+        log.info("%s loop at normal priority (%s)", name, exc)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,8 +103,9 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
-    log.info("computing or loading the tracking error bound and warming up the planner")
-    blocks = build_blocks(fleet, args.id)
+    log.info("computing or loading the tracking error bound; starting the planning worker")
+    worker = PlanningWorker(str(args.fleet), args.id)
+    blocks = build_blocks(fleet, args.id, planning=worker)
     log.info("TEB %s m", [round(float(v), 3) for v in blocks.tracking_error_bound_m])
     transport = Transport.open(fleet.zenoh, connect=args.connect, listen=args.listen)
     link = CrazyflieLink(robot.uri)
@@ -104,7 +120,8 @@ def run(args: argparse.Namespace) -> int:
         _connect_with_retries(link, node, stop, RECONNECT_WITHIN_S * 2)
         if stop.is_set():
             return 0
-        tracking = _Loop("tracking", 1.0 / fleet.timing.tracking_rate_hz, node.tracking_tick, loops_stop)
+        tracking = _Loop("tracking", 1.0 / fleet.timing.tracking_rate_hz, node.tracking_tick, loops_stop,
+                         realtime=True)
         planning = _Loop("planning", 1.0 / fleet.timing.planning_rate_hz,
                          lambda: (node.planning_tick(), node.status_tick()), loops_stop)
         tracking.start()
@@ -126,6 +143,7 @@ def run(args: argparse.Namespace) -> int:
         time.sleep(0.1)
         link.close()
         transport.close()
+        worker.close()
     return exit_code
 
 

@@ -73,11 +73,16 @@ def check_plan(
     config: PlannerConfig,
     *,
     check_humans: bool = True,
+    check_priority: bool = True,
     sample_dt: float = 0.01,
     clearance_m: float | None = None,
     until: float | None = None,
 ) -> list[Violation]:
-    """Every way ``plan`` breaks the contract (empty when it holds)."""
+    """Every way ``plan`` breaks the contract (empty when it holds).
+
+    ``check_humans`` / ``check_priority``: leave out what an "escape" result
+    says it relaxed (``PlanResult.relaxed``); everything else always applies.
+    """
     out: list[Violation] = []
     trajectory = plan.trajectory
     t_now = float(request.t_now)
@@ -117,7 +122,8 @@ def check_plan(
     if until is not None:
         t_end = min(t_end, until)
     out += check_samples(request, trajectory, plan.committed_until, config, t_now, t_end, t_new,
-                         check_humans=check_humans, sample_dt=sample_dt, clearance_m=clearance)
+                         check_humans=check_humans, check_priority=check_priority, sample_dt=sample_dt,
+                         clearance_m=clearance)
     return out
 
 
@@ -137,6 +143,7 @@ def check_samples(
     t_new: float,
     *,
     check_humans: bool = True,
+    check_priority: bool = True,
     sample_dt: float = 0.01,
     clearance_m: float = 0.0,
 ) -> list[Violation]:
@@ -192,13 +199,18 @@ def check_samples(
         other = peer.teb_m + peer.body_radius_m + clearance
         rel_margin = (v_p + 2.0 * v_j) * sample_dt / 2.0
         own = h + rel_margin
-        box_lo, box_hi = _committed_box(peer, sample_dt)
         c_j = max(peer.committed_until, peer.trajectory.times[0])
-        growth = v_j * np.maximum(0.0, times + eps - c_j)
+        if config.peers_may_stop:
+            box_lo, box_hi = _committed_box(peer, sample_dt)
+            growth = v_j * np.maximum(0.0, times + eps - c_j)
+            centre_lo, centre_hi = box_lo[None, :], box_hi[None, :]
+        else:
+            growth = v_j * (eps + np.maximum(0.0, times - c_j))
+            centre_lo = centre_hi = peer.trajectory.position_at(np.minimum(times, c_j))
         if peer.max_growth_s is not None:
-            growth = np.minimum(growth, v_j * peer.max_growth_s)
-        x_lo = box_lo[None, :] - growth[:, None]
-        x_hi = box_hi[None, :] + growth[:, None]
+            growth = np.minimum(growth, v_j * (peer.max_growth_s + (0.0 if config.peers_may_stop else eps)))
+        x_lo = centre_lo - growth[:, None]
+        x_hi = centre_hi + growth[:, None]
         gone = (not peer.alive) or (t_now - peer.made_at + eps) > config.peer_timeout_s
         possible_hit = _overlap(p, own, x_lo, x_hi, other)
         mask = possible_hit & (new_piece | (remainder & gone))
@@ -206,7 +218,7 @@ def check_samples(
             i = int(np.argmax(mask))
             kind = "peer_gone" if gone and not new_piece[i] else "peer_commit"
             out.append(Violation(kind, float(times[i]), f"inside {peer.robot_id}'s possible positions"))
-        if not gone and peer.priority <= request.priority:
+        if check_priority and not gone and peer.priority <= request.priority:
             age = max(t_now - peer.made_at + eps, 0.0)
             center = peer.trajectory.position_at(times)
             tube_hit = _overlap(p, own, center - v_j * age, center + v_j * age, other) & remainder

@@ -4,16 +4,20 @@ Peer j published plan m (trajectory ``p_m`` from its first time ``t0``,
 committed until ``c``), we hold it at our time ``s``; ``eps`` is the clock-skew
 bound and ``v`` the per-axis speed bound of its reference.
 
-Possible positions (rule 2, with rule 6's stop-anywhere option). A robot may
-stop anywhere on its committed piece but never leaves it or runs ahead of it
-before ``c``; afterwards its reference moves at most ``v`` per axis. So at our
-time ``tau`` its reference lies in
+Possible positions (rule 2). Until ``c`` the robot flies ``p_m`` exactly (on
+its own clock, which is within ``eps`` of ours); afterwards its reference
+moves at most ``v`` per axis. So at our time ``tau`` its reference lies in
 
-    X_j(tau) = bbox(p_m([t0, c])) (+) box(v * max(0, tau + eps - c)),
+    X_j(tau) = p_m(min(tau, c)) (+) box(v * (eps + max(0, tau - c))).
 
-(the whole committed trace, grown once its commitment may have run out on its
-clock). This holds whatever the message delay; it is what every newly
-committed piece must avoid, for peers of every priority.
+With ``PlannerConfig.peers_may_stop`` (rule 6's stop-anywhere option, for robot
+processes that may freeze their reference on the committed piece) it is the
+whole committed trace's box instead,
+
+    X_j(tau) = bbox(p_m([t0, c])) (+) box(v * max(0, tau + eps - c)).
+
+Either holds whatever the message delay; it is what every newly committed
+piece must avoid, for peers of every priority.
 
 STP tube (rule 4). For the uncommitted remainder, higher-priority plans are
 followed as published, inflated for their age ``a = s - made_at + eps``:
@@ -90,17 +94,36 @@ def committed_trace_box(peer: PeerPlan) -> tuple[np.ndarray, np.ndarray]:
     return piece.positions.min(axis=0), piece.positions.max(axis=0)
 
 
-def possible_positions(peer: PeerPlan, skew: float, grow_until: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """X_j as breakpoints (times, lo, hi) in our clock; growth is linear up to its cap or ``grow_until``."""
-    lo, hi = committed_trace_box(peer)
+def possible_positions(
+    peer: PeerPlan, skew: float, grow_until: float, may_stop: bool = False
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """X_j as breakpoints (times, lo, hi) in our clock; growth is linear up to its cap or ``grow_until``.
+
+    Exact promise (default): on its committed piece the peer is at ``p_m`` give or
+    take ``v eps`` of clock skew, ``X_j(tau) = p_m(min(tau, c)) (+) box(v (eps + (tau - c)^+))``.
+    ``may_stop``: the whole committed trace's box instead (rule 6's stop-anywhere).
+    """
+    trajectory = peer.trajectory
     v = reference_speed(peer)
-    start = max(float(peer.committed_until), peer.trajectory.start_time) - skew
-    end = start + peer.max_growth_s if peer.max_growth_s is not None else max(grow_until, start)
-    if end <= start:
-        return np.array([start]), lo[None, :], hi[None, :]
-    grown = v * (end - start)
-    times = np.array([start, end])
-    return times, np.stack([lo, lo - grown]), np.stack([hi, hi + grown])
+    t0 = trajectory.start_time
+    c = max(float(peer.committed_until), t0)
+    end = c + peer.max_growth_s if peer.max_growth_s is not None else max(grow_until, c)
+    if may_stop:
+        lo, hi = committed_trace_box(peer)
+        start = c - skew
+        end -= skew
+        if end <= start:
+            return np.array([start]), lo[None, :], hi[None, :]
+        grown = v * (end - start)
+        return np.array([start, end]), np.stack([lo, lo - grown]), np.stack([hi, hi + grown])
+    piece = trajectory.between(t0, c)
+    times, centre = piece.times, piece.positions
+    margin = np.full(times.shape[0], v * skew)
+    if end > c:
+        times = np.append(times, end)
+        centre = np.vstack([centre, centre[-1]])
+        margin = np.append(margin, v * (skew + end - c))
+    return times, centre - margin[:, None], centre + margin[:, None]
 
 
 def stp_tube(peer: PeerPlan, age_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -128,7 +151,7 @@ def peer_obstacles(
     validate_peer(peer)
     half_width = np.asarray(own_half_width, dtype=np.float64) + peer.teb_m + peer.body_radius_m + config.clearance_m
     gone = peer.is_gone(t_now, config)
-    times, lo, hi = possible_positions(peer, config.clock_skew_bound_s, grow_until)
+    times, lo, hi = possible_positions(peer, config.clock_skew_bound_s, grow_until, config.peers_may_stop)
     boxes = [
         MovingBox(
             times,

@@ -189,6 +189,10 @@ class TrajectoryPlanner:
             except ValueError as exc:
                 return self._failed(request, sp, f"bad_peer_plan: {exc}", started)
         obstacles = pack_obstacles(boxes, t_now)
+        # the hard part: every peer's possible positions and the gone peers, without the STP tubes
+        hard = obstacles
+        if any(b.kind == "tube" for b in boxes):
+            hard = pack_obstacles([b for b in boxes if b.kind != "tube"], t_now)
         ob = obstacles.kernel_args()
 
         # -- nodes: start, take-off column, landing column
@@ -267,14 +271,24 @@ class TrajectoryPlanner:
             )
         except Exception as exc:
             return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
+        try:
+            lat_block, sp_block, frozen_unsafe = self._frozen_humans(request, nodes, win_ids, t_now + window_end, own_h, cfg)
+        except Exception as exc:
+            return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
         risk_done = time.perf_counter()
         committed_max_risk = float(prefix_risk.max()) if prefix_risk is not None and prefix_risk.size else 0.0
 
-        reach_strict, parent, best, best_parent = window_dp(
-            win_pos, e_src, e_dst, e_static, e_reach, tables.risk, tables.exposure, cfg.p_th, start_v, t_layers, *ob
-        )
-        strict_frontier = np.nonzero(reach_strict[k1])[0]
-        det_frontier = np.nonzero(np.isfinite(best[k1]))[0]
+        # Constraint hierarchy when not everything can hold: the hard rules (arena, boxes, every
+        # peer's possible positions on the new piece, gone peers) always; then human risk <= P_th;
+        # then the priority order (higher-priority tubes). A robot is never pushed into a human to
+        # make room for a higher-priority plan: rule 3 already keeps both robots apart.
+
+        def window(obs: MovingObstacles):
+            reach_strict, parent, best, best_parent = window_dp(
+                win_pos, e_src, e_dst, e_static, e_reach, tables.risk, tables.exposure, cfg.p_th, start_v, t_layers,
+                *obs.kernel_args(),
+            )
+            return np.nonzero(reach_strict[k1])[0], parent, best, best_parent
 
         # -- phase 2
         nx, ny, nz, W = lattice.nx, lattice.ny, lattice.nz, lattice.words
@@ -295,10 +309,11 @@ class TrajectoryPlanner:
             status, K = wavefront(
                 nx, ny, lattice.x0, lattice.y0, lattice.levels, res, dt, tg0, k1, k_max, static.bits, static.ok,
                 DIRECTIONS, sp_pos, e2_src, e2_dst, *ob, obstacles.t_static, goal_id, R_lat, R_sp,
+                lat_block, sp_block,
             )
             return status, K, R_lat, R_sp
 
-        def assemble(frontier_parent: np.ndarray, K: int, R_lat, R_sp) -> tuple[np.ndarray, np.ndarray, int]:
+        def assemble(frontier_parent: np.ndarray, K: int, R_lat, R_sp) -> tuple[np.ndarray, np.ndarray]:
             ids = backtrack(
                 nx, ny, lattice.x0, lattice.y0, lattice.levels, res, dt, tg0, k1, K, static.ok, DIRECTIONS,
                 sp_pos, e2_src, e2_dst, *ob, goal_id, sp.p0, R_lat, R_sp,
@@ -306,44 +321,62 @@ class TrajectoryPlanner:
             if ids[0] < 0:
                 raise RuntimeError("backtrack found no predecessor (forward and backward checks disagree)")
             v = int(np.nonzero(win_ids == ids[0])[0][0])
-            return self._window_path(v, frontier_parent, e_src, k1), nodes.positions(ids), v
+            return self._window_path(v, frontier_parent, e_src, k1), nodes.positions(ids)
 
-        mode = "ok"
-        path_win = None
-        tail = np.zeros((0, 3))
+        def goal_or_hold(frontier: np.ndarray, parents: np.ndarray, hold_obs: MovingObstacles, order: np.ndarray):
+            """To the goal from the frontier if possible, else hover at the first frontier node free forever."""
+            status, K, R_lat, R_sp = run(frontier)
+            if status == FOUND:
+                return (*assemble(parents, K, R_lat, R_sp), True)
+            for v in order[np.argsort(frozen_unsafe(order), kind="stable")]:
+                if _hover_free(win_pos[v], t_layers[k1], *hold_obs.kernel_args()):
+                    return self._window_path(int(v), parents, e_src, k1), np.zeros((0, 3)), False
+            return None
+
+        strict_frontier, parent, best, best_parent = window(obstacles)
+        mode, relaxed, search_fail, found = "ok", (), None, None
         reason = "reached goal"
-        reaches_goal = True
-        search_fail = None
         if strict_frontier.size:
             status, K, R_lat, R_sp = run(strict_frontier)
             if status == FOUND:
-                path_win, tail, _ = assemble(parent, K, R_lat, R_sp)
+                found = (*assemble(parent, K, R_lat, R_sp), True)
             else:
                 search_fail = "goal_unreachable" if status == UNREACHABLE else "timeout"
-        elif det_frontier.size:
-            mode = "escape"
-            exposure = best[k1, det_frontier]
-            cutoff = exposure.min() * (1 + 1e-9) + 1e-12
-            status, K, R_lat, R_sp = run(det_frontier[exposure <= cutoff])
-            if status == FOUND:
-                path_win, tail, _ = assemble(best_parent, K, R_lat, R_sp)
-                reason = "escape: human risk above P_th at the start; least exposure, then the goal"
-            else:
-                for v in det_frontier[np.argsort(exposure, kind="stable")]:
-                    if _hover_free(win_pos[v], t_layers[k1], *ob):
-                        path_win = self._window_path(int(v), best_parent, e_src, k1)
-                        reaches_goal = False
-                        reason = "escape: human risk above P_th at the start; least exposure, holding there"
-                        K = k1
-                        break
-                if path_win is None:
-                    search_fail = "escape_blocked"
         else:
-            search_fail = "start_blocked_by_peer"
+            mode = "escape"
+            if hard is not obstacles:
+                yield_frontier, y_parent, _, _ = window(hard)
+                if yield_frontier.size:
+                    to_goal = _chebyshev(win_pos[yield_frontier], goal)
+                    found = goal_or_hold(yield_frontier, y_parent, hard, yield_frontier[np.argsort(to_goal, kind="stable")])
+                    relaxed = ("priority",)
+                    reason = ("yield: keeping clear of a higher-priority plan would mean human risk above P_th; "
+                              "crosses it inside the prediction window (its commitment is still avoided), ")
+            if found is None:
+                det_frontier = np.nonzero(np.isfinite(best[k1]))[0]
+                escape_obs, escape_best, escape_parent = obstacles, best, best_parent
+                relaxed = ("humans",)
+                if not det_frontier.size and hard is not obstacles:
+                    _, _, escape_best, escape_parent = window(hard)
+                    det_frontier = np.nonzero(np.isfinite(escape_best[k1]))[0]
+                    escape_obs, relaxed = hard, ("humans", "priority")
+                if det_frontier.size:
+                    exposure = escape_best[k1, det_frontier]
+                    cutoff = exposure.min() * (1 + 1e-9) + 1e-12
+                    order = det_frontier[np.argsort(exposure, kind="stable")]
+                    found = goal_or_hold(det_frontier[exposure <= cutoff], escape_parent, escape_obs, order)
+                    reason = "escape: human risk above P_th on every reachable path; least exposure, "
+                    if found is None:
+                        search_fail = "escape_blocked"
+                else:
+                    search_fail = "start_blocked_by_peer"
+            if found is not None:
+                reason += "then the goal" if found[2] else "holding there"
         search_done = time.perf_counter()
-        if search_fail is not None:
-            return self._failed(request, sp, search_fail, started, obstacles, map_done, risk_done, search_done,
-                                committed_max_risk)
+        if search_fail is not None or found is None:
+            return self._failed(request, sp, search_fail or "escape_blocked", started, hard, map_done, risk_done,
+                                search_done, committed_max_risk)
+        path_win, tail, reaches_goal = found
 
         # -- output
         window_positions = win_pos[path_win]
@@ -367,9 +400,39 @@ class TrajectoryPlanner:
         )
         stats = self._stats(started, map_done, risk_done, search_done, int(n_layers - 1), tables.queries,
                             obstacles.n, committed_max_risk)
-        return PlanResult(mode, plan, reason, reaches_goal, max_risk, exposure_total, stats)
+        return PlanResult(mode, plan, reason, reaches_goal, max_risk, exposure_total, stats, relaxed)
 
     # -- helpers ----------------------------------------------------------------------------
+
+    def _frozen_humans(self, request, nodes: "_Nodes", win_ids: np.ndarray, t_freeze: float, own_h: np.ndarray,
+                       cfg: PlannerConfig):
+        """Past the window, humans are held at their last predicted distribution (liveness, not safety).
+
+        Without this a standing human next to the path makes the plan "wait until the
+        window has passed, then go", which every cycle postpones again. A node is blocked
+        when the risk in its footprint grown by half a cell (so every segment between two
+        free nodes is covered) exceeds P_th at the window's end.
+        """
+        lattice = self.lattice
+        lat_block = np.zeros((lattice.nz, lattice.ny, lattice.words), dtype=np.uint64)
+        sp_pos = nodes.special_array
+        sp_block = np.zeros(max(1, sp_pos.shape[0]), dtype=np.uint8)
+        if request.risk is None:
+            return lat_block, sp_block, lambda v: np.zeros(len(v), dtype=bool)
+        ids = np.arange(lattice.size)
+        points = np.concatenate([lattice.positions(ids), sp_pos])
+        low = points[:, 2] - own_h[2] < cfg.human_height_m
+        unsafe = np.zeros(points.shape[0], dtype=bool)
+        if low.any():
+            half = own_h[:2] + cfg.human_radius_m + lattice.resolution / 2.0
+            values = np.asarray(request.risk(points[low, :2], np.full(int(low.sum()), t_freeze), half), dtype=np.float64)
+            unsafe[low] = ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
+        blocked = np.nonzero(unsafe[: lattice.size])[0]
+        level, rest = np.divmod(blocked, lattice.nx * lattice.ny)
+        iy, ix = np.divmod(rest, lattice.nx)
+        np.bitwise_or.at(lat_block, (level, iy, ix // 64), np.left_shift(np.uint64(1), (ix % 64).astype(np.uint64)))
+        sp_block[: sp_pos.shape[0]] = unsafe[lattice.size :]
+        return lat_block, sp_block, lambda v: unsafe[np.asarray(win_ids)[np.asarray(v, dtype=np.int64)]]
 
     def _first_step(self, p0: np.ndarray, v_p: float, dt: float) -> float:
         """Without the previous plan's rhythm: just long enough to reach every surrounding node.
@@ -455,7 +518,12 @@ class TrajectoryPlanner:
 
     def _failed(self, request, sp, reason, started, obstacles: MovingObstacles | None = None,
                 map_done=None, risk_done=None, search_done=None, committed_risk=0.0) -> PlanResult:
-        """Rule 5: the committed part and a hover at its end; the hold extends the promise only if it is free."""
+        """Rule 5: the committed part and a hover at its end; the hold extends the promise only if it is free.
+
+        ``obstacles``: the hard ones (possible positions, gone peers). A hold is a promise to
+        stay put; it must not enter what any peer could commit to, but it may sit under a
+        higher-priority plan's remainder (that robot's own rule-3 check keeps it off us).
+        """
         t_now = float(request.t_now) if np.isfinite(request.t_now) else 0.0
         if sp is None:
             try:
@@ -526,8 +594,14 @@ def warm_up(config: PlannerConfig | None = None) -> float:
     def risk(xy, t, hw):
         return np.zeros(np.asarray(xy).shape[0])
 
+    def crowd(xy, t, hw):  # a human standing on the robot: the escape path
+        return np.where(np.abs(np.asarray(xy) - [1.0, 1.0]).max(axis=1) < 1.0, 0.5, 0.0)
+
     request = PlanRequest(0.0, np.array([1.0, 1.0, 0.0]), np.array([5.0, 4.0, 0.0]), 0.5, np.full(3, 0.2), 0.1, 1,
                           peers=(peer,), risk=risk)
     result = planner.plan(request)
     planner.plan(replace(request, t_now=0.1, previous=result.plan))
+    planner.plan(replace(request, position=np.array([1.0, 1.0, 1.0]), risk=crowd))
+    planner.plan(replace(request, goal=np.array([2.75, 2.5, 1.0])))  # inside the box: fails
+    planner.plan(replace(request, peers=(replace(peer, alive=False),)))
     return time.perf_counter() - started

@@ -65,6 +65,10 @@ class PlannerConfig:
     # Extra clearance on top of TEBs and body radii against static obstacles and peers (m):
     # it absorbs rounding and lets the sampled checker agree with the exact search.
     clearance_m: float = 0.02
+    # Rule 6's stop-anywhere: robots may freeze their reference anywhere on their committed
+    # piece, so peers keep clear of the whole committed trace (more cautious, fewer deadlock-free
+    # encounters). Off: a committed piece is flown exactly as published.
+    peers_may_stop: bool = False
 
     def __post_init__(self) -> None:
         lo, hi = np.asarray(self.arena_min, float), np.asarray(self.arena_max, float)
@@ -220,9 +224,14 @@ class PlanResult:
     """The answer. ``plan`` is always flyable, also when ``status`` is "failed".
 
     - "ok": reaches the goal, every constraint holds (human risk <= P_th in the window).
-    - "escape": no path keeps human risk <= P_th (a human walked onto the robot); the
-      plan minimises predicted exposure, ``sum (risk - P_th)^+ dt`` over the window,
-      and keeps every deterministic constraint. It may stop short of the goal.
+    - "escape": not every constraint can hold, so the least important ones give way
+      (``relaxed`` says which): first the priority order ("priority": the plan crosses a
+      higher-priority robot's tube inside the prediction window rather than fly into a
+      human; every peer's commitment is still avoided), then human risk ("humans": no
+      path keeps risk <= P_th, e.g. a human walked onto the robot; the plan minimises
+      predicted exposure ``sum (risk - P_th)^+ dt`` over the window). The arena, the
+      boxes and every peer's possible positions on the new piece always hold. It may
+      stop short of the goal (``reaches_goal``).
     - "failed": no new plan; ``plan`` is the previous plan's committed part and a hover
       at its end (DESIGN.md rule 5), with ``reason`` saying why.
     """
@@ -234,6 +243,7 @@ class PlanResult:
     max_risk: float
     exposure: float = 0.0
     stats: PlanStats = PlanStats()
+    relaxed: tuple[str, ...] = ()  # what an "escape" gave up: "priority", "humans"
 
     @property
     def ok(self) -> bool:

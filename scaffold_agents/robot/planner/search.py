@@ -133,6 +133,17 @@ def _set(R_lat, R_sp, k, node, nx, ny, n_lat):
 
 
 @njit(cache=True, inline="always")
+def _blocked(lat_block, sp_block, node, nx, ny, n_lat):
+    if node < n_lat:
+        l = node // (nx * ny)
+        rest = node - l * nx * ny
+        iy = rest // nx
+        ix = rest - iy * nx
+        return (lat_block[l, iy, ix // 64] >> np.uint64(ix % 64)) & _ONE == _ONE
+    return sp_block[node - n_lat] == 1
+
+
+@njit(cache=True, inline="always")
 def _position(node, nx, ny, n_lat, x0, y0, levels, res, sp_pos, out):
     if node < n_lat:
         l = node // (nx * ny)
@@ -174,8 +185,12 @@ def _mark_zones(Z, active, bb, x0, y0, levels, res, nx, ny):
 def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
               sp_pos, e_src, e_dst,
               ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, t_static,
-              goal_id, R_lat, R_sp):
-    """Phase 2 from layer k1 (already filled in R_lat / R_sp) on; returns (status, layer)."""
+              goal_id, R_lat, R_sp, lat_block, sp_block):
+    """Phase 2 from layer k1 (already filled in R_lat / R_sp) on; returns (status, layer).
+
+    ``lat_block`` (nz, ny, words) / ``sp_block`` (M,): nodes no layer may hold (past the
+    prediction window, the places the humans' last predicted distribution makes unsafe).
+    """
     nz = levels.shape[0]
     n_lat = nx * ny * nz
     W = R_lat.shape[3]
@@ -191,7 +206,7 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
     _position(goal_id, nx, ny, n_lat, x0, y0, levels, res, sp_pos, goal)
     for k in range(k1, k_max + 1):
         t0 = tg0 + k * dt
-        if _is_set(R_lat, R_sp, k, goal_id, nx, ny, n_lat):
+        if _is_set(R_lat, R_sp, k, goal_id, nx, ny, n_lat) and not _blocked(lat_block, sp_block, goal_id, nx, ny, n_lat):
             if hover_free(goal, t0, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
                 return FOUND, k
         if k == k_max:
@@ -274,6 +289,13 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
             if not segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
                                    ob_ta, ob_tb, ob_H, scratch):
                 _set(R_lat, R_sp, k + 1, g, nx, ny, n_lat)
+        for l in range(nz):
+            for iy in range(ny):
+                for w in range(W):
+                    R_lat[k + 1, l, iy, w] &= ~lat_block[l, iy, w]
+        for j in range(R_sp.shape[1]):
+            if sp_block[j]:
+                R_sp[k + 1, j] = 0
         # nothing reachable any more (a growing obstacle swallowed every node): out of reach for good
         empty = True
         for l in range(nz):
