@@ -172,6 +172,7 @@ def run(args: argparse.Namespace) -> dict:
     predict_ms = []
     statuses = Counter()
     reasons = Counter()
+    relaxed = Counter()
     checked = violations = 0
     violation_kinds = Counter()
     arrived_at = {}
@@ -211,9 +212,11 @@ def run(args: argparse.Namespace) -> dict:
             statuses[result.status] += 1
             if result.status != "ok":
                 reasons[result.reason.split(":")[0]] += 1
+                relaxed.update(result.relaxed)
             if n_plans % args.check_every == 0 and result.status != "failed":
                 checked += 1
-                found = check_plan(request, result.plan, cfg, check_humans=result.status == "ok")
+                found = check_plan(request, result.plan, cfg, check_humans="humans" not in result.relaxed,
+                                   check_priority="priority" not in result.relaxed)
                 if found:
                     violations += 1
                     violation_kinds.update(v.kind for v in found)
@@ -244,6 +247,7 @@ def run(args: argparse.Namespace) -> dict:
             break
 
     ok = statuses["ok"]
+    relaxed_counts = dict(relaxed)
     return {
         "plan_ms_p50": round(_percentile(plan_ms, 50), 3),
         "plan_ms_p99": round(_percentile(plan_ms, 99), 3),
@@ -255,6 +259,7 @@ def run(args: argparse.Namespace) -> dict:
         "plans": n_plans,
         "statuses": dict(statuses),
         "not_ok_reasons": dict(reasons),
+        "escape_relaxed": relaxed_counts,
         "checked": checked,
         "checker_violations": violations,
         "checker_violation_kinds": dict(violation_kinds),

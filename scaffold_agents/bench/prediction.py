@@ -34,6 +34,7 @@ confident beta): no confidence adaptation.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -148,7 +149,8 @@ def simulate_interacting(fleet, duration_s: float, seed: int) -> tuple[np.ndarra
 def simulate_model_walkers(model: PredictionModel, n_humans: int, duration_s: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Truth at 100 Hz for humans that follow the model: every dt a Boltzmann action at the
     current (continuous) position, at the hidden speed, with (speed, beta, goal) redrawn from
-    the prior with the model's mixing probability per step."""
+    the prior with the model's mixing probability per step. A walker within half a step of
+    its goal (the centre of the goal's cell, as in the model) has arrived and stands on it."""
     rng = np.random.default_rng(seed)
     grid = model.grid
     free_cells = np.argwhere(grid.free)
@@ -168,9 +170,12 @@ def simulate_model_walkers(model: PredictionModel, n_humans: int, duration_s: fl
         redraw = rng.random(n_humans) < model.mixing_step
         hidden[redraw] = rng.choice(model.n_chains, size=int(redraw.sum()), p=model.prior)
         v, b, g = np.unravel_index(hidden, model.shape)
-        q = q_at_points(grid, model.graph, model.goals, model.actions, model.step_length, pos)  # (H, G, A)
+        q = q_at_points(grid, model.graph, model.goal_points, model.actions, model.step_length, pos)  # (H, G, A)
         nxt = pos.copy()
         for h in range(n_humans):
+            if np.linalg.norm(pos[h] - model.goal_points[g[h]]) < 0.5 * model.speeds[v[h]] * dt:
+                nxt[h] = model.goal_points[g[h]]
+                continue
             policy = boltzmann(q[h, g[h]], model.betas[b[h] : b[h] + 1])[0]
             u = rng.choice(len(policy), p=policy)
             cand = pos[h] + model.speeds[v[h]] * dt * model.directions[u]
@@ -199,7 +204,7 @@ def run_sim_population(
         predictors = [HumanPredictor(model, f"h{h}") for h in range(n_h)]
         tally = CoverageTally(LOOKAHEADS)
         cursor = [0] * n_h
-        cycle_ms, predict_ms, observe_us = [], [], []
+        cycle_ms, cpu_ms, predict_ms, observe_us = [], [], [], []
         betas, chains = [], []
         last_predictions = []
         n_cycles = int((truth_t[-1] - 2.0) / model.time_step)
@@ -210,6 +215,7 @@ def run_sim_population(
                 p = predictors[h]
                 stream = streams[h]
                 start = time.perf_counter()
+                cpu_start = time.thread_time()
                 n_obs = 0
                 while cursor[h] < len(stream) and stream[cursor[h]][0] <= t_now:
                     stamp, xy = stream[cursor[h]]
@@ -221,6 +227,7 @@ def run_sim_population(
                     continue
                 prediction = p.predict(t_now)
                 end = time.perf_counter()
+                cpu_ms.append((time.thread_time() - cpu_start) * 1e3)
                 cycle_ms.append((end - start) * 1e3)
                 predict_ms.append((end - mid) * 1e3)
                 if n_obs:
@@ -243,6 +250,8 @@ def run_sim_population(
                 update_predict_ms_p90=round(float(np.percentile(cycle_ms, 90)), 3),
                 update_predict_ms_p99=round(float(np.percentile(cycle_ms, 99)), 3),
                 update_predict_ms_max=round(float(np.max(cycle_ms)), 3),
+                update_predict_cpu_ms_p50=round(float(np.percentile(cpu_ms, 50)), 3),
+                update_predict_cpu_ms_p99=round(float(np.percentile(cpu_ms, 99)), 3),
                 predict_ms_p50=round(float(np.percentile(predict_ms, 50)), 3),
                 predict_ms_p99=round(float(np.percentile(predict_ms, 99)), 3),
                 observe_us_p50=round(float(np.percentile(observe_us, 50)), 2),
@@ -389,7 +398,10 @@ def run(args: argparse.Namespace) -> dict:
         _progress(f"simulating {len(fleet.humans)} interacting humans for {args.duration:g} s")
         t_int, xy_int = simulate_interacting(fleet, args.duration, args.seed)
         _progress("predicting the interacting humans (timed)")
+        load_before = os.getloadavg()[0]
         interacting = run_sim_population(models, t_int, xy_int, np.random.default_rng(args.seed + 1), fleet.mocap.noise_m, timing)
+        timing["load_average_1min"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        timing["cpus"] = os.cpu_count()
         result.update(timing)
         _progress("simulating and predicting model-following humans")
         t_mod, xy_mod = simulate_model_walkers(adaptive, max(1, len(fleet.humans)), args.duration, args.seed + 2)

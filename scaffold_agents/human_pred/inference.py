@@ -108,27 +108,22 @@ def update_belief(belief, prior, eps, q_cell, betas, speeds, directions, time_st
 
 
 @njit(cache=True)
-def update_belief_window(
-    belief, prior, eps, q_cell, betas, speeds, directions, time_step, displacement, n_steps, floor_std, max_log_odds
-):
-    """One HMM step from the displacement over the last ``n_steps`` model steps; returns the new belief.
+def heading_moments(q_cell, betas, directions, splat_var):
+    """Per-step statistics of every (beta, theta) at one cell, for window evidence.
 
-    Chain c's ``n_steps``-step displacement is approximated by its central-limit
-    Gaussian: mean ``n l_v m1``, covariance ``n l_v^2 (m2 - m1 m1^T) + floor_std^2 I``
-    with ``m1``, ``m2`` the first two moments of the heading ``e_u`` under
-    ``P(u | x_start; beta, theta)``; ``floor_std`` is tracking noise and body sway. The log-likelihood is divided by ``n_steps``
-    (the windows of consecutive steps overlap, so each step's evidence is counted
-    once), and no chain falls more than ``max_log_odds`` behind the best one in a
-    single step (a tracking glitch cannot wipe out a hypothesis).
+    Returns ``moments`` (B * G, 5): E[e_x], E[e_y], Var[e_x], Cov[e_x, e_y], Var[e_y]
+    of the heading e_u (``directions`` (A, 2), stay = 0) under P(u | x; beta, theta),
+    rows ``b * G + g``; and ``spread`` (V, B * G, 2): the expected extra variance
+    (x, y) the grid's bilinear split adds to one step at each speed class
+    (``splat_var`` (V, A, 2)), so the evidence judges a chain by the spread its
+    grid prediction will really have.
     """
     n_goals, n_actions = q_cell.shape
     n_betas = betas.shape[0]
-    n_speeds = speeds.shape[0]
-    k = max(n_steps, 1)
-    policy = np.empty(n_actions)
-    loglik = np.empty_like(belief)
-    best = -np.inf
-    floor_var = floor_std * floor_std
+    n_speeds = splat_var.shape[0]
+    out = np.empty((n_betas * n_goals, 5))
+    spread = np.zeros((n_speeds, n_betas * n_goals, 2))
+    weights = np.empty(n_actions)
     for b in range(n_betas):
         beta = betas[b]
         for g in range(n_goals):
@@ -137,15 +132,16 @@ def update_belief_window(
                 top = max(top, q_cell[g, u])
             z = 0.0
             for u in range(n_actions):
-                policy[u] = np.exp(beta * (q_cell[g, u] - top))
-                z += policy[u]
+                weights[u] = np.exp(beta * (q_cell[g, u] - top))
+                z += weights[u]
+            row = b * n_goals + g
             mx = 0.0
             my = 0.0
             sxx = 0.0
             sxy = 0.0
             syy = 0.0
             for u in range(n_actions):
-                p = policy[u] / z
+                p = weights[u] / z
                 ex = directions[u, 0]
                 ey = directions[u, 1]
                 mx += p * ex
@@ -153,23 +149,55 @@ def update_belief_window(
                 sxx += p * ex * ex
                 sxy += p * ex * ey
                 syy += p * ey * ey
-            cxx = sxx - mx * mx
-            cxy = sxy - mx * my
-            cyy = syy - my * my
-            for v in range(n_speeds):
-                step = speeds[v] * time_step
-                scale = k * step * step
-                a = scale * cxx + floor_var
-                c = scale * cyy + floor_var
-                bxy = scale * cxy
-                det = a * c - bxy * bxy
-                rx = displacement[0] - k * step * mx
-                ry = displacement[1] - k * step * my
-                maha = (c * rx * rx - 2.0 * bxy * rx * ry + a * ry * ry) / det
-                ll = -0.5 * (maha + np.log(det)) / k
-                i = (v * n_betas + b) * n_goals + g
-                loglik[i] = ll
-                best = max(best, ll)
+                for v in range(n_speeds):
+                    spread[v, row, 0] += p * splat_var[v, u, 0]
+                    spread[v, row, 1] += p * splat_var[v, u, 1]
+            out[row, 0] = mx
+            out[row, 1] = my
+            out[row, 2] = sxx - mx * mx
+            out[row, 3] = sxy - mx * my
+            out[row, 4] = syy - my * my
+    return out, spread
+
+
+@njit(cache=True)
+def update_belief_window(
+    belief, prior, eps, moments, spread, n_steps, speeds, time_step, displacement, floor_std, max_log_odds
+):
+    """One HMM step from the displacement over the last ``n_steps`` model steps; returns the new belief.
+
+    ``moments`` (B * G, 5) and ``spread`` (V, B * G, 2) are sums, over the steps of
+    the window, of :func:`heading_moments` at the cell the human was in at each
+    step. Chain (v, beta, theta)'s displacement over the window is approximated by
+    the central-limit Gaussian of its grid prediction along the path actually
+    walked: mean ``l_v sum m1``, covariance
+    ``l_v^2 sum C + diag(sum spread_v) + floor_std^2 I`` (``l_v = v dt``;
+    ``floor_std`` is tracking noise and body sway). The log-likelihood is divided
+    by ``n_steps`` (consecutive windows overlap, so each step's evidence counts
+    once), and no chain falls more than ``max_log_odds`` behind the best one in a
+    single step (a tracking glitch cannot wipe out a hypothesis). The covariance is
+    at least ``floor_std^2 I``, so its determinant is never 0.
+    """
+    n_pairs = moments.shape[0]
+    n_speeds = speeds.shape[0]
+    floor_var = floor_std * floor_std
+    scale = 1.0 / max(n_steps, 1)
+    loglik = np.empty(n_speeds * n_pairs)
+    best = -np.inf
+    for v in range(n_speeds):
+        step = speeds[v] * time_step
+        step2 = step * step
+        for i in range(n_pairs):
+            a = step2 * moments[i, 2] + spread[v, i, 0] + floor_var
+            bxy = step2 * moments[i, 3]
+            c = step2 * moments[i, 4] + spread[v, i, 1] + floor_var
+            det = a * c - bxy * bxy
+            rx = displacement[0] - step * moments[i, 0]
+            ry = displacement[1] - step * moments[i, 1]
+            maha = (c * rx * rx - 2.0 * bxy * rx * ry + a * ry * ry) / det
+            ll = -0.5 * (maha + np.log(det)) * scale
+            loglik[v * n_pairs + i] = ll
+            best = max(best, ll)
     post = np.empty_like(belief)
     total = 0.0
     for i in range(belief.shape[0]):

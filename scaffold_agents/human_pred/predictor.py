@@ -34,7 +34,14 @@ from typing import Sequence
 import numpy as np
 
 from scaffold_agents.human_pred.grid import ArenaGrid, Box2
-from scaffold_agents.human_pred.inference import marginals, mix, mixing_fraction, update_belief, update_belief_window
+from scaffold_agents.human_pred.inference import (
+    heading_moments,
+    marginals,
+    mix,
+    mixing_fraction,
+    update_belief,
+    update_belief_window,
+)
 from scaffold_agents.human_pred.model import ActionSet, boltzmann, q_table
 from scaffold_agents.human_pred.propagation import add_reach_disc, edge_cells, propagate, speed_splits, summed_area_tables
 from scaffold_agents.human_pred.shortest_path import VisibilityGraph
@@ -121,13 +128,17 @@ class ModelSettings:
     evidence_window_s: float | None = None
     # Tracking and body-sway noise added to the window displacement's spread (m).
     window_noise_m: float = 0.05
+    # The hidden (beta, theta) may switch during the prediction, at the mixing rate.
+    switch_in_prediction: bool = True
+    # Weight of the grid's own numerical spread in the window evidence (1: all of it).
+    grid_spread_in_evidence: float = 1.0
     # One step's evidence moves the odds between two chains by at most e^this.
     max_log_odds: float = 7.0
     # "step" evidence: spread of the displacement-to-action match; None: 0.2 of a step.
     action_noise_m: float | None = None
     # "step" evidence: likelihood floor for displacements no action explains.
     outlier: float = 1e-3
-    max_chains: int = 16
+    max_chains: int = 20
     min_chain_weight: float = 1e-3
     # Longer observation gaps are not interpolated.
     max_gap_s: float = 1.0
@@ -202,13 +213,29 @@ class PredictionModel:
 
         # Q is in steps at the model speed; the slower and faster classes use the same
         # preferences (to first order Q only depends on the heading).
-        self.q = q_table(self.grid, self.graph, self.goals, self.actions, self.step_length)  # (nx, ny, G, A)
+        # Goals sit at the centre of their cell: Q is evaluated at cell centres, and only
+        # there does "stay" win for a human standing at the goal.
+        cells = [self.grid.free_cell_of(goal) for goal in self.goals]
+        self.goal_cells = np.array(cells, dtype=np.int64)
+        self.goal_points = np.column_stack(
+            [self.grid.cell_centres_x[self.goal_cells[:, 0]], self.grid.cell_centres_y[self.goal_cells[:, 1]]]
+        )
+        self.q = q_table(self.grid, self.graph, self.goal_points, self.actions, self.step_length)  # (nx, ny, G, A)
         policy = boltzmann(self.q, self.betas)  # (B, nx, ny, G, A)
-        self.policy = np.ascontiguousarray(
-            np.transpose(policy, (0, 3, 4, 1, 2)).reshape((-1, self.actions.size) + self.grid.shape), dtype=np.float32
-        )  # (B * G, A, nx, ny)
+        policy = np.transpose(policy, (0, 3, 4, 1, 2)).reshape((-1, self.actions.size) + self.grid.shape)
+        # One more row: the prior's mixture of every (beta, theta), walked by mass whose
+        # hidden state switches during the prediction (see propagate).
+        prior_cube = self.prior.reshape(self.shape)
+        pair_prior = prior_cube.sum(axis=0).reshape(-1)
+        switched = np.tensordot(pair_prior, policy, axes=(0, 0))[None]
+        self.policy = np.ascontiguousarray(np.concatenate([policy, switched]), dtype=np.float32)  # (B*G + 1, A, nx, ny)
+        self.switch_pair = len(policy)
+        self.switch_speed_mix = prior_cube.sum(axis=(1, 2))
         moves = self.speeds[:, None, None] * self.time_step * self.actions.directions[None]  # (V, A, 2)
         self.split_slot, self.split_weight, self.stencil_radius = speed_splits(moves, self.grid.resolution)
+        # Variance (x, y) the bilinear split adds to one move of each speed class (V, A, 2).
+        frac = np.mod(moves / self.grid.resolution, 1.0)
+        self.splat_var = self.grid.resolution**2 * frac * (1.0 - frac) * settings.grid_spread_in_evidence
         self.edge = edge_cells(self.grid.free, self.stencil_radius)
         self.window_radius = self.stencil_radius * self.n_steps
         self.window_size = 2 * self.window_radius + 1
@@ -249,8 +276,12 @@ class HumanPredictor:
         self._last_xy = np.zeros(2)
         self._ref_t = 0.0
         self._ref_xy = np.zeros(2)
-        # Positions at the last evidence_steps + 1 model steps (a ring), for window evidence.
+        # Window evidence: positions at the last evidence_steps + 1 model steps and the
+        # heading moments of every (beta, theta) at the last evidence_steps of them (rings).
         self._ticks = np.zeros((model.evidence_steps + 1, 2))
+        n_pairs = len(model.betas) * len(model.goals)
+        self._moments = np.zeros((model.evidence_steps, n_pairs, 5))
+        self._spread = np.zeros((model.evidence_steps, len(model.speeds), n_pairs, 2))
         self._n_ticks = 0
         self.n_observations = 0
         self.n_updates = 0
@@ -325,6 +356,8 @@ class HumanPredictor:
         self._ref_xy = np.array([x, y])
         self._ticks[0] = self._ref_xy
         self._n_ticks = 1
+        self._moments[:] = 0.0
+        self._spread[:] = 0.0
 
     def _update(self, from_xy: np.ndarray, to_xy: np.ndarray) -> None:
         """One model step of evidence: the human went from ``from_xy`` to ``to_xy`` in dt."""
@@ -333,20 +366,22 @@ class HumanPredictor:
         self._ticks[self._n_ticks % size] = to_xy
         self._n_ticks += 1
         if m.settings.evidence == "window":
+            i, j = m.grid.free_cell_of(from_xy)
+            slot = (self._n_ticks - 2) % m.evidence_steps
+            self._moments[slot], self._spread[slot] = heading_moments(m.q[i, j], m.betas, m.directions, m.splat_var)
             steps = min(self._n_ticks - 1, m.evidence_steps)
             start = self._ticks[(self._n_ticks - 1 - steps) % size]
-            i, j = m.grid.free_cell_of(start)
+            # Slots not yet written are zero, so a partial window sums correctly too.
             self.belief = update_belief_window(
                 self.belief,
                 m.prior,
                 m.mixing_step,
-                m.q[i, j],
-                m.betas,
+                self._moments.sum(axis=0),
+                self._spread.sum(axis=0),
+                steps,
                 m.speeds,
-                m.directions,
                 m.time_step,
                 to_xy - start,
-                steps,
                 m.settings.window_noise_m,
                 m.settings.max_log_odds,
             )
@@ -405,6 +440,11 @@ class HumanPredictor:
         lag = max(0, min(m.n_steps, math.ceil((t_now - self._last_t) / dt - 1e-9)))
         n_steps = m.n_steps + lag
         chains, weights, speed_mix, rest = m.select_chains(self.belief)
+        switch = m.mixing_step if m.settings.switch_in_prediction else 0.0
+        if switch > 0.0:
+            chains = np.append(chains, m.switch_pair)
+            weights = np.append(weights, 0.0)
+            speed_mix = np.vstack([speed_mix, m.switch_speed_mix[None, :]])
         centre = m.grid.free_cell_of(self._last_xy)
         i0 = centre[0] - m.window_radius
         j0 = centre[1] - m.window_radius
@@ -424,6 +464,7 @@ class HumanPredictor:
             initial,
             n_steps,
             m.stencil_radius,
+            switch,
         )
         if rest > 0.0:
             at = (self._last_xy - origin) / m.grid.resolution - 0.5

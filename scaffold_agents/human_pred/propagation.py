@@ -165,14 +165,32 @@ def _step(local, src, dst, start, end, side, radius, wp):
                 out[idx] += inp[idx] * weights[idx]
 
 
+@njit(cache=True, fastmath=True)
+def _switch(planes, lo, hi, fraction):
+    """Move ``fraction`` of every chain's mass in [lo, hi) to the last chain."""
+    n = planes.shape[0]
+    last = planes[n - 1, lo:hi]
+    for c in range(n - 1):
+        plane = planes[c, lo:hi]
+        for idx in range(hi - lo):
+            moved = plane[idx] * fraction
+            plane[idx] -= moved
+            last[idx] += moved
+
+
 @njit(cache=True)
-def propagate(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0, initial, n_steps, radius):
+def propagate(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0, initial, n_steps, radius, switch):
     """Occupancy (n_steps + 1, W, W) float32 and leaked mass (n_steps + 1,) of the mixture.
 
     The chains are (policy ``chain_policy[c]``, speed distribution ``speed_mix[c]``), see
     :func:`_window_stencils`; the window's cell (0, 0) is global cell (i0, j0); ``initial`` (n, W, W) is
     each chain's starting mass times its posterior weight. ``leaked[k]`` is the
     total mass that has left the window by step k.
+
+    The hidden (beta, theta) may change while the prediction runs, as in the
+    belief's own hidden-Markov model: after every step a fraction ``switch`` of
+    each chain's mass moves to the last chain, which must walk the prior's
+    mixture of all chains (so the first n - 1 chains are the selected ones).
 
     Each chain's plane is stored flat, with a ring of ``radius`` cells around the
     window, so a stencil offset (da, db) is one constant index shift and the inner
@@ -210,6 +228,10 @@ def propagate(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0,
         start = (lo_i + pad) * wp + lo_j + pad
         end = (hi_i + pad) * wp + hi_j + pad + 1
         _step(local, src, dst, start, end, side, radius, wp)
+        if switch > 0.0:
+            lo = max(start - radius * wp - radius, 0)
+            hi = min(end + radius * wp + radius, wp * wp)
+            _switch(dst, lo, hi, np.float32(switch))
         # Where mass may have landed: the old box grown by the stencil radius.
         land_lo_i = lo_i - radius
         land_hi_i = hi_i + radius

@@ -323,7 +323,6 @@ class RobotNode:
         self.counters.human_rejects += outputs.rejected_observations
         if outputs.plan_ms is not None:
             self.plan_ms.append(outputs.plan_ms)
-            self.replan_rate.tick(now)
             if outputs.status == "failed":
                 self.counters.plan_failures += 1
             elif outputs.status == "escape":
@@ -334,6 +333,7 @@ class RobotNode:
                 self._last_plan_outcome = (outputs.status, outputs.reason)
         if outputs.plan is None:
             return
+        self.replan_rate.tick(now)
         self._plan = outputs.plan
         self._plan_is_flight = outputs.is_flight
         self._publish_plan(outputs.plan, np.asarray(outputs.teb_m), outputs.state, np.asarray(goal, dtype=float))

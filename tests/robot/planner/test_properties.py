@@ -103,7 +103,9 @@ def test_every_plan_passes_the_dense_time_checker(scene):
         assert result.reaches_goal
         assert np.allclose(result.plan.trajectory.final_position, goal)
     elif result.status == "escape":
-        violations = check_plan(req, result.plan, cfg, check_humans=False)
+        assert result.relaxed and set(result.relaxed) <= {"humans", "priority"}
+        violations = check_plan(req, result.plan, cfg, check_humans="humans" not in result.relaxed,
+                                check_priority="priority" not in result.relaxed)
     else:
         violations = [v for v in check_plan(req, result.plan, cfg, check_humans=False) if v.kind in ("start", "commitment", "speed")]
     assert not violations, "\n".join(map(str, violations)) + f"\nstatus {result.status}: {result.reason}"

@@ -115,7 +115,7 @@ def test_human_walking_at_a_hovering_drone_gets_the_least_risk_escape(walk):
     risk = S.WalkerRisk([S.Walker((3.6, 3.0), (walk, 0.0), T, sigma=0.25)])
     hold = S.request(T, (4.0, 3.0, 1.0), (4.0, 3.0, 1.0), risk=risk)
     result = planner.plan(hold)
-    assert result.status == "escape", result.reason
+    assert result.status == "escape" and result.relaxed == ("humans",), result.reason
     assert not check_plan(hold, result.plan, cfg, check_humans=False)
     assert result.max_risk > cfg.p_th  # honest: it says it could not stay below P_th
 
@@ -132,6 +132,24 @@ def test_human_walking_at_a_hovering_drone_gets_the_least_risk_escape(walk):
     for direction in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]:
         dash = np.array([4.0, 3.0, 1.0]) + 0.4 * np.outer(ts - T, [*direction, 0])
         assert escape <= exposure(dash) + 1e-3
+
+
+def test_never_pushed_into_a_human_to_make_room_for_a_higher_priority_plan():
+    """Cornered by the wall, a standing human and a higher-priority robot sweeping through."""
+    cfg = S.config((8.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    risk = S.WalkerRisk([S.Walker((5.5, 1.2), (0.0, 0.0), T, sigma=0.3)])
+    high = S.peer("high", 0, [T, T + 10.0], [(3.25, 1.25, 1.0), (7.25, 1.25, 1.0)])
+    req = S.request(T, (4.25, 0.75, 1.0), (1.25, 0.75, 1.0), priority=1, peers=(high,), risk=risk)
+    result = planner.plan(req)
+    assert result.status == "escape" and result.relaxed == ("priority",), result.reason
+    assert result.max_risk <= cfg.p_th
+    # humans and every hard rule hold; only the higher-priority tube is crossed
+    assert not check_plan(req, result.plan, cfg, check_priority=False)
+    assert result.plan.trajectory.positions[:, 0].max() <= 4.25 + 1e-9  # it does not back into the human
+    # the same scene without the human: the robot gets out of the way as STP asks
+    polite = planner.plan(S.request(T, (4.25, 0.75, 1.0), (1.25, 0.75, 1.0), priority=1, peers=(high,)))
+    assert polite.ok
 
 
 def test_human_crossing_makes_the_plan_wait_or_swerve_below_p_th():
