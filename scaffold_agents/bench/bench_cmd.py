@@ -23,6 +23,7 @@ BENCHMARKS: dict[str, str] = {
     "delay": "delay sweep: collision-free rate vs one-way delay, with and without age-aware inflation",
     "mocap": "mocap bridge: pose age and rate from the mock backend through zenoh",
     "record": "flight recorder: messages per second recorded, drops and CPU",
+    "sim": "simulated lab: CPU use with the paper's fleet under a cflib load generator",
 }
 
 
