@@ -48,6 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolution", type=float, default=None, help="planner resolution in m (default: the fleet's)")
     parser.add_argument("--max-cycles", type=int, default=1200, help="stop the replay after this many cycles")
     parser.add_argument("--check-every", type=int, default=4, help="run the dense-time checker on every n-th plan")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a PlannerConfig field (e.g. human_hold_margin_m=0.5), repeatable")
     parser.add_argument("--no-cold-compile", action="store_true", help="skip measuring the JIT compile time from an empty cache")
 
 
@@ -114,12 +116,8 @@ def _cold_compile_seconds() -> float:
 
 
 def run(args: argparse.Namespace) -> dict:
-    from scaffold_agents.human_pred.fleet import model_from_fleet
-    from scaffold_agents.human_pred.predictor import HumanPredictor
-    from scaffold_agents.human_pred.risk import CollisionRisk
-    from scaffold_agents.robot.planner.checker import check_plan
-    from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
-    from scaffold_agents.robot.planner.problem import PeerPlan, PlannerConfig, PlanRequest
+    from scaffold_agents.robot.planner.planner import warm_up
+    from scaffold_agents.robot.planner.problem import PlannerConfig
     from scaffold_agents.runtime.config import load_fleet
 
     if not Path(args.fleet).exists():
@@ -129,6 +127,19 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError("--resolution must be in (0.05, 2] m")
     if args.check_every < 1 or args.max_cycles < 1:
         raise UserError("--check-every and --max-cycles must be >= 1")
+    overrides: dict = {}
+    if args.resolution is not None:
+        overrides["resolution_m"] = args.resolution
+    defaults = PlannerConfig(arena_min=(0, 0, 0), arena_max=(1, 1, 1))
+    for item in args.set:
+        field, sep, value = item.partition("=")
+        if not sep or field not in PlannerConfig.__dataclass_fields__:
+            raise UserError(f"--set {item!r}: expected FIELD=VALUE with a PlannerConfig field")
+        kind = type(getattr(defaults, field))
+        try:
+            overrides[field] = (value.lower() in ("1", "true", "yes")) if kind is bool else kind(float(value))
+        except ValueError:
+            raise UserError(f"--set {item!r}: {value!r} is not a number") from None
 
     cold = None
     if not args.no_cold_compile:
@@ -137,13 +148,31 @@ def run(args: argparse.Namespace) -> dict:
     started = time.perf_counter()
     warm_up()
     first_call = time.perf_counter() - started
+    result = replay_mission(fleet, overrides, max_cycles=args.max_cycles, check_every=args.check_every, progress=True)
+    result["compile_cold_s"] = None if cold is None else round(cold, 2)
+    result["first_call_s"] = round(first_call, 3)
+    return result
 
-    _log("bench planning: building the prediction model ...")
+
+def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 1200, check_every: int = 4,
+                   progress: bool = False, teb_m: np.ndarray | None = None) -> dict:
+    """Fly a fleet file's mission kinematically with the real predictor and planner (see the module docstring).
+
+    ``teb_m``: use this TEB for every robot instead of asking the FaSTrack block.
+    """
+    from scaffold_agents.human_pred.fleet import model_from_fleet
+    from scaffold_agents.human_pred.predictor import HumanPredictor
+    from scaffold_agents.human_pred.risk import CollisionRisk
+    from scaffold_agents.robot.planner.checker import check_plan
+    from scaffold_agents.robot.planner.planner import TrajectoryPlanner
+    from scaffold_agents.robot.planner.problem import PeerPlan, PlannerConfig, PlanRequest
+
+    log = _log if progress else (lambda message: None)
+    log("bench planning: building the prediction model ...")
     model = model_from_fleet(fleet)
-    overrides = dict(human_speed_mps=max(fleet.prediction.human_speed_mps, float(model.reach_speed)))
-    if args.resolution is not None:
-        overrides["resolution_m"] = args.resolution
-    cfg = PlannerConfig.from_fleet(fleet, **overrides)
+    config = dict(human_speed_mps=max(fleet.prediction.human_speed_mps, float(model.reach_speed)))
+    config.update(overrides or {})
+    cfg = PlannerConfig.from_fleet(fleet, **config)
     walkers = [_Walker(h, model.graph) for h in fleet.humans]
     predictors = [HumanPredictor(model, h.id) for h in fleet.humans]
 
@@ -153,7 +182,10 @@ def run(args: argparse.Namespace) -> dict:
     tebs = {}
     teb_source = ""
     for r in robots:
-        tebs[r.id], teb_source = _teb(types[r.id])
+        if teb_m is not None:
+            tebs[r.id], teb_source = np.asarray(teb_m, dtype=np.float64).reshape(3), "given"
+        else:
+            tebs[r.id], teb_source = _teb(types[r.id])
     planners = {r.id: TrajectoryPlanner(cfg) for r in robots}
     cycle = 1.0 / fleet.timing.planning_rate_hz
 
@@ -180,8 +212,8 @@ def run(args: argparse.Namespace) -> dict:
     min_rh = math.inf
     n_plans = 0
     t = T0
-    _log(f"bench planning: replaying {len(robots)} robots and {len(walkers)} humans at {cfg.resolution_m} m ...")
-    for c in range(args.max_cycles):
+    log(f"bench planning: replaying {len(robots)} robots and {len(walkers)} humans at {cfg.resolution_m} m ...")
+    for c in range(max_cycles):
         t = T0 + c * cycle
         observe(t)
         tick = time.perf_counter()
@@ -213,7 +245,7 @@ def run(args: argparse.Namespace) -> dict:
             if result.status != "ok":
                 reasons[result.reason.split(":")[0]] += 1
                 relaxed.update(result.relaxed)
-            if n_plans % args.check_every == 0 and result.status != "failed":
+            if n_plans % check_every == 0 and result.status != "failed":
                 checked += 1
                 found = check_plan(request, result.plan, cfg, check_humans="humans" not in result.relaxed,
                                    check_priority="priority" not in result.relaxed)
@@ -241,7 +273,7 @@ def run(args: argparse.Namespace) -> dict:
             if r.id not in arrived_at and np.allclose(flying[r.id].trajectory.position_at(t), r.goal, atol=1e-6):
                 arrived_at[r.id] = t - T0
         if c % 100 == 0:
-            _log(f"  cycle {c}: t = {t - T0:.1f} s, {len(arrived_at)}/{len(robots)} robots landed, "
+            log(f"  cycle {c}: t = {t - T0:.1f} s, {len(arrived_at)}/{len(robots)} robots landed, "
                  f"plan p50 {_percentile(plan_ms, 50):.2f} ms")
         if len(arrived_at) == len(robots):
             break
@@ -268,8 +300,6 @@ def run(args: argparse.Namespace) -> dict:
         "search_ms_p50": round(_percentile(parts["search"], 50), 3),
         "search_ms_p99": round(_percentile(parts["search"], 99), 3),
         "predict_ms_p50_all_humans": round(_percentile(predict_ms, 50), 3),
-        "compile_cold_s": None if cold is None else round(cold, 2),
-        "first_call_s": round(first_call, 3),
         "robots": len(robots),
         "humans": len(walkers),
         "robots_at_goal": len(arrived_at),

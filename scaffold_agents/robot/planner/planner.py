@@ -272,7 +272,9 @@ class TrajectoryPlanner:
         except Exception as exc:
             return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
         try:
-            lat_block, sp_block, frozen_unsafe = self._frozen_humans(request, nodes, win_ids, t_now + window_end, own_h, cfg)
+            lat_block, sp_block, frozen_unsafe = self._frozen_humans(
+                request, nodes, win_ids, t_now + window_end, own_h, cfg, cfg.human_hold_margin_m
+            )
         except Exception as exc:
             return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
         risk_done = time.perf_counter()
@@ -338,6 +340,17 @@ class TrajectoryPlanner:
         reason = "reached goal"
         if strict_frontier.size:
             status, K, R_lat, R_sp = run(strict_frontier)
+            if status != FOUND and cfg.human_hold_margin_m > 0 and (lat_block.any() or sp_block.any()):
+                # the margin closes the way (a human standing near the goal): hold them tighter
+                lat_block[:], sp_block[:], _ = self._frozen_humans(request, nodes, win_ids, t_now + window_end, own_h, cfg, 0.0)
+                status, K, R_lat, R_sp = run(strict_frontier)
+            if status != FOUND and (lat_block.any() or sp_block.any()):
+                # the held human distribution closes the way (someone walking past the goal):
+                # plan as if they move on; the window check still applies every cycle
+                lat_block[:] = 0
+                sp_block[:] = 0
+                status, K, R_lat, R_sp = run(strict_frontier)
+                reason = "reached goal (assuming the humans near the way move on)"
             if status == FOUND:
                 found = (*assemble(parent, K, R_lat, R_sp), True)
             else:
@@ -405,7 +418,7 @@ class TrajectoryPlanner:
     # -- helpers ----------------------------------------------------------------------------
 
     def _frozen_humans(self, request, nodes: "_Nodes", win_ids: np.ndarray, t_freeze: float, own_h: np.ndarray,
-                       cfg: PlannerConfig):
+                       cfg: PlannerConfig, margin: float):
         """Past the window, humans are held at their last predicted distribution (liveness, not safety).
 
         Without this a standing human next to the path makes the plan "wait until the
@@ -424,7 +437,7 @@ class TrajectoryPlanner:
         low = points[:, 2] - own_h[2] < cfg.human_height_m
         unsafe = np.zeros(points.shape[0], dtype=bool)
         if low.any():
-            half = own_h[:2] + cfg.human_radius_m + lattice.resolution / 2.0
+            half = own_h[:2] + cfg.human_radius_m + lattice.resolution / 2.0 + margin
             values = np.asarray(request.risk(points[low, :2], np.full(int(low.sum()), t_freeze), half), dtype=np.float64)
             unsafe[low] = ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
         blocked = np.nonzero(unsafe[: lattice.size])[0]

@@ -65,6 +65,11 @@ class PlannerConfig:
     # Extra clearance on top of TEBs and body radii against static obstacles and peers (m):
     # it absorbs rounding and lets the sampled checker agree with the exact search.
     clearance_m: float = 0.02
+    # Past the prediction window humans are held at their last predicted distribution, grown by
+    # this much (m): a liveness heuristic that keeps the rest of a plan out of their way, so a
+    # 0.4 m/s robot is not caught by a walker it could have seen coming (tighter, then none, if
+    # that closes the way to the goal).
+    human_hold_margin_m: float = 0.5
     # Rule 6's stop-anywhere: robots may freeze their reference anywhere on their committed
     # piece, so peers keep clear of the whole committed trace (more cautious, fewer deadlock-free
     # encounters). Off: a committed piece is flown exactly as published.

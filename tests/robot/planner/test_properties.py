@@ -42,7 +42,8 @@ def scenes(draw):
         w, d = u(0.3, 1.8), u(0.3, 1.8)
         top = draw(st.sampled_from([2.5, 0.5]))
         obstacles.append(((x, y, 0.0), (min(x + w, size[0]), min(y + d, size[1]), top)))
-    cfg = S.config(size, tuple(obstacles), resolution_m=res, z_levels=z_levels, flight_height_m=1.0)
+    cfg = S.config(size, tuple(obstacles), resolution_m=res, z_levels=z_levels, flight_height_m=1.0,
+                   peers_may_stop=draw(st.booleans()), clock_skew_bound_s=draw(st.sampled_from([0.0, 0.0, 0.05])))
     teb = np.array([u(0.08, 0.25), u(0.08, 0.25), u(0.08, 0.2)])
     radius = u(0.04, 0.12)
     speed = u(0.3, 0.6)

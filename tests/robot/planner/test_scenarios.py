@@ -163,6 +163,26 @@ def test_human_crossing_makes_the_plan_wait_or_swerve_below_p_th():
     assert not check_plan(req, result.plan, cfg)
 
 
+def test_a_human_standing_by_the_way_is_gone_around_not_waited_out():
+    """Past the window humans are held where they were last predicted: no 'wait until the window passed'."""
+    cfg = S.config((10.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    risk = S.WalkerRisk([S.Walker((5.0, 3.2), (0.0, 0.0), T, sigma=0.3)])
+    goal = (8.75, 3.25, 1.0)
+    plan, t = None, T
+    for _ in range(300):
+        req = S.request(t, (1.25, 3.25, 1.0), goal, risk=risk, previous=plan)
+        result = planner.plan(req)
+        assert result.ok, result.reason
+        assert not check_plan(req, result.plan, cfg)
+        plan = result.plan
+        if np.allclose(plan.trajectory.position_at(t), goal):
+            break
+        t = round(t + 0.1, 9)
+    assert np.allclose(plan.trajectory.position_at(t), goal), "never got past the human"
+    assert t - T < 25.0
+
+
 # -- failing cleanly ----------------------------------------------------------------------
 
 
