@@ -43,7 +43,14 @@ from scaffold_agents.human_pred.inference import (
     update_belief_window,
 )
 from scaffold_agents.human_pred.model import ActionSet, boltzmann, q_table
-from scaffold_agents.human_pred.propagation import add_reach_disc, edge_cells, propagate, speed_splits, summed_area_tables
+from scaffold_agents.human_pred.propagation import (
+    add_reach_disc,
+    edge_cells,
+    heading_wander,
+    propagate,
+    speed_splits,
+    summed_area_tables,
+)
 from scaffold_agents.human_pred.shortest_path import VisibilityGraph
 
 
@@ -128,6 +135,9 @@ class ModelSettings:
     evidence_window_s: float | None = None
     # Tracking and body-sway noise added to the window displacement's spread (m).
     window_noise_m: float = 0.05
+    # Persistent heading drift added to every prediction (rad per sqrt(s)); 0.106 is
+    # 0.15 rad (8.6 deg) of heading error after 2 s.
+    heading_wander_rad_per_sqrt_s: float = 0.106
     # The hidden (beta, theta) may switch during the prediction, at the mixing rate.
     switch_in_prediction: bool = True
     # Weight of the grid's own numerical spread in the window evidence (1: all of it).
@@ -138,7 +148,10 @@ class ModelSettings:
     action_noise_m: float | None = None
     # "step" evidence: likelihood floor for displacements no action explains.
     outlier: float = 1e-3
-    max_chains: int = 20
+    max_chains: int = 16
+    # Belief mass of chains not propagated: "disc" (spread over the reachable disc) or
+    # "renormalize" (shared out among the propagated chains).
+    unpropagated: str = "disc"
     min_chain_weight: float = 1e-3
     # Longer observation gaps are not interpolated.
     max_gap_s: float = 1.0
@@ -282,6 +295,8 @@ class HumanPredictor:
         n_pairs = len(model.betas) * len(model.goals)
         self._moments = np.zeros((model.evidence_steps, n_pairs, 5))
         self._spread = np.zeros((model.evidence_steps, len(model.speeds), n_pairs, 2))
+        self._moments_sum = np.zeros(self._moments.shape[1:])
+        self._spread_sum = np.zeros(self._spread.shape[1:])
         self._n_ticks = 0
         self.n_observations = 0
         self.n_updates = 0
@@ -358,6 +373,8 @@ class HumanPredictor:
         self._n_ticks = 1
         self._moments[:] = 0.0
         self._spread[:] = 0.0
+        self._moments_sum = np.zeros(self._moments.shape[1:])
+        self._spread_sum = np.zeros(self._spread.shape[1:])
 
     def _update(self, from_xy: np.ndarray, to_xy: np.ndarray) -> None:
         """One model step of evidence: the human went from ``from_xy`` to ``to_xy`` in dt."""
@@ -368,16 +385,24 @@ class HumanPredictor:
         if m.settings.evidence == "window":
             i, j = m.grid.free_cell_of(from_xy)
             slot = (self._n_ticks - 2) % m.evidence_steps
-            self._moments[slot], self._spread[slot] = heading_moments(m.q[i, j], m.betas, m.directions, m.splat_var)
+            moments, spread = heading_moments(m.q[i, j], m.betas, m.directions, m.splat_var)
+            # Running window sums: add this step, drop the one it replaces; re-add from
+            # scratch once per lap of the ring so rounding cannot accumulate.
+            if slot == 0:
+                self._moments_sum = self._moments.sum(axis=0)
+                self._spread_sum = self._spread.sum(axis=0)
+            self._moments_sum += moments - self._moments[slot]
+            self._spread_sum += spread - self._spread[slot]
+            self._moments[slot] = moments
+            self._spread[slot] = spread
             steps = min(self._n_ticks - 1, m.evidence_steps)
             start = self._ticks[(self._n_ticks - 1 - steps) % size]
-            # Slots not yet written are zero, so a partial window sums correctly too.
             self.belief = update_belief_window(
                 self.belief,
                 m.prior,
                 m.mixing_step,
-                self._moments.sum(axis=0),
-                self._spread.sum(axis=0),
+                self._moments_sum,
+                self._spread_sum,
                 steps,
                 m.speeds,
                 m.time_step,
@@ -440,6 +465,9 @@ class HumanPredictor:
         lag = max(0, min(m.n_steps, math.ceil((t_now - self._last_t) / dt - 1e-9)))
         n_steps = m.n_steps + lag
         chains, weights, speed_mix, rest = m.select_chains(self.belief)
+        if m.settings.unpropagated == "renormalize" and rest > 0.0:
+            weights = weights / weights.sum()
+            rest = 0.0
         switch = m.mixing_step if m.settings.switch_in_prediction else 0.0
         if switch > 0.0:
             chains = np.append(chains, m.switch_pair)
@@ -466,8 +494,19 @@ class HumanPredictor:
             m.stencil_radius,
             switch,
         )
+        at = (self._last_xy - origin) / m.grid.resolution - 0.5
+        if m.settings.heading_wander_rad_per_sqrt_s > 0.0:
+            heading_wander(
+                occupancy,
+                m.grid.free,
+                i0,
+                j0,
+                float(at[0]),
+                float(at[1]),
+                m.settings.heading_wander_rad_per_sqrt_s,
+                dt,
+            )
         if rest > 0.0:
-            at = (self._last_xy - origin) / m.grid.resolution - 0.5
             add_reach_disc(
                 occupancy,
                 m.grid.free,

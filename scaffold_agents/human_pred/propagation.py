@@ -328,3 +328,86 @@ def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_
                 j = j0 + b
                 if 0 <= j < ny and free[i, j] and (a - centre_a) ** 2 + (b - centre_b) ** 2 <= r * r:
                     occupancy[k, a, b] += share
+
+
+@njit(cache=True, fastmath=True)
+def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sqrt_s, time_step):
+    """Rotate each step's grid about the observed point by a random heading error, in place.
+
+    A person's heading drifts away from any model's: at step k the predicted
+    distribution is averaged over rotations by ``delta ~ N(0, sigma^2 k dt)``
+    about the observed point (window cell-centre coordinates ``centre_a``,
+    ``centre_b``), so the error is persistent (it grows with distance walked),
+    unlike per-step action noise. Three-point Gauss-Hermite rule in delta: 2/3 of
+    each cell's mass stays, 1/6 goes to each of the two rotations by
+    ``+-sqrt(3) sigma_k``, split bilinearly; shares that would land on a blocked
+    cell, off the arena or off the window stay where they are, and so does the
+    mass of cells holding less than 1e-10. Mass is conserved.
+    """
+    steps = occupancy.shape[0]
+    size = occupancy.shape[1]
+    nx = free.shape[0]
+    ny = free.shape[1]
+    # The window's free cells, with a ring of blocked cells so corner look-ups need no bounds.
+    open_ = np.zeros((size + 2, size + 2), dtype=np.bool_)
+    for a in range(size):
+        gi = i0 + a
+        if 0 <= gi < nx:
+            for b in range(size):
+                gj = j0 + b
+                if 0 <= gj < ny:
+                    open_[a + 1, b + 1] = free[gi, gj]
+    out = np.empty((size, size), dtype=np.float32)
+    third = np.float32(2.0 / 3.0)
+    sixth = np.float32(1.0 / 6.0)
+    for k in range(1, steps):
+        delta = np.sqrt(3.0 * k * time_step) * sigma_rad_per_sqrt_s
+        if delta <= 0.0:
+            continue
+        cos_d = np.cos(delta)
+        sin_d = np.sin(delta)
+        grid = occupancy[k]
+        out[:, :] = grid
+        for a in range(size):
+            for b in range(size):
+                mass = grid[a, b]
+                if mass < 1e-10:
+                    continue
+                share = mass * sixth
+                out[a, b] -= mass - mass * third
+                da = a - centre_a
+                db = b - centre_b
+                for side in range(2):
+                    s = sin_d if side == 0 else -sin_d
+                    fa = centre_a + cos_d * da - s * db
+                    fb = centre_b + s * da + cos_d * db
+                    ia = int(np.floor(fa))
+                    ib = int(np.floor(fb))
+                    ta = np.float32(fa - ia)
+                    tb = np.float32(fb - ib)
+                    kept = np.float32(0.0)
+                    if -1 <= ia < size and -1 <= ib < size:
+                        w00 = (1 - ta) * (1 - tb)
+                        w10 = ta * (1 - tb)
+                        w01 = (1 - ta) * tb
+                        w11 = ta * tb
+                        if open_[ia + 1, ib + 1]:
+                            out[ia, ib] += share * w00
+                        else:
+                            kept += w00
+                        if open_[ia + 2, ib + 1]:
+                            out[ia + 1, ib] += share * w10
+                        else:
+                            kept += w10
+                        if open_[ia + 1, ib + 2]:
+                            out[ia, ib + 1] += share * w01
+                        else:
+                            kept += w01
+                        if open_[ia + 2, ib + 2]:
+                            out[ia + 1, ib + 1] += share * w11
+                        else:
+                            kept += w11
+                    else:
+                        kept = np.float32(1.0)
+                    out[a, b] += share * kept
+        grid[:, :] = out

@@ -17,12 +17,13 @@ that reaches outside the window. So a box off the window gets ``leaked[k]``,
 which is 0 only because the model itself says the human cannot be there.
 
 Between steps (conservative, "time-dilated"). A human walks at most ``reach``
-m/s (the model's walking speed), so for ``t_k <= t <= t_{k+1}``
+m/s (the fastest speed class), so for ``t_k < t < t_{k+1}`` both
 
-    P(x(t) in B) <= P_k(B grown by reach (t - t_k))   and   <= P_{k+1}(B grown by reach (t_{k+1} - t)),
+    P_k(B grown by reach (t - t_k))   and   P_{k+1}(B grown by reach (t_{k+1} - t))
 
-and the smaller of the two upper bounds is used (at a step time it is that
-step's own value).
+bound P(x(t) in B); the larger of the two is returned (on the grid, mass can
+move a little faster than a real walker, so neither bound alone is trusted).
+At a step's own time (to within 1e-6 of a step) it is that step's value.
 
 Before the first step and past the horizon: the same bound from the nearest
 step, growing without limit: ``P_last(B grown by reach (t - t_last))``. It
@@ -78,7 +79,11 @@ def _human_probabilities(xy, t, half_width, tables, leaked, n_steps, t0, dt, ori
             hx = half_width[q, 0]
             hy = half_width[q, 1]
             u = (t[q] - t0[h]) / dt
-            if u <= 0.0:
+            k = int(np.floor(u + 0.5))
+            if abs(u - k) < 1e-6 and 0 <= k <= last:
+                # At a step's own time (up to rounding): that step's grid.
+                p = _box_mass(tables, leaked, h, k, x - hx, x + hx, y - hy, y + hy, ox, oy, res)
+            elif u <= 0.0:
                 r = reach[h] * (t0[h] - t[q])
                 p = _box_mass(tables, leaked, h, 0, x - hx - r, x + hx + r, y - hy - r, y + hy + r, ox, oy, res)
             elif u >= last:
@@ -90,7 +95,7 @@ def _human_probabilities(xy, t, half_width, tables, leaked, n_steps, t0, dt, ori
                 r1 = reach[h] * (k + 1 - u) * dt
                 p0 = _box_mass(tables, leaked, h, k, x - hx - r0, x + hx + r0, y - hy - r0, y + hy + r0, ox, oy, res)
                 p1 = _box_mass(tables, leaked, h, k + 1, x - hx - r1, x + hx + r1, y - hy - r1, y + hy + r1, ox, oy, res)
-                p = min(p0, p1)
+                p = max(p0, p1)
             out[h, q] = p
     return out
 

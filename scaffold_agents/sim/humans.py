@@ -13,7 +13,8 @@ knows about:
     dv/dt = (v0 e - v) / tau                                  drive toward the waypoint
           + sum_j A_h exp((r_i + r_j - d_ij) / B_h) w(phi) n_ij  other humans (stronger ahead)
           + side * |that| * right(e)                           pass others on the right
-          + sum_k A_r exp((r_i + r_k - d_ik) / B_r) n_ik        robots (positions given each step)
+          + sum_k A_r exp((r_i + r_k - d_ik) / B_r) n_ik        robots (positions given each step),
+          + side * |that ahead| * right(e)                       also passed on the right
           + sum_o A_w exp((r_i - d_io) / B_w) n_io              obstacle boxes and arena walls
           + noise
 
@@ -58,7 +59,7 @@ class SocialForceParams:
     # Weight of humans behind (phi = 180 deg) relative to those ahead.
     anisotropy: float = 0.35
     side_step: float = 0.6
-    robot_strength_mps2: float = 3.0
+    robot_strength_mps2: float = 5.0
     robot_range_m: float = 0.5
     robot_radius_m: float = 0.2
     wall_strength_mps2: float = 6.0
@@ -264,6 +265,8 @@ class Crowd:
             runit = rdiff / np.maximum(rdist, 1e-9)[:, :, None]
             rmag = p.robot_strength_mps2 * np.exp((self.radius[:, None] + p.robot_radius_m - rdist) / p.robot_range_m)
             accel += (rmag[:, :, None] * runit).sum(axis=1)
+            rcos = -np.einsum("ijk,ik->ij", runit, e)
+            accel += p.side_step * np.where(rcos > 0, rmag, 0.0).sum(axis=1)[:, None] * right
 
         accel += self._wall_forces()
         if p.noise_mps2 > 0:
