@@ -151,6 +151,7 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         if status:
             flying = [i for i, mode in enumerate(status.mode) if mode == "flying"]
             hz = [status.replan_hz[i] for i in flying]
+            periods = [status.tracking_period_p99_ms[i] for i in flying if status.tracking_period_p99_ms[i] > 0]
             entry.update({
                 "plan_ms_p50": _round(m.percentile([v for v in status.plan_ms if v > 0], 50), 3),
                 "plan_ms_p99": _round(m.percentile([v for v in status.plan_ms if v > 0], 99), 3),
@@ -158,6 +159,7 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
                 "predict_ms_p99": _round(m.percentile([v for v in status.predict_ms if v > 0], 99), 3),
                 "replan_hz_min": _round(min(hz), 3) if hz else None,
                 "replan_hz_p50": _round(m.percentile(hz, 50), 3),
+                "tracking_period_p99_ms_max": _round(max(periods), 3) if periods else None,
                 "plan_failures": status.plan_failures[-1] if status.plan_failures else 0,
                 "rejected": status.rejected[-1] if status.rejected else {},
             })
@@ -228,6 +230,10 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         "predict_ms_p50": _round(m.percentile(predict_ms, 50), 3),
         "predict_ms_p99": _round(m.percentile(predict_ms, 99), 3),
         "replan_hz_min": _round(min(hz_min), 3) if hz_min else None,
+        "tracking_period_ms_nominal": _round(1e3 / fleet.timing.tracking_rate_hz, 3),
+        "tracking_period_p99_ms_max": _round(max(
+            (e["tracking_period_p99_ms_max"] for e in per_robot.values() if e.get("tracking_period_p99_ms_max")),
+            default=0.0) or None, 3),
         "message_age_ms_p50": _round(m.percentile(ages, 50), 3),
         "message_age_ms_p99": _round(m.percentile(ages, 99), 3),
         "message_age_ms_p99_by_source": {k: _round(m.percentile(v, 99), 3) for k, v in sorted(ages_by_source.items())},

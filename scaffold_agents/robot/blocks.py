@@ -9,6 +9,7 @@ from __future__ import annotations
 from scaffold_agents.human_pred.fleet import model_from_fleet
 from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.controller import ActuatorMap, TrackingController
+from scaffold_agents.robot.fastrack.latency import blind_drift_m, latency_growth_m
 from scaffold_agents.robot.fastrack.params import FastrackParams
 from scaffold_agents.robot.node import Blocks, PlanningFn
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
@@ -17,8 +18,23 @@ from scaffold_agents.robot.planning import PlanningCycle, RobotPlanningSpec
 from scaffold_agents.runtime.config import Fleet
 
 
+def _solution(fleet: Fleet, robot_id: str):
+    robot_type = fleet.robot_type(robot_id)
+    return load_or_compute(FastrackParams.from_robot_type(robot_type), margin_m=robot_type.teb_margin_m)
+
+
 def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
     robot = fleet.robot(robot_id)
+    solution = _solution(fleet, robot_id)
+    # A pose older than the fleet's delay bound plus the mocap timeout never reaches the
+    # planner as "fresh" (the mission holds instead), so the growth is capped there.
+    cap_s = fleet.safety.delay_bound_s + fleet.timing.mocap_timeout_s + fleet.safety.clock_skew_bound_s
+
+    def bound(pose_age_s: float, blind: bool):
+        if blind:
+            return solution.tracking_error_bound_m + blind_drift_m(solution, pose_age_s)
+        return solution.tracking_error_bound_m + latency_growth_m(solution, min(max(pose_age_s, 0.0), cap_s))
+
     config = PlannerConfig.from_fleet(fleet)
     warm_up(config)
     spec = RobotPlanningSpec(
@@ -27,13 +43,13 @@ def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
         body_radius_m=robot.body_radius_m,
         commit_horizon_s=fleet.timing.commit_horizon_s,
     )
-    return PlanningCycle(spec, TrajectoryPlanner(config), model_from_fleet(fleet))
+    return PlanningCycle(spec, TrajectoryPlanner(config), model_from_fleet(fleet), bound)
 
 
 def build_blocks(fleet: Fleet, robot_id: str, planning: PlanningFn | None = None) -> Blocks:
     """The blocks for one robot; ``planning`` defaults to a cycle in this process."""
     robot_type = fleet.robot_type(robot_id)
-    solution = load_or_compute(FastrackParams.from_robot_type(robot_type))
+    solution = _solution(fleet, robot_id)
     controller = TrackingController(solution, ActuatorMap.from_robot_type(robot_type))
     if planning is None:
         planning = build_planning_cycle(fleet, robot_id).run

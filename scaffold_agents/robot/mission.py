@@ -35,7 +35,9 @@ class Drive(enum.Enum):
 class MissionInputs:
     now: float
     link_ok: bool
-    pose_age_s: float  # inf if no pose yet
+    # New poses keep arriving and none is older than the fleet's delay bound (a steady network
+    # latency is not staleness: it grows the TEB instead, see the planning cycle).
+    pose_fresh: bool
     position: tuple[float, float, float] | None
     reference_z: float | None  # the plan's reference height now, None without a plan
     plan_reaches_goal: bool  # the current plan ends at the current goal
@@ -46,7 +48,6 @@ class Mission:
     goal: tuple[float, float, float]
     flight_height_m: float
     goal_tolerance_m: float
-    mocap_timeout_s: float
     mocap_land_after_s: float
     auto_start: bool = True
     mode: str = "starting"
@@ -114,7 +115,7 @@ class Mission:
             else:
                 self._enter("connecting", "")
             return Drive.MOTORS_OFF
-        fresh = inputs.pose_age_s <= self.mocap_timeout_s
+        fresh = inputs.pose_fresh
         if mode in ("grounded", "landed"):
             wants = self._takeoff_requested or (self.auto_start and mode == "grounded")
             if wants and fresh and inputs.link_ok and inputs.reference_z is not None and not self._at_goal(inputs):

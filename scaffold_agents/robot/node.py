@@ -101,8 +101,6 @@ class NodeOptions:
     auto_start: bool = True
     impairment: Impairment | None = None
     status_period_s: float = 0.2
-    # Assumed physical speed bound of a drone inside its TEB, for inflating a stale own pose (m/s).
-    physical_speed_factor: float = 2.0
 
 
 class RobotNode:
@@ -122,7 +120,6 @@ class RobotNode:
             goal=tuple(self.robot.goal),
             flight_height_m=fleet.planner.flight_height_m,
             goal_tolerance_m=fleet.planner.goal_tolerance_m,
-            mocap_timeout_s=fleet.timing.mocap_timeout_s,
             mocap_land_after_s=fleet.timing.mocap_land_after_s,
             auto_start=self.options.auto_start,
         )
@@ -133,9 +130,11 @@ class RobotNode:
         self._pose: wire.Pose | None = None
         self._pose_forwarded_seq: int | None = None
         self._pose_age_at_receipt_s = 0.0
+        self._pose_received_at = -math.inf
         self._human_obs: dict[str, deque] = {}
         self._plan: PlannedTrajectory | None = None  # what the tracker flies
         self._plan_is_flight = False
+        self._plan_teb = self.teb  # the tube published with the plan in force
         self._plan_seq = 0
         self._hold_point: np.ndarray | None = None
         self._descent_z: float | None = None
@@ -173,6 +172,7 @@ class RobotNode:
                 if self._pose is None or pose.t > self._pose.t:
                     self._pose = pose
                     self._pose_age_at_receipt_s = max(0.0, received.received_at - pose.t) + self.skew
+                    self._pose_received_at = received.received_at
         elif body in self.human_ids:
             with self._lock:
                 queue = self._human_obs.get(body)
@@ -214,7 +214,10 @@ class RobotNode:
         self.tracking_periods.tick(now)
         with self._lock:
             pose = self._pose
+            silence = now - self._pose_received_at
         pose_age = now - pose.t + self.skew if pose is not None else math.inf
+        timing = self.fleet.timing
+        pose_fresh = silence <= timing.mocap_timeout_s and pose_age <= self.fleet.safety.delay_bound_s + timing.mocap_timeout_s
         plan = self._plan
         ref_position = ref_velocity = None
         if plan is not None:
@@ -226,12 +229,12 @@ class RobotNode:
             drive = self.mission.step(MissionInputs(
                 now=now,
                 link_ok=health.connected,
-                pose_age_s=pose_age,
+                pose_fresh=pose_fresh,
                 position=position,
                 reference_z=float(ref_position[2]) if (ref_position is not None and self._plan_is_flight) else None,
                 plan_reaches_goal=self._plan_is_flight,
             ))
-        if pose is not None and pose.seq != self._pose_forwarded_seq and pose_age <= self.fleet.timing.mocap_timeout_s:
+        if pose is not None and pose.seq != self._pose_forwarded_seq and pose_fresh:
             self._pose_forwarded_seq = pose.seq
             self.link.send_extpose(pose.position, pose.orientation)
         if drive is Drive.ESTOP:
@@ -264,10 +267,10 @@ class RobotNode:
         self.link.send_setpoint(roll, pitch, 0.0, thrust)
         error = np.asarray(position) - ref_position
         self._tracking_error = error
-        outside = bool(np.any(np.abs(error) > self.teb))
+        outside = bool(np.any(np.abs(error) > self._plan_teb))
         if outside and not self._teb_violation_active:
             self.counters.teb_violations += 1
-            log.warning("tracking error %s outside the TEB %s", np.round(error, 3), self.teb)
+            log.warning("tracking error %s outside the TEB %s", np.round(error, 3), np.round(self._plan_teb, 3))
         self._teb_violation_active = outside
 
     def _onboard_hold(self, now: float, drive: Drive, ref_position, position) -> None:
@@ -297,14 +300,10 @@ class RobotNode:
             mode = self.mission.mode
             goal = tuple(float(v) for v in self.mission.goal)
             wants_flight = self.mission.wants_flight()
-        own = None
-        teb = self.teb
-        if pose is not None:
-            own = OwnPose(pose.t, pose.position, pose.velocity)
-            teb = self.teb + self._stale_pose_inflation(now - pose.t + self.skew)
+        own = OwnPose(pose.t, pose.position, pose.velocity) if pose is not None else None
         inputs = PlanningInputs(
             t_now=now, mode=mode, wants_flight=wants_flight, goal=goal, pose=own,
-            teb_m=tuple(float(v) for v in teb), observations=observations,
+            pose_age_s=now - pose.t + self.skew if pose is not None else 0.0, observations=observations,
             peers=tuple(self._peer_plans(now)) if wants_flight else (),
         )
         try:
@@ -336,14 +335,8 @@ class RobotNode:
         self.replan_rate.tick(now)
         self._plan = outputs.plan
         self._plan_is_flight = outputs.is_flight
+        self._plan_teb = np.asarray(outputs.teb_m)
         self._publish_plan(outputs.plan, np.asarray(outputs.teb_m), outputs.state, np.asarray(goal, dtype=float))
-
-    def _stale_pose_inflation(self, pose_age_s: float) -> float:
-        """A stale own pose: we may be anywhere the drone could have drifted since (DESIGN.md 4)."""
-        excess = max(0.0, pose_age_s - self.robot_type.pose_latency_s)
-        speed = self.options.physical_speed_factor * self.robot_type.planner_speed_mps \
-            + self.robot_type.disturbance_velocity_mps
-        return speed * min(excess, self.fleet.timing.mocap_land_after_s + self.fleet.timing.mocap_timeout_s)
 
     def _peer_plans(self, now: float) -> list[PeerPlan]:
         out = []

@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -50,7 +51,7 @@ class PlanningInputs:
     wants_flight: bool
     goal: tuple[float, float, float]
     pose: OwnPose | None
-    teb_m: tuple[float, float, float]  # the bound to plan with (already grown for a stale pose)
+    pose_age_s: float  # now minus the pose's capture time, plus the clock-skew bound
     observations: dict[str, list[tuple[float, float, float]]]  # human id -> [(t, x, y)] since last cycle
     peers: tuple[PeerPlan, ...] = ()
 
@@ -80,9 +81,16 @@ class RobotPlanningSpec:
     commit_horizon_s: float
 
 
+# (pose age s, blind) -> (3,) TEB half-widths: the tables' bound grown for an old pose, or
+# for a drone holding blind on its onboard estimator (see robot/fastrack/latency.py).
+BoundFn = Callable[[float, bool], np.ndarray]
+
+
 class PlanningCycle:
-    def __init__(self, spec: RobotPlanningSpec, planner: TrajectoryPlanner, prediction_model: PredictionModel) -> None:
+    def __init__(self, spec: RobotPlanningSpec, planner: TrajectoryPlanner, prediction_model: PredictionModel,
+                 bound: BoundFn) -> None:
         self.spec = spec
+        self.bound = bound
         self.planner = planner
         self.prediction_model = prediction_model
         self._predictors: dict[str, HumanPredictor] = {}
@@ -96,14 +104,15 @@ class PlanningCycle:
         beta = {p.human_id: float(p.expected_beta) for p in predictions}
         common = dict(predict_ms=predict_ms, human_beta=beta, rejected_observations=rejected)
         pose = inputs.pose
+        teb = tuple(float(v) for v in self.bound(inputs.pose_age_s, inputs.mode == "holding"))
         if pose is None:
-            return PlanningOutputs(None, "grounded", False, inputs.teb_m, **common)
+            return PlanningOutputs(None, "grounded", False, teb, **common)
         if inputs.mode in ("estopped", "failed"):
-            return self._standing_plan(inputs, "estopped" if inputs.mode == "estopped" else "grounded", common)
+            return self._standing_plan(inputs, teb, "estopped" if inputs.mode == "estopped" else "grounded", common)
         if inputs.mode == "holding":
-            return self._standing_plan(inputs, "fallback", common)
+            return self._standing_plan(inputs, teb, "fallback", common)
         if not inputs.wants_flight:
-            return self._standing_plan(inputs, "grounded", common)
+            return self._standing_plan(inputs, teb, "grounded", common)
         previous = self._last
         request = PlanRequest(
             t_now=inputs.t_now,
@@ -111,7 +120,7 @@ class PlanningCycle:
             velocity=np.asarray(pose.velocity) if previous is None else np.zeros(3),
             goal=np.asarray(inputs.goal, dtype=float),
             speed_mps=self.spec.speed_mps,
-            teb_m=np.asarray(inputs.teb_m),
+            teb_m=np.asarray(teb),
             body_radius_m=self.spec.body_radius_m,
             priority=self.spec.priority,
             peers=inputs.peers,
@@ -121,7 +130,7 @@ class PlanningCycle:
         result = self.planner.plan(request)
         self._last = result.plan
         return PlanningOutputs(
-            result.plan, "fallback" if result.status == "failed" else "nominal", True, inputs.teb_m,
+            result.plan, "fallback" if result.status == "failed" else "nominal", True, teb,
             status=result.status, reason=result.reason, max_risk=float(result.max_risk),
             plan_ms=float(result.stats.total_ms), **common,
         )
@@ -146,10 +155,10 @@ class PlanningCycle:
                 continue
         return predictions, rejected
 
-    def _standing_plan(self, inputs: PlanningInputs, state: str, common: dict) -> PlanningOutputs:
+    def _standing_plan(self, inputs: PlanningInputs, teb, state: str, common: dict) -> PlanningOutputs:
         """A hover where the drone is; e-stopped, a box from there down to the floor."""
         position = np.asarray(inputs.pose.position, dtype=float).copy()
-        teb = np.asarray(inputs.teb_m, dtype=float).copy()
+        teb = np.asarray(teb, dtype=float).copy()
         if state == "estopped" and position[2] > GROUND_Z_M:
             teb[2] += position[2] / 2
             position[2] /= 2

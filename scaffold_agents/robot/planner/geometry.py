@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _clip_open(lo_s: float, hi_s: float, a: float, b: float) -> tuple[float, float]:
     # {s in [0, 1]: a + (b - a) s > 0} intersected with (lo_s, hi_s)
     if a > 0.0 and b > 0.0:
@@ -88,7 +88,7 @@ def segment_hits_static(p0, p1, half_width, arena_lo, arena_hi, boxes, floor_exe
     return False
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def box_at(ob_ts, ob_lo, ob_hi, start, count, t, out_lo, out_hi):
     """Interpolate obstacle corners at time t (constant before the first and after the last breakpoint)."""
     if count == 1 or t <= ob_ts[start]:

@@ -109,7 +109,7 @@ def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, s
     return reach, parent, best, best_parent
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _is_set(R_lat, R_sp, k, node, nx, ny, n_lat):
     if node < n_lat:
         l = node // (nx * ny)
@@ -120,7 +120,7 @@ def _is_set(R_lat, R_sp, k, node, nx, ny, n_lat):
     return R_sp[k, node - n_lat] == 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _set(R_lat, R_sp, k, node, nx, ny, n_lat):
     if node < n_lat:
         l = node // (nx * ny)
@@ -132,7 +132,7 @@ def _set(R_lat, R_sp, k, node, nx, ny, n_lat):
         R_sp[k, node - n_lat] = 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _blocked(lat_block, sp_block, node, nx, ny, n_lat):
     if node < n_lat:
         l = node // (nx * ny)
@@ -143,7 +143,7 @@ def _blocked(lat_block, sp_block, node, nx, ny, n_lat):
     return sp_block[node - n_lat] == 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _position(node, nx, ny, n_lat, x0, y0, levels, res, sp_pos, out):
     if node < n_lat:
         l = node // (nx * ny)
@@ -406,7 +406,7 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
     return path
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _score(p0, p1, last_move, have_move, start_pos):
     # waiting last, then keeping the direction, then staying near the straight line start -> p1
     turn = 0.0

@@ -1,0 +1,61 @@
+"""``scaffold launch`` end to end on the pair scenario: real processes, the real cflib, a run folder."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from tests.fleets import localized_fleet
+
+
+def _leftovers(marker: str) -> list[str]:
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if marker in cmdline:
+            found.append(f"{pid}: {cmdline}")
+    return found
+
+
+def _launch(tmp_path: Path, *flags: str) -> tuple[dict, Path]:
+    fleet = localized_fleet("pair", tmp_path)
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "scaffold_agents.cli", "launch", "--fleet", str(fleet), "--out", str(out),
+         "--timeout", "120", "--json", *flags],
+        capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL,
+    )
+    assert proc.stdout.strip(), proc.stderr[-3000:]
+    metrics = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert not _leftovers(str(tmp_path)), "processes left behind"
+    return metrics, out
+
+
+def test_pair_flies_crosses_and_lands(tmp_path):
+    metrics, out = _launch(tmp_path)
+    assert metrics["outcome"] == "completed", metrics
+    assert metrics["robots_at_goal"] == 2
+    assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
+    assert metrics["teb_violations"] == 0
+    assert metrics["replan_hz_min"] >= 9.5
+    assert metrics["tracking_period_p99_ms_max"] <= metrics["tracking_period_ms_nominal"] + 2.0
+    assert (out / "metrics.json").exists() and (out / "log.mcap").exists()
+    assert {p.name for p in out.glob("*.png")} >= {"paths.png", "separations.png"}
+
+
+def test_pair_with_200ms_delay_stays_safe_and_ages_show_it(tmp_path):
+    metrics, _ = _launch(tmp_path, "--delay", "200", "--jitter", "50")
+    assert metrics["outcome"] == "completed", metrics
+    assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
+    ages = metrics["message_age_ms_p99_by_source"]
+    # mocap crosses one delayed link, a peer's plan two (its sender's and ours).
+    assert ages["mocap"] >= 150
+    assert min(ages[r] for r in ("cf1", "cf2")) >= 300
