@@ -149,9 +149,6 @@ class ModelSettings:
     # "step" evidence: likelihood floor for displacements no action explains.
     outlier: float = 1e-3
     max_chains: int = 16
-    # Belief mass of chains not propagated: "disc" (spread over the reachable disc) or
-    # "renormalize" (shared out among the propagated chains).
-    unpropagated: str = "disc"
     min_chain_weight: float = 1e-3
     # Longer observation gaps are not interpolated.
     max_gap_s: float = 1.0
@@ -465,9 +462,6 @@ class HumanPredictor:
         lag = max(0, min(m.n_steps, math.ceil((t_now - self._last_t) / dt - 1e-9)))
         n_steps = m.n_steps + lag
         chains, weights, speed_mix, rest = m.select_chains(self.belief)
-        if m.settings.unpropagated == "renormalize" and rest > 0.0:
-            weights = weights / weights.sum()
-            rest = 0.0
         switch = m.mixing_step if m.settings.switch_in_prediction else 0.0
         if switch > 0.0:
             chains = np.append(chains, m.switch_pair)

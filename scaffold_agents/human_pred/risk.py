@@ -47,6 +47,9 @@ if TYPE_CHECKING:
 def _box_mass(table, leaked, h, k, x0, x1, y0, y1, ox, oy, res):
     n = table.shape[2] - 1
     m = table.shape[3] - 1
+    # Far from this human's window (the common case): no table look-up at all.
+    if x1 < ox or y1 < oy or x0 >= ox + n * res or y0 >= oy + m * res:
+        return min(leaked[h, k], 1.0)
     a0 = int(np.floor((x0 - ox) / res))
     a1 = int(np.floor((x1 - ox) / res)) + 1
     b0 = int(np.floor((y0 - oy) / res))
@@ -64,50 +67,73 @@ def _box_mass(table, leaked, h, k, x0, x1, y0, y1, ox, oy, res):
     return min(max(mass, 0.0), 1.0)
 
 
+@njit(cache=True, inline="always")
+def _one(tables, leaked, h, last, t0, dt, ox, oy, res, reach, x, y, hx, hy, tq):
+    """P_i for one human and one query (see the module docstring for the time rules)."""
+    u = (tq - t0) / dt
+    k = int(np.floor(u + 0.5))
+    if abs(u - k) < 1e-6 and 0 <= k <= last:
+        # At a step's own time (up to rounding): that step's grid.
+        return _box_mass(tables, leaked, h, k, x - hx, x + hx, y - hy, y + hy, ox, oy, res)
+    if u <= 0.0:
+        r = reach * (t0 - tq)
+        return _box_mass(tables, leaked, h, 0, x - hx - r, x + hx + r, y - hy - r, y + hy + r, ox, oy, res)
+    if u >= last:
+        r = reach * (tq - (t0 + last * dt))
+        return _box_mass(tables, leaked, h, last, x - hx - r, x + hx + r, y - hy - r, y + hy + r, ox, oy, res)
+    k = int(np.floor(u))
+    r0 = reach * (u - k) * dt
+    r1 = reach * (k + 1 - u) * dt
+    p0 = _box_mass(tables, leaked, h, k, x - hx - r0, x + hx + r0, y - hy - r0, y + hy + r0, ox, oy, res)
+    p1 = _box_mass(tables, leaked, h, k + 1, x - hx - r1, x + hx + r1, y - hy - r1, y + hy + r1, ox, oy, res)
+    return max(p0, p1)
+
+
 @njit(cache=True)
 def _human_probabilities(xy, t, half_width, tables, leaked, n_steps, t0, dt, origins, res, reach):
     n_humans = tables.shape[0]
     n = xy.shape[0]
+    wide = half_width.shape[0] == n
     out = np.empty((n_humans, n), dtype=np.float64)
     for h in range(n_humans):
-        last = n_steps[h] - 1
-        ox = origins[h, 0]
-        oy = origins[h, 1]
         for q in range(n):
-            x = xy[q, 0]
-            y = xy[q, 1]
-            hx = half_width[q, 0]
-            hy = half_width[q, 1]
-            u = (t[q] - t0[h]) / dt
-            k = int(np.floor(u + 0.5))
-            if abs(u - k) < 1e-6 and 0 <= k <= last:
-                # At a step's own time (up to rounding): that step's grid.
-                p = _box_mass(tables, leaked, h, k, x - hx, x + hx, y - hy, y + hy, ox, oy, res)
-            elif u <= 0.0:
-                r = reach[h] * (t0[h] - t[q])
-                p = _box_mass(tables, leaked, h, 0, x - hx - r, x + hx + r, y - hy - r, y + hy + r, ox, oy, res)
-            elif u >= last:
-                r = reach[h] * (t[q] - (t0[h] + last * dt))
-                p = _box_mass(tables, leaked, h, last, x - hx - r, x + hx + r, y - hy - r, y + hy + r, ox, oy, res)
-            else:
-                k = int(np.floor(u))
-                r0 = reach[h] * (u - k) * dt
-                r1 = reach[h] * (k + 1 - u) * dt
-                p0 = _box_mass(tables, leaked, h, k, x - hx - r0, x + hx + r0, y - hy - r0, y + hy + r0, ox, oy, res)
-                p1 = _box_mass(tables, leaked, h, k + 1, x - hx - r1, x + hx + r1, y - hy - r1, y + hy + r1, ox, oy, res)
-                p = max(p0, p1)
-            out[h, q] = p
+            w = q if wide else 0
+            out[h, q] = _one(tables, leaked, h, n_steps[h] - 1, t0[h], dt, origins[h, 0], origins[h, 1], res, reach[h],
+                             xy[q, 0], xy[q, 1], half_width[w, 0], half_width[w, 1], t[q])
     return out
 
 
 @njit(cache=True)
-def _noisy_or(per_human):
-    n_humans, n = per_human.shape
+def _probability(xy, t, half_width, tables, leaked, n_steps, t0, dt, origins, res, reach):
+    """1 - prod_i (1 - P_i) per query, with a cheap skip of humans whose window the box cannot reach."""
+    n_humans = tables.shape[0]
+    n = xy.shape[0]
+    wide = half_width.shape[0] == n
+    span = (tables.shape[2] - 1) * res
     out = np.empty(n, dtype=np.float64)
     for q in range(n):
+        x = xy[q, 0]
+        y = xy[q, 1]
+        w = q if wide else 0
+        hx = half_width[w, 0]
+        hy = half_width[w, 1]
+        tq = t[q]
+        if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(tq) and np.isfinite(hx) and np.isfinite(hy)):
+            raise ValueError("collision queries must be finite (no NaN or inf)")
+        if hx < 0.0 or hy < 0.0:
+            raise ValueError("half widths must be >= 0")
         free = 1.0
         for h in range(n_humans):
-            free *= 1.0 - per_human[h, q]
+            last = n_steps[h] - 1
+            # The farthest the box can be grown for this time (0 inside the steps).
+            grow = reach[h] * max(t0[h] - tq, tq - (t0[h] + last * dt), dt)
+            ox = origins[h, 0]
+            oy = origins[h, 1]
+            if x + hx + grow < ox or y + hy + grow < oy or x - hx - grow >= ox + span or y - hy - grow >= oy + span:
+                p = min(leaked[h, last], 1.0)
+            else:
+                p = _one(tables, leaked, h, last, t0[h], dt, ox, oy, res, reach[h], x, y, hx, hy, tq)
+            free *= 1.0 - p
         out[q] = 1.0 - free
     return out
 
@@ -164,22 +190,29 @@ class CollisionRisk:
         if t.shape != (n,):
             raise ValueError(f"t must have shape ({n},), got {t.shape}")
         if hw.shape == (2,):
-            hw = np.broadcast_to(hw, (n, 2))
+            hw = hw.reshape(1, 2)
         elif hw.shape != (n, 2):
             raise ValueError(f"half_width must have shape (2,) or ({n}, 2), got {hw.shape}")
+        return xy, t, hw
+
+    def per_human(self, xy: np.ndarray, t: np.ndarray, half_width: np.ndarray) -> np.ndarray:
+        """(H, N) P_i for each human and query (no skipping: for inspection and tests)."""
+        xy, t, hw = self._queries(xy, t, half_width)
         if not (np.isfinite(xy).all() and np.isfinite(t).all() and np.isfinite(hw).all()):
             raise ValueError("collision queries must be finite (no NaN or inf)")
         if (hw < 0).any():
             raise ValueError("half widths must be >= 0")
-        return xy, t, hw
-
-    def per_human(self, xy: np.ndarray, t: np.ndarray, half_width: np.ndarray) -> np.ndarray:
-        """(H, N) P_i for each human and query."""
-        xy, t, hw = self._queries(xy, t, half_width)
         return _human_probabilities(
             xy, t, hw, self._tables, self._leaked, self._n_steps, self._t0, self._dt, self._origins, self._res, self._reach
         )
 
     def probability(self, xy: np.ndarray, t: np.ndarray, half_width: np.ndarray) -> np.ndarray:
-        """(N,) probability of colliding with at least one human: 1 - prod_i (1 - P_i)."""
-        return _noisy_or(self.per_human(xy, t, half_width))
+        """(N,) probability of colliding with at least one human: 1 - prod_i (1 - P_i).
+
+        ``xy`` (N, 2) box centres, ``t`` (N,) absolute times, ``half_width`` (2,) or
+        (N, 2). Raises ValueError for NaN/inf or negative half widths.
+        """
+        xy, t, hw = self._queries(xy, t, half_width)
+        return _probability(
+            xy, t, hw, self._tables, self._leaked, self._n_steps, self._t0, self._dt, self._origins, self._res, self._reach
+        )
