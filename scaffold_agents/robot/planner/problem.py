@@ -105,7 +105,7 @@ class PlannerConfig:
             planning_rate_hz=fleet.timing.planning_rate_hz,
             commit_horizon_s=fleet.timing.commit_horizon_s,
             peer_timeout_s=fleet.timing.peer_timeout_s,
-            human_speed_mps=fleet.prediction.human_speed_mps,
+            human_speed_mps=_walking_speed_bound(fleet),
             human_horizon_s=fleet.prediction.horizon_s,
             human_check_step_s=min(0.1, fleet.prediction.time_step_s),
         )
@@ -118,6 +118,22 @@ class PlannerConfig:
     def obstacle_array(self) -> np.ndarray:
         """(B, 2, 3) float64: [b, 0] = min corner, [b, 1] = max corner."""
         return np.array(self.obstacles, dtype=np.float64).reshape(-1, 2, 3)
+
+
+def _walking_speed_bound(fleet: "Fleet") -> float:
+    """The fastest a predicted human moves: the predictor's fastest speed class.
+
+    The dense risk sampling grows each footprint by this speed times half a slice,
+    which is only sound if no predicted human moves faster (pass the prediction
+    model's ``reach_speed`` explicitly when it is configured differently).
+    """
+    speed = float(fleet.prediction.human_speed_mps)
+    try:
+        from scaffold_agents.human_pred.predictor import ModelSettings
+
+        return speed * max(1.0, max(ModelSettings().speed_factors))
+    except Exception:  # the predictor's defaults unavailable: a generous bound
+        return speed * 1.5
 
 
 @dataclass(frozen=True, eq=False)
