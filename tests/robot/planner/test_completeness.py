@@ -101,7 +101,7 @@ def scenes(draw):
     return start, goal, tuple(peers)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=int(__import__("os").environ.get("PLANNER_EXAMPLES", "60")), deadline=None)
 @given(scenes())
 def test_finds_a_plan_whenever_brute_force_does(scene):
     start, goal, peers = scene

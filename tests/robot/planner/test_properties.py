@@ -81,7 +81,7 @@ def scenes(draw):
     return cfg, teb, radius, speed, start, goal, tuple(peers), risk, splice
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@settings(max_examples=int(__import__("os").environ.get("PLANNER_EXAMPLES", "120")), deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(scenes())
 def test_every_plan_passes_the_dense_time_checker(scene):
     cfg, teb, radius, speed, start, goal, peers, risk, splice = scene
