@@ -191,9 +191,12 @@ class Plan:
 class PlanRequest:
     """One planning cycle's question.
 
-    ``position`` / ``velocity``: the robot's reference state at ``t_now`` when
-    there is no previous plan (on the pad before take-off). With a previous
-    plan the reference *is* that plan, and the new plan starts from it.
+    ``position``: the robot's reference at ``t_now`` when there is no previous
+    plan (on the pad before take-off). With a previous plan the reference *is*
+    that plan, and the new plan starts from it. ``velocity`` is recorded but
+    not used: the planner's model is a point with a per-axis speed bound and
+    no acceleration limit (FaSTrack's TEB covers the mismatch), so a plan may
+    set off at full speed from any state.
     """
 
     t_now: float
@@ -242,7 +245,8 @@ class PlanStats:
 
 @dataclass(frozen=True, eq=False)
 class PlanResult:
-    """The answer. ``plan`` is always flyable, also when ``status`` is "failed".
+    """The answer. ``plan`` is always flyable, also when ``status`` is "failed"
+    (it is None only for a request with neither a finite position nor a previous plan).
 
     - "ok": reaches the goal, every constraint holds (human risk <= P_th in the window).
     - "escape": not every constraint can hold, so the least important ones give way
@@ -258,7 +262,7 @@ class PlanResult:
     """
 
     status: Status
-    plan: Plan
+    plan: Plan | None
     reason: str
     reaches_goal: bool
     max_risk: float
