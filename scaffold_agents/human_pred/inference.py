@@ -1,25 +1,29 @@
-"""Bayesian inference of (beta, theta) from observed displacements, as a hidden Markov model.
+"""Bayesian inference of (v, beta, theta) from observed motion, as a hidden Markov model.
 
 The belief ``b[c]`` over chains ``c = (v, beta, theta)`` (flattened
 ``c = (i_v * B + i_beta) * G + i_theta``; ``v`` is one of a few walking-speed
-classes, the step length of chain c is ``l_v = v dt``) is updated once per model time step ``dt`` from the displacement
-``delta`` the human made over that step:
+classes, the step length of chain c is ``l_v = v dt``) is updated once per
+model time step ``dt``:
 
 1. Mixing (the hidden state may change): ``b <- (1 - eps) b + eps prior``,
    ``eps = 1 - exp(-mixing_per_s * dt)``. This keeps every chain above a floor,
    so a belief can recover when a human changes goal or stops following the model.
-2. Evidence: ``b[c] <- b[c] L_c(delta) / sum``, with
+2. Evidence ``b[c] <- b[c] L_c / sum``, one of two kinds:
 
-       L_c(delta) = sum_u P(u | x; beta, theta) k_u(delta) + outlier,
-       k_u(delta) = exp(-|delta - l_v e_u|^2 / (2 sigma^2)),
+   * window (the default, :func:`update_belief_window`): ``L_c`` is the
+     likelihood of the displacement over the last n steps under chain c's
+     central-limit Gaussian along the path walked, tempered by ``1/n``; this
+     judges a chain on the time scale its predictions are used on;
+   * step (:func:`update_belief`): a soft match of the displacement over one
+     step to each action,
 
-   a soft match of the observed displacement to each action's (``sigma`` covers
-   speed variation and tracking noise), plus a constant ``outlier`` term for
-   observations no action explains (a tracking glitch).
+         L_c(delta) = sum_u P(u | x; beta, theta) k_u(delta) + outlier,
+         k_u(delta) = exp(-|delta - l_v e_u|^2 / (2 sigma^2)).
 
-``L_c >= outlier > 0``, so the normaliser is never zero, nothing is divided by
-zero, and a human standing still (``delta = 0``, matched by "stay") is ordinary
-evidence: it lowers beta, because a rational walker does not stand still.
+Both are strictly positive (a covariance floor, an outlier term), so the
+normaliser is never zero, nothing is divided by zero, and a human standing
+still (``delta = 0``) is ordinary evidence: it lowers beta, because a rational
+walker does not stand still away from its goal.
 """
 
 from __future__ import annotations

@@ -1,28 +1,40 @@
-"""The per-human predictor: observe positions, infer (beta, theta), predict occupancy.
+"""The per-human predictor: observe positions, infer (v, beta, theta), predict occupancy.
 
 :class:`PredictionModel` holds everything static, computed once per fleet and
 shared by every human: the grid, the walking distances to each goal, the
-Q-table and the per-chain propagation stencils. :class:`HumanPredictor` is the
-small per-human state (the belief and the latest observations).
+Q-table and the Boltzmann policy of every (beta, theta) at every cell.
+:class:`HumanPredictor` is the small per-human state (the belief and the
+latest observations). The math of each part is in its module: model (Q and
+the policy), inference (the belief), propagation (the grids), risk (queries).
 
 Time. ``observe(t, xy)`` may come at any rate and irregular intervals; the
-belief is updated once per model step ``dt`` of observation time, from the
-displacement over that step (positions between observations are linearly
-interpolated). A gap longer than ``max_gap_s``, or a jump faster than
-``teleport_speed_mps``, is not evidence: the belief only mixes for the elapsed
-time and the track restarts from the new position. ``predict(t_now)`` starts at
-the latest observation ``t_obs`` and covers at least ``[t_now, t_now + horizon]``
-(more steps when the observation is old, up to one extra horizon).
+belief is updated once per model step ``dt`` of observation time (positions
+between observations are linearly interpolated). By default the evidence of a
+step is the displacement over the last ``evidence_window_s`` (the prediction
+horizon) compared with each chain's own multi-step prediction along the path
+walked (:func:`~scaffold_agents.human_pred.inference.update_belief_window`);
+``evidence="step"`` uses the single-step action match instead. A gap longer
+than ``max_gap_s``, or a jump faster than ``teleport_speed_mps``, is not
+evidence: the belief only mixes for the elapsed time and the track restarts
+from the new position. ``predict(t_now)`` starts at the latest observation
+``t_obs`` and covers at least ``[t_now, t_now + horizon]`` (more steps when the
+observation is old, up to one extra horizon).
 
 Chains. The belief ranges over (walking-speed class v, beta, theta). The
 forward propagation runs one chain per (beta, theta) pair, walking at that
 pair's mixture of speed classes, and only the pairs that carry mass: the
-heaviest ones (weight >= ``min_chain_weight``, at most ``max_chains``). The mass of all the others is
-not dropped and not assumed to follow any one model: it is spread evenly over
-the free cells the human can reach by each step (a disc growing at the fastest
-speed class). Right after the first observation, when the belief is still the
-prior, that disc carries most of the mass: the honest answer to "where can a
-person we know nothing about be?".
+heaviest ones (weight >= ``min_chain_weight``, at most ``max_chains``). The
+mass of all the others is not dropped and not assumed to follow any one
+model: it is spread evenly over the free cells the human can reach by each
+step (a disc growing at the fastest speed class). Right after the first
+observation, when the belief is still the prior, that disc carries most of
+the mass: the honest answer to "where can a person we know nothing about be?".
+
+Two more sources of spread, both measured to be needed on real pedestrians
+(docs/prediction.md): the hidden state may switch during the prediction as in
+the belief's own hidden-Markov model (``switch_in_prediction``), and every
+grid is averaged over a persistent heading error that grows like sqrt(t)
+(``heading_wander_rad_per_sqrt_s``).
 """
 
 from __future__ import annotations

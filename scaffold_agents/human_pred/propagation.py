@@ -290,12 +290,16 @@ def summed_area_tables(occupancy):
 
 @njit(cache=True)
 def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_step, mass, fallback_a, fallback_b):
-    """Add ``mass`` spread evenly over the free window cells the human can reach by each step.
+    """Add ``mass`` over the free window cells the human can reach by each step.
 
-    At step k the disc has radius ``reach_cells_per_step * k`` cells around the
-    observed point (``centre_a``, ``centre_b``, in window cell-centre coordinates),
-    plus half a cell diagonal so the human's own cell is always in it. If every
-    cell in the disc is blocked, the mass goes to the fallback (nearest free) cell.
+    What a walker we know nothing about can do: any heading, any speed up to the
+    fastest class. At step k the disc has radius ``R_k = reach_cells_per_step * k``
+    cells around the observed point (``centre_a``, ``centre_b``, in window
+    cell-centre coordinates) plus half a cell diagonal, so the human's own cell
+    is always in it. The distance walked is taken uniform on [0, R_k] (speed
+    uniform up to the fastest) and the heading uniform: a cell at distance r gets
+    weight 1 / max(r, 1/2). If every cell in the disc is blocked, the mass goes to
+    the fallback (nearest free) cell.
     """
     steps = occupancy.shape[0]
     size = occupancy.shape[1]
@@ -307,27 +311,29 @@ def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_
         a_hi = min(size - 1, int(np.ceil(centre_a + r)))
         b_lo = max(0, int(np.floor(centre_b - r)))
         b_hi = min(size - 1, int(np.ceil(centre_b + r)))
-        count = 0
+        total = 0.0
         for a in range(a_lo, a_hi + 1):
             i = i0 + a
             if i < 0 or i >= nx:
                 continue
             for b in range(b_lo, b_hi + 1):
                 j = j0 + b
-                if 0 <= j < ny and free[i, j] and (a - centre_a) ** 2 + (b - centre_b) ** 2 <= r * r:
-                    count += 1
-        if count == 0:
+                d2 = (a - centre_a) ** 2 + (b - centre_b) ** 2
+                if 0 <= j < ny and free[i, j] and d2 <= r * r:
+                    total += 1.0 / max(np.sqrt(d2), 0.5)
+        if total == 0.0:
             occupancy[k, fallback_a, fallback_b] += mass
             continue
-        share = np.float32(mass / count)
+        scale = mass / total
         for a in range(a_lo, a_hi + 1):
             i = i0 + a
             if i < 0 or i >= nx:
                 continue
             for b in range(b_lo, b_hi + 1):
                 j = j0 + b
-                if 0 <= j < ny and free[i, j] and (a - centre_a) ** 2 + (b - centre_b) ** 2 <= r * r:
-                    occupancy[k, a, b] += share
+                d2 = (a - centre_a) ** 2 + (b - centre_b) ** 2
+                if 0 <= j < ny and free[i, j] and d2 <= r * r:
+                    occupancy[k, a, b] += np.float32(scale / max(np.sqrt(d2), 0.5))
 
 
 @njit(cache=True, fastmath=True)
