@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("scaffold_agents.record.record_cmd", "log every fleet message to an MCAP file"),
     "report": ("scaffold_agents.record.report_cmd", "turn a run's log into metrics.json and figures"),
     "bench": ("scaffold_agents.bench.bench_cmd", "run a benchmark and report its figures"),
+    "command": ("scaffold_agents.operator.command_cmd", "send an operator command (takeoff, land, goto, estop) to a robot or all"),
     "check-config": ("scaffold_agents.runtime.check_config_cmd", "validate a fleet file and print a summary"),
     "keys": ("scaffold_agents.security.keys_cmd", "create the fleet's CA and certificates"),
 }

@@ -235,7 +235,7 @@ class Zenoh(_Strict):
     lease_ms: Annotated[int, Field(ge=200, le=60000)] = 1000
     shared_memory: bool = False
     # Start a router for the fleet at this endpoint when launching locally.
-    router: str | None = "tcp/127.0.0.1:7447"
+    router: str | None = None
 
     @field_validator("connect", "listen")
     @classmethod
