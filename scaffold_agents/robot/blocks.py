@@ -23,6 +23,23 @@ def _solution(fleet: Fleet, robot_id: str):
     return load_or_compute(FastrackParams.from_robot_type(robot_type), margin_m=robot_type.teb_margin_m)
 
 
+def relevance_radius_m(fleet: Fleet, robot_id: str, teb_m) -> float:
+    """How far a human may be and still matter in this cycle's prediction window.
+
+    Over the window H a human moves at most v_h H (the model's own reach) and the robot
+    at most sqrt(2) v_p H (per-axis speed limit, diagonal); add both footprints (the TEB
+    grown for the worst pose age, the body and the human radius) and one grid cell of the
+    predictor per side for rounding.
+    """
+    robot = fleet.robot(robot_id)
+    horizon = fleet.prediction.horizon_s
+    v_h = fleet.prediction.human_speed_mps
+    v_p = fleet.robot_type(robot_id).planner_speed_mps
+    human_radius = max((h.radius_m for h in fleet.humans), default=0.25)
+    footprint = float(max(teb_m[0], teb_m[1])) + robot.body_radius_m + human_radius
+    return (v_h + 2 ** 0.5 * v_p) * horizon + 2 * footprint + 2 * fleet.prediction.grid_resolution_m
+
+
 def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
     robot = fleet.robot(robot_id)
     solution = _solution(fleet, robot_id)
@@ -42,6 +59,7 @@ def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
         speed_mps=fleet.robot_type(robot_id).planner_speed_mps,
         body_radius_m=robot.body_radius_m,
         commit_horizon_s=fleet.timing.commit_horizon_s,
+        relevance_radius_m=relevance_radius_m(fleet, robot_id, bound(cap_s, False)),
     )
     return PlanningCycle(spec, TrajectoryPlanner(config), model_from_fleet(fleet), bound)
 
@@ -54,3 +72,24 @@ def build_blocks(fleet: Fleet, robot_id: str, planning: PlanningFn | None = None
     if planning is None:
         planning = build_planning_cycle(fleet, robot_id).run
     return Blocks(controller=controller, tracking_error_bound_m=solution.tracking_error_bound_m, planning=planning)
+
+
+def prepare(fleet_path: str) -> None:
+    """Compute every robot type's tables and compile every kernel once, so robot processes
+    started together load them from the caches instead of each compiling its own."""
+    from scaffold_agents.runtime.config import load_fleet
+
+    fleet = load_fleet(fleet_path)
+    done: set[str] = set()
+    for robot in fleet.robots:
+        if robot.type in done:
+            continue
+        done.add(robot.type)
+        blocks = build_blocks(fleet, robot.id)
+        blocks.controller.control((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
+
+
+if __name__ == "__main__":
+    import sys
+
+    prepare(sys.argv[1])

@@ -156,7 +156,11 @@ class RobotNode:
     def start(self) -> None:
         name = self.fleet.name
         imp = self.options.impairment
-        self.bus.subscribe(keys.mocap_all(name), self.on_mocap, expected=wire.Pose, impairment=imp)
+        # Our own pose at the full mocap rate (the tracking loop); the other bodies at what the
+        # predictor and the peer model use, skipped before decoding to save the CPU.
+        self.bus.subscribe(keys.mocap(name, self.robot.id), self.on_mocap, expected=wire.Pose, impairment=imp)
+        self.bus.subscribe(keys.mocap_all(name), self.on_mocap, expected=wire.Pose, impairment=imp,
+                           min_interval_s=self.fleet.prediction.time_step_s / 2)
         self.bus.subscribe(keys.plans_all(name), self.on_plan, expected=wire.Plan, impairment=imp)
         self.bus.subscribe(keys.command(name, self.robot.id), self.on_command, expected=wire.Command, impairment=imp)
         self.bus.subscribe(keys.command(name, keys.ALL), self.on_command, expected=wire.Command, impairment=imp)
@@ -168,7 +172,7 @@ class RobotNode:
         pose: wire.Pose = received.message
         body = pose.body
         if body == self.robot.id:
-            with self._lock:
+            with self._lock:  # (the wildcard subscription's copy is older or equal: dropped here)
                 if self._pose is None or pose.t > self._pose.t:
                     self._pose = pose
                     self._pose_age_at_receipt_s = max(0.0, received.received_at - pose.t) + self.skew

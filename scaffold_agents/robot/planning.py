@@ -73,12 +73,20 @@ class PlanningOutputs:
 
 @dataclass
 class RobotPlanningSpec:
-    """What the cycle needs to know about its own robot (plain numbers)."""
+    """What the cycle needs to know about its own robot (plain numbers).
+
+    ``relevance_radius_m``: humans farther than this from the robot are observed (their
+    beliefs stay current) but not predicted this cycle. Within the prediction window
+    (where human risk is a hard constraint) a human moves at most ``v_h H`` and the robot
+    at most ``sqrt(2) v_p H``, so a human farther than ``(v_h + sqrt(2) v_p) H`` plus both
+    footprints cannot put mass where the robot can be (see blocks.relevance_radius_m).
+    """
 
     priority: int
     speed_mps: float
     body_radius_m: float
     commit_horizon_s: float
+    relevance_radius_m: float = float("inf")
 
 
 # (pose age s, blind) -> (3,) TEB half-widths: the tables' bound grown for an old pose, or
@@ -88,12 +96,16 @@ BoundFn = Callable[[float, bool], np.ndarray]
 
 class PlanningCycle:
     def __init__(self, spec: RobotPlanningSpec, planner: TrajectoryPlanner, prediction_model: PredictionModel,
-                 bound: BoundFn) -> None:
+                 bound: BoundFn, predictor_factory: Callable[[PredictionModel, str], HumanPredictor] = HumanPredictor
+                 ) -> None:
         self.spec = spec
+        # Another predictor with HumanPredictor's observe/predict (the evaluation's baselines).
+        self.predictor_factory = predictor_factory
         self.bound = bound
         self.planner = planner
         self.prediction_model = prediction_model
         self._predictors: dict[str, HumanPredictor] = {}
+        self._last_seen: dict[str, tuple[float, float]] = {}
         # The last plan published: every new plan continues its committed part.
         self._last: Plan | None = None
 
@@ -140,15 +152,20 @@ class PlanningCycle:
         for human_id, observations in inputs.observations.items():
             predictor = self._predictors.get(human_id)
             if predictor is None:
-                predictor = self._predictors[human_id] = HumanPredictor(self.prediction_model, human_id)
+                predictor = self._predictors[human_id] = self.predictor_factory(self.prediction_model, human_id)
             for t, x, y in observations:
                 try:
                     predictor.observe(t, (x, y))
+                    self._last_seen[human_id] = (x, y)
                 except PredictionError as exc:
                     rejected += 1
                     log.debug("observation of %s rejected: %s", human_id, exc)
         predictions = []
-        for predictor in self._predictors.values():
+        here = None if inputs.pose is None else np.asarray(inputs.pose.position[:2])
+        for human_id, predictor in self._predictors.items():
+            last = self._last_seen.get(human_id)
+            if here is not None and last is not None and np.hypot(*(np.asarray(last) - here)) > self.spec.relevance_radius_m:
+                continue
             try:
                 predictions.append(predictor.predict(inputs.t_now))
             except PredictionError:

@@ -176,10 +176,16 @@ class _DelayLine:
 
 class Subscription:
     def __init__(self, transport: "Transport", key_expr: str, handler: Handler,
-                 expected: type[wire.Message] | None, impairment: Impairment | None) -> None:
+                 expected: type[wire.Message] | None, impairment: Impairment | None,
+                 min_interval_s: float = 0.0) -> None:
         self._transport = transport
         self._handler = handler
         self._expected = expected
+        # Per key: samples closer than this to the last one taken are skipped before decoding
+        # (a 100 Hz mocap stream for a 10 Hz predictor). Not a rejection: nothing was wrong.
+        self._min_interval_s = min_interval_s
+        self._last_taken: dict[str, float] = {}
+        self.skipped = 0
         self._impairment = impairment if impairment is not None and impairment.active else None
         self._rng = random.Random(impairment.seed if impairment else None)
         self._last_due = 0.0
@@ -197,6 +203,15 @@ class Subscription:
         except Exception as exc:  # pragma: no cover - zenoh objects misbehaving
             self._transport.rejections.reject("envelope", "?", f"unreadable sample: {exc}")
             return
+        if self._min_interval_s > 0:
+            now = time.monotonic()
+            last = self._last_taken.get(key)
+            if last is not None and now - last < self._min_interval_s:
+                self.skipped += 1
+                return
+            if last is None and len(self._last_taken) > 4096:
+                self._last_taken.clear()  # hostile key churn must not grow this without bound
+            self._last_taken[key] = now
         if self._impairment is None:
             self._decode_and_deliver(key, payload, source_time)
             return
@@ -296,8 +311,8 @@ class Transport:
         self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def subscribe(self, key_expr: str, handler: Handler, *, expected: type[wire.Message] | None = None,
-                  impairment: Impairment | None = None) -> Subscription:
-        subscription = Subscription(self, key_expr, handler, expected, impairment)
+                  impairment: Impairment | None = None, min_interval_s: float = 0.0) -> Subscription:
+        subscription = Subscription(self, key_expr, handler, expected, impairment, min_interval_s)
         self._subscriptions.append(subscription)
         return subscription
 

@@ -151,6 +151,13 @@ def peer_obstacles(
     validate_peer(peer)
     half_width = np.asarray(own_half_width, dtype=np.float64) + peer.teb_m + peer.body_radius_m + config.clearance_m
     gone = peer.is_gone(t_now, config)
+    if not config.age_inflation and not gone:
+        # The delay study's ablation: the published plan, as if it had just arrived.
+        times, exact = peer.trajectory.times, peer.trajectory.positions
+        boxes = [MovingBox(times, exact, exact, -np.inf, commit_end, half_width, peer.robot_id, "commit")]
+        if peer.priority <= own_priority:
+            boxes.append(MovingBox(times, exact, exact, commit_end, np.inf, half_width, peer.robot_id, "tube"))
+        return boxes
     times, lo, hi = possible_positions(peer, config.clock_skew_bound_s, grow_until, config.peers_may_stop)
     boxes = [
         MovingBox(

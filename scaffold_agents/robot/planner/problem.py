@@ -74,6 +74,10 @@ class PlannerConfig:
     # piece, so peers keep clear of the whole committed trace (more cautious, fewer deadlock-free
     # encounters). Off: a committed piece is flown exactly as published.
     peers_may_stop: bool = False
+    # Ablation switch for the delay study only (``scaffold bench delay``); never off in a fleet.
+    # Off: a peer's plan is taken as fresh whatever its age: the peer is assumed to fly exactly
+    # what it published (no growth past its commitment, STP tubes not inflated by age).
+    age_inflation: bool = True
 
     def __post_init__(self) -> None:
         lo, hi = np.asarray(self.arena_min, float), np.asarray(self.arena_max, float)
