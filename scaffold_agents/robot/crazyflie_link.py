@@ -48,7 +48,7 @@ class LinkHealth:
 class CrazyflieLink:
     """One cflib connection. Thread-safe for the calls the robot makes."""
 
-    def __init__(self, uri: str, *, connect_timeout_s: float = 10.0, lost_after_s: float = 0.5,
+    def __init__(self, uri: str, *, connect_timeout_s: float = 10.0, lost_after_s: float = 2.0,
                  cache_dir: str | None = None) -> None:
         self.uri = uri
         self.connect_timeout_s = connect_timeout_s
