@@ -15,7 +15,8 @@ planning cycle every ``1 / planning_rate_hz``:
 
 Plan time is one robot's whole cycle after the predictions exist: building the
 collision-risk tables from them, turning peers' plans into obstacles, the
-search and the output. ``success_rate`` is the fraction of cycles that ended
+search and the output; wall-clock (``plan_ms_*``) and, because the machine may
+be shared, the same interval in CPU time (``plan_cpu_ms_*``). ``success_rate`` is the fraction of cycles that ended
 "ok" (a plan to the goal with every constraint held); a sample of plans is
 also run through the independent dense-time checker (``checker_violations``).
 The TEB comes from the FaSTrack block (``scaffold_agents.robot.fastrack``);
@@ -199,6 +200,7 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
     flying = {r.id: None for r in robots}
     published: dict[str, object] = {}
     plan_ms = []
+    cpu_ms = []  # the same interval in this thread's CPU time: what other processes' load cannot inflate
     by_rank: list[list[float]] = [[] for _ in robots]
     parts = {"map": [], "risk": [], "search": []}
     predict_ms = []
@@ -223,6 +225,7 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
         for robot in robots:
             rt = types[robot.id]
             tick = time.perf_counter()
+            cpu_tick = time.thread_time()
             risk = CollisionRisk(predictions)
             peers = tuple(
                 PeerPlan(other, next(o.priority for o in robots if o.id == other), plan.trajectory, tebs[other],
@@ -235,6 +238,7 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
                                   peers=peers, risk=risk.probability, previous=flying[robot.id])
             result = planners[robot.id].plan(request)
             elapsed = (time.perf_counter() - tick) * 1e3
+            cpu_ms.append((time.thread_time() - cpu_tick) * 1e3)
             n_plans += 1
             plan_ms.append(elapsed)
             by_rank[rank[robot.id]].append(elapsed)
@@ -284,6 +288,8 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
         "plan_ms_p50": round(_percentile(plan_ms, 50), 3),
         "plan_ms_p99": round(_percentile(plan_ms, 99), 3),
         "plan_ms_max": round(max(plan_ms), 3),
+        "plan_cpu_ms_p50": round(_percentile(cpu_ms, 50), 3),
+        "plan_cpu_ms_p99": round(_percentile(cpu_ms, 99), 3),
         "plan_ms_p50_by_rank": [round(_percentile(v, 50), 3) for v in by_rank],
         "plan_ms_p99_by_rank": [round(_percentile(v, 99), 3) for v in by_rank],
         "resolution_m": cfg.resolution_m,
