@@ -161,6 +161,8 @@ class ModelSettings:
     # "step" evidence: likelihood floor for displacements no action explains.
     outlier: float = 1e-3
     max_chains: int = 16
+    # Stop adding chains once they hold this much of the belief.
+    chain_mass: float = 0.99
     min_chain_weight: float = 1e-3
     # Longer observation gaps are not interpolated.
     max_gap_s: float = 1.0
@@ -270,6 +272,9 @@ class PredictionModel:
     def select_chains(self, belief: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """(beta, theta) chains to propagate, their weights and speed mixtures, and the mass left over.
 
+        The heaviest pairs, until they hold ``chain_mass`` of the belief, at most
+        ``max_chains``, each with weight >= ``min_chain_weight``.
+
         A propagated chain is a (beta, theta) pair walking at the belief's mixture of
         speed classes for that pair (each step's speed drawn from it): the speed
         spread this loses is far below the grid's own numerical spread, and it keeps
@@ -279,6 +284,9 @@ class PredictionModel:
         cube = belief.reshape(len(self.speeds), -1)  # (V, B * G)
         pair = cube.sum(axis=0)
         order = np.argsort(-pair, kind="stable")[: s.max_chains]
+        # Enough chains for chain_mass of the belief (the rest goes to the reach disc).
+        enough = int(np.searchsorted(np.cumsum(pair[order]), s.chain_mass) + 1)
+        order = order[:enough]
         keep = order[pair[order] >= s.min_chain_weight]
         if len(keep) == 0:
             keep = order[:1]

@@ -305,35 +305,37 @@ def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_
     size = occupancy.shape[1]
     nx = free.shape[0]
     ny = free.shape[1]
+    # Squared distance and weight of every free window cell (0 for blocked ones), once.
+    dist2 = np.empty((size, size))
+    weight = np.zeros((size, size))
+    for a in range(size):
+        i = i0 + a
+        for b in range(size):
+            j = j0 + b
+            d2 = (a - centre_a) ** 2 + (b - centre_b) ** 2
+            dist2[a, b] = d2
+            if 0 <= i < nx and 0 <= j < ny and free[i, j]:
+                weight[a, b] = 1.0 / max(np.sqrt(d2), 0.5)
     for k in range(steps):
         r = reach_cells_per_step * k + 0.7072
+        r2 = r * r
         a_lo = max(0, int(np.floor(centre_a - r)))
         a_hi = min(size - 1, int(np.ceil(centre_a + r)))
         b_lo = max(0, int(np.floor(centre_b - r)))
         b_hi = min(size - 1, int(np.ceil(centre_b + r)))
         total = 0.0
         for a in range(a_lo, a_hi + 1):
-            i = i0 + a
-            if i < 0 or i >= nx:
-                continue
             for b in range(b_lo, b_hi + 1):
-                j = j0 + b
-                d2 = (a - centre_a) ** 2 + (b - centre_b) ** 2
-                if 0 <= j < ny and free[i, j] and d2 <= r * r:
-                    total += 1.0 / max(np.sqrt(d2), 0.5)
+                if dist2[a, b] <= r2:
+                    total += weight[a, b]
         if total == 0.0:
             occupancy[k, fallback_a, fallback_b] += mass
             continue
         scale = mass / total
         for a in range(a_lo, a_hi + 1):
-            i = i0 + a
-            if i < 0 or i >= nx:
-                continue
             for b in range(b_lo, b_hi + 1):
-                j = j0 + b
-                d2 = (a - centre_a) ** 2 + (b - centre_b) ** 2
-                if 0 <= j < ny and free[i, j] and d2 <= r * r:
-                    occupancy[k, a, b] += np.float32(scale / max(np.sqrt(d2), 0.5))
+                if dist2[a, b] <= r2:
+                    occupancy[k, a, b] += np.float32(scale * weight[a, b])
 
 
 @njit(cache=True, fastmath=True)

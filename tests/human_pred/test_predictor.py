@@ -222,3 +222,17 @@ def test_any_observation_sequence_gives_a_valid_prediction(room, steps):
         return
     assert np.isfinite(p.belief).all() and (p.belief > 0).all() and p.belief.sum() == pytest.approx(1.0)
     check_prediction(p.predict(t + 0.05), room)
+
+
+def test_paper_fleet_human_walks_past_the_fountain_and_no_mass_enters_it(paper, paper_fleet):
+    p = HumanPredictor(paper, "h1")
+    # Toward (24.5, 8) just south of the fountain (11..14 x 8.5..11.5).
+    t = feed(p, straight((6.0, 8.0), (10.8, 8.2), 1.2, 3.0))
+    pred = p.predict(t)
+    check_prediction(pred, paper)
+    fountain = next(o for o in paper_fleet.obstacles if o.name == "fountain")
+    xs = pred.origin[0] + (np.arange(pred.occupancy.shape[1]) + 0.5) * pred.resolution
+    ys = pred.origin[1] + (np.arange(pred.occupancy.shape[2]) + 0.5) * pred.resolution
+    inside = ((xs >= fountain.min[0]) & (xs <= fountain.max[0]))[:, None] & ((ys >= fountain.min[1]) & (ys <= fountain.max[1]))[None, :]
+    assert inside.any()
+    assert pred.occupancy[:, inside].max() == 0.0
