@@ -1,7 +1,13 @@
-"""A zenoh router for a local fleet: ``python -m scaffold_agents.launch.router --listen ENDPOINT``.
+"""A zenoh router for a fleet: ``python -m scaffold_agents.launch.router --fleet F`` (or ``--listen ENDPOINT``).
 
 The Python zenoh package ships no ``zenohd``; a session in router mode is a real
 router. It prints ``ready`` once listening and runs until SIGINT/SIGTERM.
+
+With ``--fleet``, it listens on the fleet file's ``[zenoh] router`` endpoint
+(unless ``--listen`` is given) with the fleet's lease, and if the fleet uses
+TLS it shows the ``router`` certificate, demands one from every client and
+enforces the access-control rules derived from the fleet file
+(:mod:`scaffold_agents.security.acl`).
 """
 
 from __future__ import annotations
@@ -13,25 +19,51 @@ import threading
 
 import zenoh
 
-from scaffold_agents.runtime.config import Zenoh
+from scaffold_agents.errors import UserError
+from scaffold_agents.runtime.config import Zenoh, load_fleet
 from scaffold_agents.runtime.transport import zenoh_config
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--listen", action="append", required=True, help="endpoint, e.g. tcp/127.0.0.1:7447")
-    parser.add_argument("--lease-ms", type=int, default=1000)
+    parser.add_argument("--listen", action="append", help="endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    parser.add_argument("--fleet", help="fleet file: its [zenoh] router endpoint, lease, TLS and access control")
+    parser.add_argument("--identity", default="router", help="certificate name when the fleet uses TLS (default router)")
+    parser.add_argument("--lease-ms", type=int, default=None)
     args = parser.parse_args(argv)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
-    settings = Zenoh(mode="router", listen=args.listen, lease_ms=args.lease_ms)
+    access_control = None
     try:
-        session = zenoh.open(zenoh_config(settings))
-    except zenoh.ZError as exc:
-        print(f"router: cannot listen on {', '.join(args.listen)}: {exc}", file=sys.stderr)
+        if args.fleet:
+            fleet = load_fleet(args.fleet)
+            settings = fleet.zenoh
+            listen = args.listen or ([settings.router] if settings.router else [])
+            if not listen:
+                raise UserError(f"{args.fleet} has no [zenoh] router endpoint: give --listen")
+            if settings.tls is not None and settings.tls.access_control:
+                from scaffold_agents.security.acl import access_control as fleet_access_control
+
+                access_control = fleet_access_control(fleet)
+            lease_ms = args.lease_ms or settings.lease_ms
+            settings = settings.model_copy(update={"lease_ms": lease_ms})
+        else:
+            if not args.listen:
+                raise UserError("give --listen ENDPOINT or --fleet FLEET.toml")
+            listen = args.listen
+            settings = Zenoh(mode="router", listen=listen, lease_ms=args.lease_ms or 1000)
+        config = zenoh_config(settings, mode="router", connect=[], listen=listen, identity=args.identity,
+                              access_control=access_control)
+        session = zenoh.open(config)
+    except UserError as exc:
+        print(f"router: {exc}", file=sys.stderr)
         return 2
-    print("ready", flush=True)
+    except zenoh.ZError as exc:
+        print(f"router: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr)
+        return 2
+    tls = "TLS, access control on" if access_control else ("TLS" if settings.tls else "plain TCP")
+    print(f"ready ({', '.join(listen)}, {tls})", flush=True)
     try:
         while not stop.wait(0.5):
             pass

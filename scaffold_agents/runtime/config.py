@@ -224,6 +224,46 @@ class Timing(_Strict):
         return self
 
 
+class Tls(_Strict):
+    """Mutual TLS on every link, and the router's access control (docs/deploy.md, "Security").
+
+    Every process shows its own certificate, signed by the fleet's CA, whose
+    common name says who it is (``robot-cf1``, ``lab``, ``operator-alice``, ...;
+    ``scaffold keys init`` makes them all), and checks everyone else's.
+    """
+
+    # Directory with ca.crt and <identity>.crt / <identity>.key; a relative path is
+    # taken from the working directory. SCAFFOLD_KEYS_DIR overrides it.
+    keys_dir: Annotated[str, Field(min_length=1)]
+    # Operator names: certificates operator-<name>, the only ones allowed to publish commands.
+    operators: Annotated[list[Identifier], Field(min_length=1)] = ["console"]
+    # Clients check that the router's certificate names the host they dial.
+    verify_name: bool = True
+    # The router enforces the access-control rules derived from this fleet file.
+    access_control: bool = True
+
+    @field_validator("operators")
+    @classmethod
+    def _unique(cls, names: list[str]) -> list[str]:
+        if len(set(names)) != len(names):
+            raise ValueError("an operator is listed twice")
+        return names
+
+
+_LOOPBACK_HOSTS = ("127.", "localhost", "[::1]", "::1")
+
+
+def _endpoint_host(endpoint: str) -> str:
+    address = endpoint.partition("/")[2].split("#", 1)[0]
+    return address.rpartition(":")[0] or address
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """True if ``endpoint`` (proto/host:port) only reaches this machine."""
+    proto = endpoint.partition("/")[0]
+    return proto == "unixsock-stream" or _endpoint_host(endpoint).startswith(_LOOPBACK_HOSTS)
+
+
 class Zenoh(_Strict):
     mode: Literal["peer", "client", "router"] = "peer"
     # Endpoints every process connects to, e.g. "tcp/127.0.0.1:7447".
@@ -236,6 +276,11 @@ class Zenoh(_Strict):
     shared_memory: bool = False
     # Start a router for the fleet at this endpoint when launching locally.
     router: str | None = None
+    # Mutual TLS and access control; without it, links are plain TCP.
+    tls: Tls | None = None
+    # Plain TCP beyond this machine (or multicast scouting) needs this said out loud;
+    # every process then warns that anyone on the network can publish to the fleet.
+    insecure: bool = False
 
     @field_validator("connect", "listen")
     @classmethod
@@ -245,6 +290,31 @@ class Zenoh(_Strict):
             if not sep or proto not in ("tcp", "udp", "tls", "quic", "unixsock-stream") or not rest:
                 raise ValueError(f"{endpoint!r} is not a zenoh endpoint like tcp/127.0.0.1:7447")
         return endpoints
+
+    @property
+    def endpoints(self) -> list[str]:
+        return [*self.connect, *self.listen, *([self.router] if self.router else [])]
+
+    @model_validator(mode="after")
+    def _security(self) -> "Zenoh":
+        if self.tls is not None:
+            if self.insecure:
+                raise ValueError("insecure = true and a [zenoh.tls] table contradict each other: choose one")
+            plain = [e for e in self.endpoints if not e.startswith("tls/")]
+            if plain:
+                raise ValueError(f"with [zenoh.tls] every endpoint must be tls/HOST:PORT, not {', '.join(plain)}")
+            if self.mode != "client":
+                raise ValueError(f"with [zenoh.tls] every process is a client of the router (mode = \"client\"), "
+                                 f"not {self.mode!r}: access control is enforced by the router, and a peer-to-peer "
+                                 f"link would go around it")
+        elif not self.insecure:
+            exposed = [e for e in self.endpoints if not is_loopback_endpoint(e)]
+            if exposed or self.multicast_scouting:
+                what = ", ".join(exposed) if exposed else "multicast scouting"
+                raise ValueError(f"plain TCP beyond this machine ({what}) lets anyone on the network publish "
+                                 f"an e-stop or a fake pose: add a [zenoh.tls] table (scaffold keys init) or, "
+                                 f"to accept that, insecure = true")
+        return self
 
 
 class Occlusion(_Strict):

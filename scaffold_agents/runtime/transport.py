@@ -6,6 +6,10 @@ Everything that touches zenoh lives here. What a process gets:
   table (mode, explicit endpoints, multicast scouting off unless asked, gossip
   off, a short lease so a frozen drone is noticed in about a second,
   timestamps on, shared memory off where processes stand in for machines).
+  With ``[zenoh.tls]`` every link is mutual TLS with this process's own
+  certificate (``identity``, or the ``SCAFFOLD_IDENTITY`` environment variable)
+  and nothing but TLS is allowed; a router also gets the fleet's access-control
+  rules (:mod:`scaffold_agents.security.acl`). Plain TCP logs a warning.
 - :class:`Transport` wraps one session. ``subscribe`` decodes and validates
   every sample (wire format, key layout, key-payload agreement) and hands the
   handler only valid messages; anything else is counted per reason with a
@@ -21,6 +25,7 @@ import heapq
 import itertools
 import json
 import logging
+import os
 import random
 import threading
 import time
@@ -41,26 +46,87 @@ class TransportError(UserError):
     """Zenoh could not be opened as configured."""
 
 
+ENV_IDENTITY = "SCAFFOLD_IDENTITY"
+ENV_KEYS_DIR = "SCAFFOLD_KEYS_DIR"
+_warned: set[str] = set()
+
+
+def _warn_once(text: str) -> None:
+    if text not in _warned:
+        _warned.add(text)
+        log.warning("%s", text)
+
+
+def tls_settings(settings: ZenohSettings, identity: str | None) -> dict[str, object]:
+    """The ``transport/link/...`` values for mutual TLS as ``identity`` (empty without ``[zenoh.tls]``)."""
+    tls = settings.tls
+    if tls is None:
+        return {}
+    from scaffold_agents.security.certs import KeyStore, KeysError
+
+    name = identity or os.environ.get(ENV_IDENTITY)
+    keys_dir = os.environ.get(ENV_KEYS_DIR) or tls.keys_dir
+    if not name:
+        raise TransportError(f"the fleet uses TLS ([zenoh.tls]): this process needs its own certificate; "
+                             f"set {ENV_IDENTITY} to its name (robot-<id>, lab, mocap, recorder, monitor, "
+                             f"operator-<name>, router)")
+    try:
+        ca, cert, key = KeyStore(keys_dir).check_identity(name)
+    except KeysError as exc:
+        raise TransportError(str(exc)) from None
+    return {
+        # Nothing but TLS: an endpoint override to tcp/... fails instead of going around it.
+        "transport/link/protocols": ["tls"],
+        "transport/link/tls/root_ca_certificate": str(ca.resolve()),
+        "transport/link/tls/enable_mtls": True,
+        "transport/link/tls/verify_name_on_connect": tls.verify_name,
+        "transport/link/tls/close_link_on_expiration": True,
+        "transport/link/tls/listen_certificate": str(cert.resolve()),
+        "transport/link/tls/listen_private_key": str(key.resolve()),
+        "transport/link/tls/connect_certificate": str(cert.resolve()),
+        "transport/link/tls/connect_private_key": str(key.resolve()),
+    }
+
+
 def zenoh_config(
     settings: ZenohSettings,
     *,
     mode: str | None = None,
     connect: list[str] | None = None,
     listen: list[str] | None = None,
+    identity: str | None = None,
+    access_control: dict | None = None,
 ) -> zenoh.Config:
-    """A zenoh session config for one process; ``mode``/``connect``/``listen`` override the fleet file."""
+    """A zenoh session config for one process; ``mode``/``connect``/``listen`` override the fleet file.
+
+    ``identity`` names this process's certificate when the fleet uses TLS
+    (default: ``$SCAFFOLD_IDENTITY``); ``access_control`` is a router's rules.
+    """
     config = zenoh.Config()
+    connect = settings.connect if connect is None else connect
+    listen = settings.listen if listen is None else listen
+    plain = [e for e in [*connect, *listen] if not e.startswith(("tls/", "quic/"))]
+    if settings.tls is None and plain:
+        if settings.insecure:
+            _warn_once(f"insecure: plain TCP ({', '.join(plain)}): anyone who can reach these ports can "
+                       f"publish to the fleet (commands, plans, poses); use [zenoh.tls] on a shared network")
+        else:
+            _warn_once(f"plain TCP on this machine ({', '.join(plain)}): any local user can publish to the "
+                       f"fleet; use [zenoh.tls] beyond a demo")
     values: dict[str, object] = {
         "mode": mode or settings.mode,
-        "connect/endpoints": settings.connect if connect is None else connect,
-        "listen/endpoints": settings.listen if listen is None else listen,
+        "connect/endpoints": connect,
+        "listen/endpoints": listen,
         "scouting/multicast/enabled": settings.multicast_scouting,
         "scouting/gossip/enabled": settings.gossip,
         "transport/link/tx/lease": settings.lease_ms,
         "transport/shared_memory/enabled": settings.shared_memory,
         "timestamping/enabled": {"router": True, "peer": True, "client": True},
         "connect/retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2},
+        **tls_settings(settings, identity),
     }
+    if access_control is not None:
+        values["access_control"] = access_control
     try:
         for path, value in values.items():
             config.insert_json5(path, json.dumps(value))
@@ -275,9 +341,12 @@ class Transport:
 
     @classmethod
     def open(cls, settings: ZenohSettings, *, mode: str | None = None, connect: list[str] | None = None,
-             listen: list[str] | None = None, timeout_s: float = 10.0) -> "Transport":
-        """Open a session; retries while a router we must connect to is still starting."""
-        config_args = dict(mode=mode, connect=connect, listen=listen)
+             listen: list[str] | None = None, timeout_s: float = 10.0, identity: str | None = None) -> "Transport":
+        """Open a session; retries while a router we must connect to is still starting.
+
+        ``identity``: this process's certificate name when the fleet uses TLS (default ``$SCAFFOLD_IDENTITY``).
+        """
+        config_args = dict(mode=mode, connect=connect, listen=listen, identity=identity)
         deadline = time.monotonic() + timeout_s
         delay = 0.05
         while True:
@@ -286,8 +355,10 @@ class Transport:
             except zenoh.ZError as exc:
                 if time.monotonic() + delay > deadline:
                     endpoints = connect if connect is not None else settings.connect
+                    hint = ("; TLS: is the router up, and this process's certificate signed by the fleet's CA "
+                            "and the router's valid for the host dialled?") if settings.tls is not None else ""
                     raise TransportError(f"cannot open a zenoh session (mode {mode or settings.mode}, "
-                                         f"connect {endpoints}, listen {listen or settings.listen}): {exc}") from None
+                                         f"connect {endpoints}, listen {listen or settings.listen}): {exc}{hint}") from None
                 time.sleep(delay)
                 delay = min(delay * 2, 0.5)
 
