@@ -201,11 +201,11 @@ class TrajectoryPlanner:
         base = sp.p0 if sp.p_first is None else sp.p_first
         nodes.add(base)
         pads = [sp.p0[:2], base[:2], goal[:2]]
-        if np.abs(lattice.levels - base[2]).min() > _SNAP:
-            level = lattice.levels[np.argmin(np.abs(lattice.levels - base[2]))]
-            for p in _column(base, float(level), res)[1:]:
+        level = self._nearest_level(base[2], h_static)
+        if abs(level - base[2]) > _SNAP:  # on the pad, or between levels: a vertical column first
+            for p in _column(base, level, res)[1:]:
                 nodes.add(p)
-        goal_level = float(lattice.levels[np.argmin(np.abs(lattice.levels - goal[2]))])
+        goal_level = self._nearest_level(goal[2], h_static)
         goal_column = _column(np.array([goal[0], goal[1], goal_level]), float(goal[2]), res)
         for p in goal_column:
             nodes.add(p)
@@ -215,7 +215,7 @@ class TrajectoryPlanner:
         # -- layer times (relative to t_now)
         first = sp.first_step
         if sp.p_first is None:
-            first = self._first_step(sp.p0, v_p, dt)
+            first = self._first_step(sp.p0, v_p, dt, h_static)
         t_first = sp.t0 - t_now
         window_end = (request.human_window_end if request.human_window_end is not None else t_now + cfg.human_horizon_s) - t_now
         k_h = 0
@@ -447,14 +447,21 @@ class TrajectoryPlanner:
         sp_block[: sp_pos.shape[0]] = unsafe[lattice.size :]
         return lat_block, sp_block, lambda v: unsafe[np.asarray(win_ids)[np.asarray(v, dtype=np.int64)]]
 
-    def _first_step(self, p0: np.ndarray, v_p: float, dt: float) -> float:
+    def _nearest_level(self, z: float, half_width: np.ndarray) -> float:
+        """The flight level nearest z among those whose box clears the floor and the ceiling."""
+        levels = self.lattice.levels
+        usable = (levels - half_width[2] >= self._arena_lo[2] - _TOL) & (levels + half_width[2] <= self._arena_hi[2] + _TOL)
+        candidates = levels[usable] if usable.any() else levels
+        return float(candidates[np.argmin(np.abs(candidates - z))])
+
+    def _first_step(self, p0: np.ndarray, v_p: float, dt: float, own_h: np.ndarray) -> float:
         """Without the previous plan's rhythm: just long enough to reach every surrounding node.
 
         A robot holding off the lattice (after a hold or mid-escape) would
         otherwise spend a whole step creeping to a node a fraction of a cell away.
         """
         lattice = self.lattice
-        if np.abs(lattice.levels - p0[2]).min() > _SNAP:
+        if abs(self._nearest_level(p0[2], own_h) - p0[2]) > _SNAP:
             return dt  # the take-off column steps one resolution per layer
         far = 0.0
         for offset, origin in ((p0[0], lattice.x0), (p0[1], lattice.y0)):

@@ -34,7 +34,7 @@ def planner_for(cfg: PlannerConfig) -> TrajectoryPlanner:
 def scenes(draw):
     size = (draw(st.sampled_from([5.0, 6.5, 8.0])), draw(st.sampled_from([4.0, 5.5])), 2.5)
     res = draw(st.sampled_from([0.5, 0.4, 0.25]))
-    z_levels = draw(st.sampled_from([1, 1, 2]))
+    z_levels = draw(st.sampled_from([1, 1, 2, 3, 5]))
     u = lambda lo, hi: draw(st.floats(lo, hi, allow_nan=False))  # noqa: E731
     obstacles = []
     for _ in range(draw(st.integers(0, 3))):

@@ -94,6 +94,19 @@ def test_take_off_and_landing_are_part_of_the_plan():
     assert not check_plan(S.request(T, (1.0, 3.0, 0.0), (7.0, 3.2, 0.0)), result.plan, cfg)
 
 
+@pytest.mark.parametrize("z_levels", [1, 3, 5, 9])
+def test_more_flight_levels_fly_over_a_low_wall(z_levels):
+    cfg = S.config((8.0, 6.0, 3.0), obstacles=(((3.5, 0.0, 0.0), (4.5, 6.0, 0.8)),), z_levels=z_levels)
+    req = S.request(T, (1.0, 3.0, 0.0), (7.0, 3.0, 0.0))
+    result = TrajectoryPlanner(cfg).plan(req)
+    if z_levels == 1:  # at 1 m the box (0.32 m below the reference) cannot clear 0.8 m
+        assert result.status == "failed" and result.reason == "goal_unreachable"
+    else:
+        assert result.ok, result.reason
+        assert not check_plan(req, result.plan, cfg)
+        assert result.plan.trajectory.positions[:, 2].max() >= 0.8 + 0.32
+
+
 def test_a_peer_taking_off_under_our_path_is_seen():
     cfg = S.config((8.0, 6.0, 3.0))
     planner = TrajectoryPlanner(cfg)
