@@ -60,6 +60,7 @@ class CrazyflieLink:
         self._failed: str | None = None
         self._lost: str | None = None
         self._log_times: deque[float] = deque(maxlen=64)
+        self._health_lock = threading.Lock()  # cflib's log thread appends while the loops read
         self._last_packet = 0.0
         self._battery_v = 0.0
         self._supervisor_bits = 0
@@ -114,13 +115,15 @@ class CrazyflieLink:
 
     def _on_log(self, timestamp, data, config) -> None:
         now = time.monotonic()
-        self._log_times.append(now)
+        with self._health_lock:
+            self._log_times.append(now)
         self._battery_v = float(data.get("pm.vbat", self._battery_v))
         self._supervisor_bits = int(data.get("supervisor.info", self._supervisor_bits))
 
     def health(self) -> LinkHealth:
         now = time.monotonic()
-        recent = sum(1 for t in self._log_times if now - t <= 1.0)
+        with self._health_lock:
+            recent = sum(1 for t in self._log_times if now - t <= 1.0)
         expected = 1000.0 / _LOG_PERIOD_MS
         age = now - self._last_packet if self._last_packet else float("inf")
         connected = self._cf is not None and self._connected.is_set() and self._lost is None and age < self.lost_after_s

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import signal
 import sys
 import threading
@@ -22,6 +21,7 @@ from scaffold_agents.robot.crazyflie_link import CrazyflieLink, LinkError
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.robot.planning_worker import PlanningWorker
 from scaffold_agents.runtime.bus import WallClock
+from scaffold_agents.runtime.realtime import make_realtime
 from scaffold_agents.runtime.config import load_fleet
 from scaffold_agents.runtime.transport import Impairment, Transport
 
@@ -57,7 +57,7 @@ class _Loop(threading.Thread):
 
     def run(self) -> None:
         if self.realtime:
-            _make_realtime(self.name)
+            make_realtime(f"{self.name} loop")
         next_tick = time.monotonic()
         while not self.stop.is_set():
             try:
@@ -71,16 +71,6 @@ class _Loop(threading.Thread):
                 time.sleep(delay)
             else:
                 next_tick = time.monotonic()
-
-
-def _make_realtime(name: str) -> None:
-    """Give the calling thread a real-time priority if the OS lets us (root or CAP_SYS_NICE):
-    the tracking loop must wake on time even when the machine is busy."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
-        log.info("%s loop runs at real-time priority (SCHED_FIFO)", name)
-    except (PermissionError, OSError, AttributeError) as exc:
-        log.info("%s loop at normal priority (%s)", name, exc)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -169,7 +159,11 @@ def _supervise(node: RobotNode, link: CrazyflieLink, stop: threading.Event) -> i
         # A landed robot stays up, grounded and ready for new commands; only a failure ends it.
         if node.mission.mode == "failed":
             return 3
-        reason = link.lost_reason
+        try:
+            reason = link.lost_reason
+        except Exception:  # a bug here must not take the process (and the drone) down
+            log.exception("checking the link failed")
+            continue
         if reason is None:
             continue
         log.warning("link to %s lost (%s): reconnecting", link.uri, reason)

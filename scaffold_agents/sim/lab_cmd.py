@@ -18,6 +18,7 @@ from types import FrameType
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime.config import load_fleet
+from scaffold_agents.runtime.realtime import make_realtime
 from scaffold_agents.sim.lab import Lab
 from scaffold_agents.sim.supervisor import State
 
@@ -79,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"scaffold sim: {len(lab.core.robot_ids)} Crazyflies ({udp}), {len(lab.core.human_ids)} humans, "
           f"mocap {fleet.mocap.rate_hz:g} Hz" + ("" if sink is None else f" on zenoh ({fleet.zenoh.mode})"),
           file=sys.stderr, flush=True)
+    # The lab is the world: its physics must not fall behind because the robots are busy.
+    make_realtime("simulated lab")
     try:
         end = None if args.duration is None else wall0 + args.duration
         next_status = wall0 + args.status_every if args.status_every > 0 else float("inf")

@@ -1,0 +1,22 @@
+"""Real-time scheduling for the loops that must wake on time (a robot's tracking loop, the lab's physics)."""
+
+from __future__ import annotations
+
+import logging
+import os
+
+log = logging.getLogger("scaffold.realtime")
+
+
+def make_realtime(name: str, priority: int = 10) -> bool:
+    """Give the calling thread SCHED_FIFO if the OS lets us (root or CAP_SYS_NICE); else leave it.
+
+    Returns whether it worked. A busy machine then delays everything but these loops.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        log.info("%s at normal priority (%s)", name, exc)
+        return False
+    log.info("%s runs at real-time priority (SCHED_FIFO %d)", name, priority)
+    return True
