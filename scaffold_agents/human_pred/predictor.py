@@ -40,7 +40,7 @@ grid is averaged over a persistent heading error that grows like sqrt(t)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np

@@ -1,23 +1,26 @@
 """Forward occupancy: push probability mass through the Boltzmann policy, on the grid.
 
-One step of chain ``c = (beta, theta)`` moves the mass ``p[x]`` of a cell by every
-action ``u`` with probability ``P(u | x; beta, theta)``. A move of ``l e_u`` is
-rarely a whole number of cells, so it is split bilinearly over the four cells
-around the exact landing point; this keeps the mean displacement exact and the
-mass non-negative (the price is some numerical spread, which only widens the
-prediction). Summing over actions gives, per source cell, a fixed stencil of
-``(2R + 1)^2`` neighbour weights, ``R = ceil(l / h)`` (here ``R = 1``):
+One step of a chain (beta, theta) moves the mass ``p[x]`` of a cell by every
+action ``u`` with probability ``P(u | x; beta, theta)``, at a walking speed
+drawn from the chain's speed mixture. A move of ``l e_u`` is rarely a whole
+number of cells, so it is split bilinearly over the four cells around the
+exact landing point; this keeps the mean displacement exact and the mass
+non-negative (the price is some numerical spread, which only widens the
+prediction). Summed over actions and speeds this gives, per source cell, a
+stencil of ``(2R + 1)^2`` neighbour weights, ``R = ceil(l_max / h)`` (here 1):
 
     p_{k+1}[x + o] += p_k[x] T_c[x, o],   sum_o T_c[x, o] = 1.
 
-``T`` is precomputed once per fleet for every chain (:func:`stencil_table`);
-weight that would land in a blocked cell stays in the source cell instead, so
-mass never enters an obstacle or leaves the arena. The predictor propagates all
-chains at once inside a square window around the human (chains innermost, so
-the inner loop is a contiguous vector), with the initial mass of each chain
+The stencils are built for the prediction window from the stored policy
+(:func:`_window_stencils`); weight that would land in a blocked cell stays in
+the source cell, so mass never enters an obstacle or leaves the arena. All
+chains are propagated together (:func:`propagate`), each with its initial mass
 already multiplied by its posterior weight, so the mixture is a plain sum.
 Mass that would cross the window's edge is counted in ``leaked`` instead of
-being dropped silently (with a window of ``R * steps`` cells it is exactly 0).
+being dropped silently (with a window of ``R * steps`` cells it is 0 up to the
+initial split). :func:`add_reach_disc` and :func:`heading_wander` add the
+two non-chain parts of a prediction; :func:`summed_area_tables` prepares the
+grids for O(1) box queries.
 """
 
 from __future__ import annotations
