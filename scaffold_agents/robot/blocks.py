@@ -14,7 +14,7 @@ from scaffold_agents.robot.fastrack.params import FastrackParams
 from scaffold_agents.robot.node import Blocks, PlanningFn
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
 from scaffold_agents.robot.planner.problem import PlannerConfig
-from scaffold_agents.robot.planning import PlanningCycle, RobotPlanningSpec
+from scaffold_agents.robot.planning import OwnPose, PlanningCycle, PlanningInputs, RobotPlanningSpec
 from scaffold_agents.runtime.config import Fleet
 
 
@@ -61,7 +61,25 @@ def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
         commit_horizon_s=fleet.timing.commit_horizon_s,
         relevance_radius_m=relevance_radius_m(fleet, robot_id, bound(cap_s, False)),
     )
-    return PlanningCycle(spec, TrajectoryPlanner(config), model_from_fleet(fleet), bound)
+    cycle = PlanningCycle(spec, TrajectoryPlanner(config), model_from_fleet(fleet), bound)
+    _exercise(PlanningCycle(spec, cycle.planner, cycle.prediction_model, bound), fleet, robot_id)
+    return cycle
+
+
+def _exercise(cycle: PlanningCycle, fleet: Fleet, robot_id: str) -> None:
+    """One throwaway cycle with a walking human near the start, so every kernel of the
+    predictor, the risk and the planner is compiled (or loaded from numba's cache) before
+    the first real cycle, which must take milliseconds, not the seconds a compile takes."""
+    robot = fleet.robot(robot_id)
+    x, y, _ = robot.start
+    lo, hi = fleet.arena.min, fleet.arena.max
+    hx = min(max(x + 1.5, lo[0] + 0.3), hi[0] - 0.3)
+    t0 = 1.0e9
+    walk = [(t0 + 0.05 * k, hx, min(max(y - 1.0 + 0.06 * k, lo[1] + 0.3), hi[1] - 0.3)) for k in range(20)]
+    pose = OwnPose(t0 + 1.0, (x, y, fleet.planner.flight_height_m), (0.0, 0.0, 0.0))
+    for mode, wants in (("grounded", False), ("flying", True)):
+        cycle.run(PlanningInputs(t_now=t0 + 1.0, mode=mode, wants_flight=wants, goal=tuple(robot.goal),
+                                 pose=pose, pose_age_s=0.01, observations={"warmup": walk}))
 
 
 def build_blocks(fleet: Fleet, robot_id: str, planning: PlanningFn | None = None) -> Blocks:
@@ -85,7 +103,7 @@ def prepare(fleet_path: str) -> None:
         if robot.type in done:
             continue
         done.add(robot.type)
-        blocks = build_blocks(fleet, robot.id)
+        blocks = build_blocks(fleet, robot.id)  # builds and exercises the planning cycle
         blocks.controller.control((0.0, 0.0, 1.0), (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
 
 
