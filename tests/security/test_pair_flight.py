@@ -67,7 +67,8 @@ def test_pair_flies_over_tls_with_zero_collisions(tmp_path):
         assert other in final[rid].message_ages_ms and "mocap" in final[rid].message_ages_ms
         assert sum(final[rid].rejected.values()) == 0, final[rid].rejected
     metrics = write_report(run_dir, figures=False)
-    print("pair over TLS:", {k: metrics.get(k) for k in ("robots_at_goal", "collisions", "min_sep_robot_robot_m", "min_sep_robot_human_m", "mission_time_s", "rejected_messages",
-                                                        "teb_violations", "message_age_ms_p99_by_source")})
+    shown = ("robots_at_goal", "collisions", "min_sep_robot_robot_m", "min_sep_robot_human_m", "mission_time_s",
+             "teb_violations", "rejected_messages", "message_age_ms_p99_by_source")
+    print("pair over TLS:", {k: metrics.get(k) for k in shown})
     assert metrics["robots_at_goal"] == 2, metrics
     assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
