@@ -1,0 +1,340 @@
+"""One episode in fast time: the robots' own decision logic against the simulated lab.
+
+What runs is what ``scaffold launch`` runs, minus the operating system:
+
+- one :class:`~scaffold_agents.robot.node.RobotNode` per robot, unchanged, with
+  its blocks from :func:`~scaffold_agents.robot.blocks.build_blocks` (the
+  planning cycle in-process, see :mod:`scaffold_agents.eval.variants`);
+- the lab's :class:`~scaffold_agents.sim.core.SimCore` (physics, firmware,
+  wind, the social-force crowd) and its :class:`~scaffold_agents.sim.mocap.MocapSystem`,
+  stepped to each event's time, never to a clock;
+- each drone link through cflib's packet builders into the emulated firmware
+  (:mod:`scaffold_agents.eval.drone_link`);
+- every message through :mod:`scaffold_agents.eval.network` with the launcher's
+  topology and the requested per-robot delay, jitter and loss.
+
+Time. One simulated clock for everything. Each robot's tracking loop ticks
+every ``1 / timing.tracking_rate_hz`` and its planning loop (planning tick,
+then status tick, as ``scaffold robot`` does) every ``1 / timing.planning_rate_hz``,
+each from a random phase. A planning cycle takes no simulated time to run, but
+its plan leaves the robot when the computation would have ended: after the
+cycle's measured CPU time (``compute="cpu"``, the default: what it costs on this
+machine, not inflated by other jobs sharing the cores), its wall time
+(``"wall"``, what a loaded machine would add) or a fixed number of seconds
+(``compute=0.005``: then an episode is reproducible to the bit from its seed). As in ``scaffold robot``, a cycle that overruns its period
+delays the next one (no catching up). The tracker switches to a new plan at
+the cycle's start rather than ~5 ms later; the new plan agrees with the old one
+on its committed part (rule 1), so that changes nothing it flies.
+
+Scoring. Plans and statuses are tapped as they are published, ground truth
+is sampled at ``sim.truth_rate_hz`` like the lab's, and the run is scored by
+:func:`scaffold_agents.record.report.compute_metrics`, the same function that
+writes a real run's ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import random
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from scaffold_agents.eval.drone_link import SimDroneLink
+from scaffold_agents.eval.network import LinkModel, SimNetwork
+from scaffold_agents.eval.variants import planning_for
+from scaffold_agents.record.report import compute_metrics
+from scaffold_agents.record.run_data import PlanRecord, RunData, StatusSeries, Truth
+from scaffold_agents.robot.blocks import build_blocks
+from scaffold_agents.robot.node import NodeOptions, RobotNode
+from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.config import Fleet
+from scaffold_agents.sim.core import SimCore
+from scaffold_agents.sim.lab import IDENTITY_QUATERNION, load_crowd
+from scaffold_agents.sim.mocap import MocapSystem
+from scaffold_agents.sim.physics import quaternions
+
+T0 = 1_700_000_000.0
+TERMINAL_MODES = ("landed", "estopped", "failed")
+LAB = "lab"
+DEFAULT_WIRE_KINDS = frozenset({"plan", "cmd"})
+
+
+class SimClock:
+    """The episode's clock: Unix seconds, moved only by the harness."""
+
+    def __init__(self, t: float) -> None:
+        self.t = t
+
+    def now(self) -> float:
+        return self.t
+
+
+@dataclass(frozen=True)
+class EpisodeOptions:
+    variant: str = "scaffold"
+    delay_s: float = 0.0  # per robot link, one way
+    jitter_s: float = 0.0
+    loss: float = 0.0
+    # "links": the launcher's topology (every message to and from a robot crosses its delayed
+    # link); "peers": RMADER's protocol (only robot-to-robot plans are late, once end to end).
+    delay_scope: str = "links"
+    # What a planning cycle costs before its plan leaves: "cpu" (its measured CPU time),
+    # "wall" (its measured wall time, which other load on the machine inflates) or seconds.
+    compute: str | float = "cpu"
+    max_time_s: float | None = None  # simulated seconds; default fleet.timing.mission_timeout_s
+    wire_kinds: frozenset[str] = DEFAULT_WIRE_KINDS  # key kinds sent as bytes through wire.encode/decode
+    keep_series: bool = False  # keep truth arrays in the result (for figures and the agreement test)
+
+
+@dataclass
+class EpisodeResult:
+    seed: int
+    variant: str
+    outcome: str  # "completed" | "timeout"
+    sim_time_s: float
+    wall_time_s: float
+    metrics: dict
+    path_length_m: dict[str, float]
+    plan_compute_ms: list[float] = field(default_factory=list)
+    truth: Truth | None = None
+    cpu_by_part_s: dict[str, float] = field(default_factory=dict)
+    ticks: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def collision_free(self) -> bool:
+        return all(v == 0 for v in self.metrics["collisions"].values())
+
+    @property
+    def success(self) -> bool:
+        """Every robot reached its goal, nobody touched anything, and the mission ended."""
+        m = self.metrics
+        return self.outcome == "completed" and m["robots_at_goal"] == m["robots"] and self.collision_free
+
+    def summary(self) -> dict:
+        m = self.metrics
+        ttg = [e["time_to_goal_s"] for e in m["per_robot"].values() if e["time_to_goal_s"] is not None]
+        return {
+            "seed": self.seed, "variant": self.variant, "outcome": self.outcome, "success": self.success,
+            "collision_free": self.collision_free, "collisions": m["collisions"],
+            "robots_at_goal": m["robots_at_goal"], "robots": m["robots"],
+            "min_sep_robot_robot_m": m["min_sep_robot_robot_m"], "min_sep_robot_human_m": m["min_sep_robot_human_m"],
+            "min_clearance_robot_static_m": m["min_clearance_robot_static_m"],
+            "time_to_goal_s_mean": float(np.mean(ttg)) if ttg else None,
+            "mission_time_s": m["mission_time_s"], "teb_violations": m["teb_violations"],
+            "path_length_m_mean": float(np.mean(list(self.path_length_m.values()))) if self.path_length_m else None,
+            "message_age_ms_p99": m["message_age_ms_p99"],
+            "message_age_ms_p99_by_source": m["message_age_ms_p99_by_source"],
+            "plan_ms_p50": m["plan_ms_p50"], "predict_ms_p50": m["predict_ms_p50"],
+            "sim_time_s": round(self.sim_time_s, 3), "wall_time_s": round(self.wall_time_s, 3),
+            "cpu_by_part_s": self.cpu_by_part_s, "ticks": self.ticks,
+        }
+
+
+class _Recorder:
+    """The flight recorder's part the report needs: plans and statuses as published."""
+
+    def __init__(self) -> None:
+        self.plans: dict[str, list[PlanRecord]] = defaultdict(list)
+        self.statuses: dict[str, StatusSeries] = defaultdict(StatusSeries)
+        self.first = None
+        self.last = None
+
+    def tap(self, endpoint: str, key: str, message, t: float) -> None:
+        self.first = t if self.first is None else self.first
+        self.last = t
+        if isinstance(message, wire.Plan):
+            self.plans[message.robot_id].append(PlanRecord(
+                robot_id=message.robot_id, seq=message.seq, made_at=message.made_at, received_at=t,
+                committed_until=message.committed_until, times=np.asarray(message.times),
+                positions=np.asarray(message.positions), teb=np.array(message.teb_m),
+                body_radius_m=message.body_radius_m, state=message.state, goal=message.goal))
+        elif isinstance(message, wire.Status):
+            s = self.statuses[message.robot_id]
+            s.t.append(message.t)
+            s.received_at.append(t)
+            s.mode.append(message.mode)
+            s.goal_reached.append(message.goal_reached)
+            s.plan_ms.append(message.plan_ms)
+            s.predict_ms.append(message.predict_ms)
+            s.replan_hz.append(message.replan_hz)
+            s.tracking_period_p99_ms.append(message.tracking_period_p99_ms)
+            s.teb_violations.append(message.teb_violations)
+            s.message_ages_ms.append(dict(message.message_ages_ms))
+            s.human_beta.append(dict(message.human_beta))
+            s.rejected.append(dict(message.rejected))
+            s.plan_failures.append(message.plan_failures)
+
+
+class _TruthLog:
+    """Ground truth at the lab's truth rate, as the arrays the report scores."""
+
+    def __init__(self, fleet: Fleet, core: SimCore) -> None:
+        self.core = core
+        self.ids = list(core.robot_ids) + list(core.human_ids)
+        self.kinds = ["robot"] * len(core.robot_ids) + ["human"] * len(core.human_ids)
+        radius = {r.id: r.body_radius_m for r in fleet.robots} | {h.id: h.radius_m for h in fleet.humans}
+        self.radii = np.array([radius[i] for i in self.ids])
+        self.t: list[float] = []
+        self.positions: list[np.ndarray] = []
+        self.velocities: list[np.ndarray] = []
+        self.motors: list[np.ndarray] = []
+
+    def sample(self, t: float) -> None:
+        core, d = self.core, self.core.drones
+        self.t.append(t)
+        self.positions.append(np.vstack([d.truth.position, core.human_positions(t)]))
+        self.velocities.append(np.vstack([d.truth.position_rate, core.human_velocities()]))
+        motors = np.zeros(len(self.ids), dtype=bool)
+        motors[: len(core.robot_ids)] = d.truth.thrust_n > 0.0
+        self.motors.append(motors)
+
+    def truth(self) -> Truth:
+        return Truth(t=np.array(self.t), ids=self.ids, kinds=self.kinds, positions=np.array(self.positions),
+                     velocities=np.array(self.velocities), radii=self.radii, motors_on=np.array(self.motors))
+
+
+def _path_lengths(truth: Truth, robot_ids: list[str]) -> dict[str, float]:
+    """Distance flown by each robot's true position while its motors were on."""
+    out = {}
+    for r, rid in enumerate(robot_ids):
+        p = truth.positions[:, r]
+        on = truth.motors_on[:, r]
+        steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        out[rid] = float(np.sum(steps[on[1:] & on[:-1]]))
+    return out
+
+
+def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOptions()) -> EpisodeResult:
+    """Fly ``fleet`` once in simulated time; ``seed`` draws the network, the loop phases and (via the
+    fleet's ``sim.seed``) the lab's randomness."""
+    started = time.perf_counter()
+    rng = random.Random(seed)
+    clock = SimClock(T0)
+    core = SimCore(fleet, T0, crowd=load_crowd(fleet))
+    mocap = MocapSystem(fleet.mocap, core.rng_mocap, core.robot_ids + core.human_ids, T0)
+
+    def capture(t: float) -> None:
+        robot_q = quaternions(core.drones.truth.attitude)
+        humans = core.human_positions(t)
+        positions = np.vstack([core.drones.truth.position, humans]) if len(humans) else core.drones.truth.position
+        quats = np.vstack([robot_q, np.tile(IDENTITY_QUATERNION, (len(humans), 1))]) if len(humans) else robot_q
+        mocap.capture(t, positions, quats)
+
+    core.add_sampler(fleet.mocap.rate_hz, capture)
+    truth_log = _TruthLog(fleet, core)
+    core.add_sampler(fleet.sim.truth_rate_hz, truth_log.sample)
+
+    link = LinkModel(options.delay_s, options.jitter_s, options.loss)
+    network = SimNetwork({r.id: link for r in fleet.robots}, seed=rng.getrandbits(32),
+                         wire_kinds=options.wire_kinds, scope=options.delay_scope)
+    recorder = _Recorder()
+    network.taps.append(recorder.tap)
+
+    compute_ms: list[float] = []
+    nodes: list[RobotNode] = []
+    buses = []
+    for robot in fleet.robots:
+        bus = network.bus(robot.id, clock)
+        planning = planning_for(fleet, robot.id, options.variant)
+
+        def timed(inputs, _planning=planning, _bus=bus):
+            t_wall, t_cpu = time.perf_counter(), time.thread_time()
+            outputs = _planning(inputs)
+            spent = {"cpu": time.thread_time() - t_cpu, "wall": time.perf_counter() - t_wall}
+            if outputs.plan_ms is not None:
+                compute_ms.append(spent["cpu"] * 1e3)
+            _bus.send_delay_s = spent[options.compute] if isinstance(options.compute, str) else float(options.compute)
+            return outputs
+
+        blocks = build_blocks(fleet, robot.id, planning=timed)
+        node = RobotNode(fleet, robot.id, clock=clock, bus=bus, link=SimDroneLink(core.firmware(robot.id), clock),
+                         blocks=blocks, options=NodeOptions(auto_start=True))
+        node.start()
+        node.status_tick(force=True)
+        node.mission.mode = "connecting"
+        nodes.append(node)
+        buses.append(bus)
+
+    tracking_dt = 1.0 / fleet.timing.tracking_rate_hz
+    planning_dt = 1.0 / fleet.timing.planning_rate_hz
+    next_track = [T0 + rng.uniform(0.0, tracking_dt) for _ in nodes]
+    next_plan = [T0 + rng.uniform(0.0, planning_dt) for _ in nodes]
+    pose_keys = {body: keys.mocap(fleet.name, body) for body in mocap.body_ids}
+    max_time = options.max_time_s if options.max_time_s is not None else fleet.timing.mission_timeout_s
+    end = T0 + max_time
+    outcome = "timeout"
+    done_check = T0
+    cost = defaultdict(float)  # CPU seconds by part: lab (sim + mocap), network, tracking, planning
+    ticks = defaultdict(int)
+    while True:
+        t = min(min(next_track), min(next_plan), network.next_due, mocap.next_delivery)
+        if t > end:
+            break
+        c0 = time.thread_time()
+        core.advance(t)
+        clock.t = t
+        for frame in mocap.due(t):
+            positions = frame.positions.tolist()
+            orientations = frame.quaternions.tolist()
+            velocities = frame.velocities.tolist()
+            sequence = frame.sequence.tolist()
+            for k, body in enumerate(frame.body_ids):
+                pose = wire.Pose(body=body, t=frame.time, position=tuple(positions[k]),
+                                 orientation=tuple(orientations[k]), velocity=tuple(velocities[k]),
+                                 seq=sequence[k], source="sim")
+                network.publish(LAB, pose_keys[body], pose, t)
+        c1 = time.thread_time()
+        for action in network.pop_due(t):
+            action()
+        c2 = time.thread_time()
+        cost["lab"] += c1 - c0
+        cost["network"] += c2 - c1
+        for i, node in enumerate(nodes):
+            if next_track[i] <= t:
+                c3 = time.thread_time()
+                node.tracking_tick()
+                cost["tracking"] += time.thread_time() - c3
+                ticks["tracking"] += 1
+                next_track[i] += tracking_dt
+                if next_track[i] <= t:
+                    next_track[i] = t + tracking_dt
+            if next_plan[i] <= t:
+                c3 = time.thread_time()
+                node.planning_tick()
+                cost["planning"] += time.thread_time() - c3
+                ticks["planning"] += 1
+                spent = buses[i].send_delay_s
+                buses[i].send_delay_s = 0.0
+                node.status_tick()
+                next_plan[i] += planning_dt
+                if next_plan[i] < t + spent:
+                    next_plan[i] = t + spent
+        if t >= done_check:
+            done_check = t + 0.1
+            if all(node.mission.mode in TERMINAL_MODES for node in nodes) and t > T0 + 1.0:
+                outcome = "completed"
+                break
+    for node in nodes:
+        node.status_tick(force=True)
+    truth = truth_log.truth()
+    run = RunData(
+        fleet=fleet, log_path=Path("<fast-time harness>"), truth=truth, plans=dict(recorder.plans),
+        statuses=dict(recorder.statuses), poses={}, liveliness=[], recorder_stats=None,
+        message_counts=dict(network.sent), first_log_time=T0, last_log_time=clock.t, truncated=False,
+        problem="", unreadable=0,
+    )
+    metrics, _ = compute_metrics(run)
+    metrics["outcome"] = outcome
+    metrics["rejected_messages"] = {n.robot.id: buses[i].rejections.snapshot() for i, n in enumerate(nodes)}
+    return EpisodeResult(
+        seed=seed, variant=options.variant, outcome=outcome, sim_time_s=clock.t - T0,
+        wall_time_s=time.perf_counter() - started, metrics=metrics,
+        path_length_m=_path_lengths(truth, [r.id for r in fleet.robots]),
+        plan_compute_ms=compute_ms, truth=truth if options.keep_series else None,
+        cpu_by_part_s={k: round(v, 3) for k, v in cost.items()}, ticks=dict(ticks),
+    )

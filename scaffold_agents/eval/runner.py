@@ -1,0 +1,138 @@
+"""Many seeded episodes in parallel, and the statistics the benchmarks report.
+
+:func:`run_many` spreads ``(fleet, seed, options)`` jobs over worker processes
+(``multiprocessing``, one per core by default). A worker keeps the blocks'
+shared parts (the predictor's model, compiled kernels, FaSTrack tables)
+between the episodes it runs, so each episode pays only for its own flight.
+Each job returns :meth:`EpisodeResult.summary` (plain data); :func:`aggregate`
+turns a list of them into the table rows of ``docs/results.md``.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Callable, Iterable
+
+import numpy as np
+
+from scaffold_agents.runtime.config import Fleet
+
+
+@dataclass(frozen=True)
+class Job:
+    fleet_json: str
+    seed: int
+    options: object  # EpisodeOptions
+    humans: str = "random"  # scenario.episode: new walkers per seed, or the file's own
+    tag: str = ""
+
+
+def job(fleet: Fleet, seed: int, options, humans: str = "random", tag: str = "") -> Job:
+    return Job(fleet.model_dump_json(), int(seed), options, humans, tag)
+
+
+def _init_worker() -> None:
+    logging.basicConfig(level=logging.ERROR)
+    logging.getLogger("scaffold").setLevel(logging.ERROR)
+
+
+def run_job(item: Job) -> dict:
+    from scaffold_agents.eval.episode import run_episode
+    from scaffold_agents.eval.scenario import episode
+
+    fleet = Fleet.model_validate_json(item.fleet_json)
+    spec = episode(fleet, item.seed, humans=item.humans)
+    cpu = time.process_time()
+    result = run_episode(spec.fleet, spec.seed, item.options)
+    summary = result.summary()
+    summary["cpu_time_s"] = round(time.process_time() - cpu, 3)
+    summary["tag"] = item.tag
+    summary["plan_compute_ms_p50"] = float(np.percentile(result.plan_compute_ms, 50)) if result.plan_compute_ms else None
+    return summary
+
+
+def run_many(jobs: list[Job], workers: int | None = None,
+             progress: Callable[[int, int, dict], None] | None = None) -> list[dict]:
+    """Run every job; results in job order. ``workers=1`` runs in this process."""
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
+    results: list[dict | None] = [None] * len(jobs)
+    if workers <= 1:
+        _init_worker()
+        for k, item in enumerate(jobs):
+            results[k] = run_job(item)
+            if progress:
+                progress(k + 1, len(jobs), results[k])
+        return results  # type: ignore[return-value]
+    context = multiprocessing.get_context("fork")
+    with context.Pool(workers, initializer=_init_worker, maxtasksperchild=None) as pool:
+        done = 0
+        for k, summary in pool.imap_unordered(_indexed, list(enumerate(jobs)), chunksize=1):
+            results[k] = summary
+            done += 1
+            if progress:
+                progress(done, len(jobs), summary)
+    return results  # type: ignore[return-value]
+
+
+def _indexed(pair: tuple[int, Job]) -> tuple[int, dict]:
+    k, item = pair
+    return k, run_job(item)
+
+
+def stderr_progress(label: str) -> Callable[[int, int, dict], None]:
+    started = time.monotonic()
+
+    def report(done: int, total: int, summary: dict) -> None:
+        elapsed = time.monotonic() - started
+        print(f"[{label}] {done}/{total} {summary.get('tag', '')} seed {summary['seed']}: {summary['outcome']}, "
+              f"collisions {summary['collisions']}, at goal {summary['robots_at_goal']}/{summary['robots']} "
+              f"({elapsed:.0f} s elapsed)", file=sys.stderr, flush=True)
+
+    return report
+
+
+def _values(rows: Iterable[dict], key: str) -> list[float]:
+    return [float(r[key]) for r in rows if r.get(key) is not None]
+
+
+def _mean(values: list[float]) -> float | None:
+    return round(float(np.mean(values)), 3) if values else None
+
+
+def _min(values: list[float]) -> float | None:
+    return round(float(np.min(values)), 3) if values else None
+
+
+def aggregate(rows: list[dict]) -> dict:
+    """One table row from a list of episode summaries."""
+    n = len(rows)
+    kinds = ("robot_robot", "robot_human", "robot_static")
+    with_kind = {k: sum(1 for r in rows if (r["collisions"][k] or 0) > 0) for k in kinds}
+    contacts = {k: sum(int(r["collisions"][k] or 0) for r in rows) for k in kinds}
+    return {
+        "episodes": n,
+        "collision_free_pct": round(100.0 * sum(r["collision_free"] for r in rows) / n, 2) if n else None,
+        "success_pct": round(100.0 * sum(r["success"] for r in rows) / n, 2) if n else None,
+        "episodes_with_collision_by_kind": with_kind,
+        "collisions_by_kind": contacts,
+        "timeouts": sum(1 for r in rows if r["outcome"] != "completed"),
+        "robots_at_goal_pct": round(100.0 * sum(r["robots_at_goal"] for r in rows)
+                                    / max(1, sum(r["robots"] for r in rows)), 2),
+        "min_sep_robot_robot_m": _min(_values(rows, "min_sep_robot_robot_m")),
+        "min_sep_robot_robot_m_mean": _mean(_values(rows, "min_sep_robot_robot_m")),
+        "min_sep_robot_human_m": _min(_values(rows, "min_sep_robot_human_m")),
+        "min_sep_robot_human_m_mean": _mean(_values(rows, "min_sep_robot_human_m")),
+        "min_clearance_robot_static_m": _min(_values(rows, "min_clearance_robot_static_m")),
+        "time_to_goal_s": _mean(_values(rows, "time_to_goal_s_mean")),
+        "mission_time_s": _mean(_values(rows, "mission_time_s")),
+        "path_length_m": _mean(_values(rows, "path_length_m_mean")),
+        "teb_violations": sum(int(r["teb_violations"] or 0) for r in rows),
+        "message_age_ms_p99": _mean(_values(rows, "message_age_ms_p99")),
+        "cpu_time_s_per_episode": _mean(_values(rows, "cpu_time_s")),
+        "sim_time_s_per_episode": _mean(_values(rows, "sim_time_s")),
+    }
