@@ -9,9 +9,9 @@ publisher connects to it: one hop) and ``router`` (both are clients of a
 router process, as in a fleet: two hops).
 
 ``--tls`` measures what mutual TLS costs: in one invocation, each topology runs
-plain TCP and TLS (through the router: TLS *and* the fleet's access control,
-the publisher as ``lab`` and the subscriber as ``robot-cf1``) back to back,
-alternating which goes first each round, so both see the same machine load.
+plain TCP and TLS back to back (through the router also TLS *with* the fleet's
+access control, the publisher as ``lab`` and the subscriber as ``robot-cf1``),
+reversing the order every other round, so all cases see the same machine load.
 Throwaway certificates are made in a temporary directory.
 """
 
@@ -63,7 +63,7 @@ def _stats(latencies_s: list[float], sent: int, rejected: int) -> dict:
     }
 
 
-def _bench_fleet(keys_dir: Path, endpoint: str, path: Path) -> Path:
+def _bench_fleet(keys_dir: Path, endpoint: str, path: Path, access_control: bool) -> Path:
     path.write_text(f"""name = "{FLEET}"
 [arena]
 min = [0.0, 0.0, 0.0]
@@ -80,6 +80,7 @@ connect = ["{endpoint}"]
 router = "{endpoint}"
 [zenoh.tls]
 keys_dir = "{keys_dir}"
+access_control = {"true" if access_control else "false"}
 """)
     return path
 
@@ -121,7 +122,8 @@ class _Router:
                 self.proc.wait()
 
 
-def _case(args: argparse.Namespace, topology: str, keys_dir: Path | None, work: Path) -> tuple[list[float], int]:
+def _case(args: argparse.Namespace, topology: str, keys_dir: Path | None, acl: bool,
+          work: Path) -> tuple[list[float], int]:
     """One run of ``args.count`` poses; (latencies in s, rejected count)."""
     port = free_port()
     proto = "tls" if keys_dir is not None else "tcp"
@@ -132,7 +134,7 @@ def _case(args: argparse.Namespace, topology: str, keys_dir: Path | None, work: 
     else:
         settings = Zenoh(mode="peer")
     if topology == "router":
-        fleet_file = _bench_fleet(keys_dir, endpoint, work / "fleet.toml") if keys_dir is not None else None
+        fleet_file = _bench_fleet(keys_dir, endpoint, work / "fleet.toml", acl) if keys_dir is not None else None
         router = _Router(endpoint, fleet_file)
         transport = Transport.open(settings, mode="client", connect=[endpoint], listen=[], identity="robot-cf1")
         child_mode = "client"
@@ -176,18 +178,20 @@ def run(args: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory(prefix="scaffold-bench-messaging-") as tmp:
         work = Path(tmp)
         keys_dir = _make_keys(work) if args.tls else None
-        securities = [None, keys_dir] if args.tls else [None]
-        runs: dict[tuple[str, bool], tuple[list[float], int, int]] = {}
+        runs: dict[tuple[str, str], tuple[list[float], int, int]] = {}
         for round_index in range(args.rounds):
             for top in topologies:
-                order = securities if round_index % 2 == 0 else securities[::-1]
-                for security in order:
-                    lat, rejected = _case(args, top, security, work)
-                    key = (top, security is not None)
-                    old = runs.get(key, ([], 0, 0))
-                    runs[key] = (old[0] + lat, old[1] + rejected, old[2] + args.count)
+                cases = ["tcp"]
+                if args.tls:
+                    cases += ["tls", "tls_acl"] if top == "router" else ["tls"]
+                if round_index % 2:
+                    cases.reverse()
+                for case in cases:
+                    lat, rejected = _case(args, top, keys_dir if case != "tcp" else None, case == "tls_acl", work)
+                    old = runs.get((top, case), ([], 0, 0))
+                    runs[(top, case)] = (old[0] + lat, old[1] + rejected, old[2] + args.count)
     if not args.tls:
-        lat, rejected, sent = runs[(topologies[0], False)]
+        lat, rejected, sent = runs[(topologies[0], "tcp")]
         return {
             **_stats(lat, sent, rejected),
             "rate_hz": args.rate,
@@ -197,14 +201,19 @@ def run(args: argparse.Namespace) -> dict:
         }
     result: dict = {"rate_hz": args.rate, "count_per_case": args.count, "rounds": args.rounds}
     for top in topologies:
-        plain, secure = runs[(top, False)], runs[(top, True)]
-        a, b = _stats(plain[0], plain[2], plain[1]), _stats(secure[0], secure[2], secure[1])
-        secure_name = "tls_acl" if top == "router" else "tls"
-        entry = {"tcp": a, secure_name: b}
-        for q in ("p50", "p90", "p99"):
-            if a[f"{q}_ms"] is not None and b[f"{q}_ms"] is not None:
-                entry[f"tls_cost_{q}_ms"] = round(b[f"{q}_ms"] - a[f"{q}_ms"], 4)
+        entry: dict = {}
+        for (run_top, case), (lat, rejected, sent) in runs.items():
+            if run_top == top:
+                entry[case] = _stats(lat, sent, rejected)
+        plain = entry["tcp"]
+        for case in ("tls", "tls_acl"):
+            if case not in entry:
+                continue
+            for q in ("p50", "p90", "p99"):
+                if plain[f"{q}_ms"] is not None and entry[case][f"{q}_ms"] is not None:
+                    entry[f"{case}_cost_{q}_ms"] = round(entry[case][f"{q}_ms"] - plain[f"{q}_ms"], 4)
         result[top] = entry
     result["transport"] = ("loopback, shared memory off; peer: subscriber listens, publisher connects; router: "
-                           "both clients of a router process (TLS case: mutual TLS, access control on)")
+                           "both clients of a router process; tls: mutual TLS; tls_acl: mutual TLS and the "
+                           "router's access control (publisher 'lab', subscriber 'robot-cf1')")
     return result
