@@ -74,18 +74,10 @@ def tls_settings(settings: ZenohSettings, identity: str | None) -> dict[str, obj
         ca, cert, key = KeyStore(keys_dir).check_identity(name)
     except KeysError as exc:
         raise TransportError(str(exc)) from None
-    return {
-        # Nothing but TLS: an endpoint override to tcp/... fails instead of going around it.
-        "transport/link/protocols": ["tls"],
-        "transport/link/tls/root_ca_certificate": str(ca.resolve()),
-        "transport/link/tls/enable_mtls": True,
-        "transport/link/tls/verify_name_on_connect": tls.verify_name,
-        "transport/link/tls/close_link_on_expiration": True,
-        "transport/link/tls/listen_certificate": str(cert.resolve()),
-        "transport/link/tls/listen_private_key": str(key.resolve()),
-        "transport/link/tls/connect_certificate": str(cert.resolve()),
-        "transport/link/tls/connect_private_key": str(key.resolve()),
-    }
+    from scaffold_agents.security.tls import link_settings
+
+    # Nothing but TLS: an endpoint override to tcp/... fails instead of going around it.
+    return link_settings(ca.resolve(), cert.resolve(), key.resolve(), verify_name=tls.verify_name)
 
 
 def zenoh_config(

@@ -5,6 +5,7 @@
     scaffold keys rotate --fleet F --keys DIR [--host H ...]   new CA, every certificate re-issued
     scaffold keys list   --keys DIR                            who, issuer, expiry
     scaffold keys export --keys DIR --name NAME --out DIR2     what one machine needs (no CA key)
+    scaffold keys zenohd --fleet F [--keys-dir D]               the router's config for the Rust zenohd
 
 See docs/deploy.md, "Security".
 """
@@ -12,6 +13,7 @@ See docs/deploy.md, "Security".
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -20,6 +22,7 @@ from scaffold_agents.errors import UserError
 from scaffold_agents.runtime.config import Fleet, load_fleet
 from scaffold_agents.security.certs import CA_DAYS, LEAF_DAYS, KeyStore, KeysError, read_certificate
 from scaffold_agents.security.identities import fleet_identities
+from scaffold_agents.security.tls import zenohd_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,6 +53,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     export.add_argument("--keys", required=True)
     export.add_argument("--name", required=True)
     export.add_argument("--out", required=True)
+
+    zenohd = sub.add_parser("zenohd", help="print a Rust zenohd config (JSON) for the fleet's router: TLS and access control")
+    zenohd.add_argument("--fleet", required=True, help="fleet file (TOML) with a [zenoh.tls] table")
+    zenohd.add_argument("--keys-dir", default=None,
+                        help="where ca.crt and router.crt/.key are on the router's machine (default: the fleet's keys_dir)")
+    zenohd.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                        help="listen here instead of the fleet's [zenoh] router endpoint (repeatable)")
 
 
 def _common(parser: argparse.ArgumentParser) -> None:
@@ -123,7 +133,7 @@ def run(args: argparse.Namespace) -> int:
         existed = store.cert(args.name).exists()
         if existed:
             store.retire([args.name], ca=False)
-        cert = store.issue(args.name, hosts=hosts, days=args.days)
+        cert = read_certificate(store.issue(args.name, hosts=hosts, days=args.days))
         print(f"{'renewed' if existed else 'issued'} {cert.subject_cn} until {cert.not_after:%Y-%m-%d}: "
               f"{store.cert(args.name)}, {store.key(args.name)}")
         return 0
@@ -171,6 +181,16 @@ def run(args: argparse.Namespace) -> int:
         out.key(args.name).chmod(0o600)
         out.key(args.name).write_bytes(key.read_bytes())
         print(f"{args.out}: ca.crt, {args.name}.crt, {args.name}.key (no CA key)")
+        return 0
+    if command == "zenohd":
+        fleet = load_fleet(args.fleet)
+        if fleet.zenoh.tls is None:
+            raise UserError(f"{args.fleet} has no [zenoh.tls] table")
+        listen = args.listen or ([fleet.zenoh.router] if fleet.zenoh.router else None)
+        if not listen:
+            raise UserError(f"{args.fleet} has no [zenoh] router endpoint: give --listen tls/0.0.0.0:7447")
+        keys_dir = args.keys_dir or str(Path(fleet.zenoh.tls.keys_dir).resolve())
+        print(json.dumps(zenohd_config(fleet, keys_dir, listen), indent=2))
         return 0
     raise UserError(f"unknown keys command {command!r}")
 

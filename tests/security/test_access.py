@@ -254,3 +254,30 @@ def test_liveliness_of_a_closed_robot_goes_away_through_the_rules(secure_fleet, 
     while (keys.alive(FLEET, "cf1"), False) not in changes and time.monotonic() < deadline + 5:
         time.sleep(0.02)
     assert changes == [(keys.alive(FLEET, "cf1"), True), (keys.alive(FLEET, "cf1"), False)]
+
+
+def test_the_zenohd_config_is_the_same_router(secure_fleet, sessions, tmp_path, capsys):
+    """``scaffold keys zenohd`` prints a config the Rust router loads; a session opened from it
+    enforces the same rules (the Python binding parses zenoh configs with the same Rust code)."""
+    from scaffold_agents.cli import main as scaffold
+    from scaffold_agents.runtime.net import free_port
+
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    assert scaffold(["keys", "zenohd", "--fleet", str(secure_fleet.path), "--listen", endpoint]) == 0
+    text = capsys.readouterr().out
+    router = zenoh.open(zenoh.Config.from_json5(text))
+    try:
+        cf1 = sessions(open_as(secure_fleet, "robot-cf1", connect=[endpoint]))
+        cf2 = sessions(open_as(secure_fleet, "robot-cf2", connect=[endpoint]))
+        inbox = Inbox(cf2, keys.command(FLEET, "all"), keys.plans_all(FLEET))
+        time.sleep(0.3)
+        for _ in range(3):
+            cf1.publish(keys.command(FLEET, "all"), estop("all", "cf1"))
+            cf1.publish(keys.plan(FLEET, "cf1"), plan("cf1"))
+            time.sleep(0.05)
+        assert inbox.wait_for(keys.plan(FLEET, "cf1"))
+        time.sleep(0.2)
+        assert inbox.count(keys.command(FLEET, "all")) == 0
+    finally:
+        sessions.close()
+        router.close()
