@@ -80,7 +80,7 @@ def speed_splits(moves: np.ndarray, resolution: float) -> tuple[np.ndarray, np.n
     return slot, weight, radius
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _window_stencils(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0, size, radius):
     """Each chain's stencils over the window, flat with a ``radius`` ring (0 off the arena).
 
@@ -151,7 +151,7 @@ def _window_stencils(policy, free, edge, chain_policy, speed_mix, slot, weight, 
     return local
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _step(local, src, dst, start, end, side, radius, wp):
     """dst = one step of src for every chain, sources in the flat range [start, end)."""
     n = src.shape[0]
@@ -168,7 +168,7 @@ def _step(local, src, dst, start, end, side, radius, wp):
                 out[idx] += inp[idx] * weights[idx]
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def _switch(planes, lo, hi, fraction):
     """Move ``fraction`` of every chain's mass in [lo, hi) to the last chain."""
     n = planes.shape[0]
@@ -268,7 +268,7 @@ def propagate(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0,
     return occupancy, leaked
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def summed_area_tables(occupancy):
     """(S, W + 1, W + 1) float64 tables of (S, W, W) grids: ``T[k, a, b] = sum p_k[:a, :b]``.
 
@@ -341,7 +341,7 @@ def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_
                     occupancy[k, a, b] += np.float32(scale * weight[a, b])
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True)
 def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sqrt_s, time_step):
     """Rotate each step's grid about the observed point by a random heading error, in place.
 
