@@ -7,9 +7,12 @@ certificate made by ``scaffold keys init``.
 
 from __future__ import annotations
 
+import shutil
+import subprocess
 import threading
 import time
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -89,6 +92,34 @@ def sessions():
     opened.close()
 
 
+def expired_copy(keys_dir: Path, name: str, folder: Path) -> Path:
+    """A keys folder holding ``name``'s certificate from the fleet's CA, valid for one day in 2020."""
+    store, out = KeyStore(keys_dir), KeyStore(folder)
+    db = folder / "db"
+    db.mkdir(parents=True)
+    (db / "index.txt").touch()
+    (db / "serial").write_text("01\n")
+    (folder / "ca.cnf").write_text(
+        f"[ca]\ndefault_ca = c\n[c]\ndatabase = {db}/index.txt\nnew_certs_dir = {db}\nserial = {db}/serial\n"
+        f"certificate = {store.ca_cert}\nprivate_key = {store.ca_key}\ndefault_md = sha256\npolicy = p\n"
+        f"unique_subject = no\nx509_extensions = leaf\n[p]\ncommonName = supplied\n[leaf]\n"
+        f"basicConstraints = critical, CA:FALSE\nkeyUsage = critical, digitalSignature\n"
+        f"extendedKeyUsage = serverAuth, clientAuth\nsubjectAltName = DNS:{name}\n")
+    openssl = shutil.which("openssl")
+    subprocess.run([openssl, "req", "-new", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
+                    "-keyout", str(out.key(name)), "-out", str(folder / "r.csr"), "-subj", f"/CN={name}"],
+                   check=True, capture_output=True)
+    subprocess.run([openssl, "ca", "-batch", "-config", str(folder / "ca.cnf"), "-in", str(folder / "r.csr"),
+                    "-out", str(out.cert(name)), "-startdate", "20200101000000Z", "-enddate", "20200102000000Z",
+                    "-notext"], check=True, capture_output=True)
+    out.key(name).chmod(0o600)
+    shutil.copyfile(store.trust_bundle, out.trust_bundle)
+    # It is the fleet's own certificate, valid on 2020-01-01 12:00 UTC: only its age is wrong.
+    assert subprocess.run([openssl, "verify", "-attime", "1577880000", "-CAfile", str(out.trust_bundle),
+                           str(out.cert(name))], capture_output=True).returncode == 0
+    return folder
+
+
 def test_without_a_valid_certificate_nothing_connects(secure_fleet, sessions, tmp_path):
     fleet = secure_fleet
     settings, endpoint = fleet.fleet.zenoh, fleet.endpoint
@@ -110,6 +141,11 @@ def test_without_a_valid_certificate_nothing_connects(secure_fleet, sessions, tm
     with pytest.raises(TransportError):
         sessions(Transport.open(settings.model_copy(update={"tls": settings.tls.model_copy(
             update={"keys_dir": str(other.root)})}), identity="robot-cf1", timeout_s=1.5))
+    # The fleet's CA and the right name, but expired.
+    expired = expired_copy(fleet.keys, "robot-cf1", tmp_path / "expired")
+    with pytest.raises(TransportError):
+        sessions(Transport.open(settings.model_copy(update={"tls": settings.tls.model_copy(
+            update={"keys_dir": str(expired)})}), identity="robot-cf1", timeout_s=1.5))
     # Plain TCP to the TLS port.
     plain = "tcp/" + endpoint.split("/", 1)[1]
     with pytest.raises(TransportError):
