@@ -114,9 +114,10 @@ def expired_copy(keys_dir: Path, name: str, folder: Path) -> Path:
                     "-notext"], check=True, capture_output=True)
     out.key(name).chmod(0o600)
     shutil.copyfile(store.trust_bundle, out.trust_bundle)
-    # It is the fleet's own certificate, valid on 2020-01-01 12:00 UTC: only its age is wrong.
-    assert subprocess.run([openssl, "verify", "-attime", "1577880000", "-CAfile", str(out.trust_bundle),
-                           str(out.cert(name))], capture_output=True).returncode == 0
+    # It is the fleet's own certificate: only its dates are wrong.
+    verify = [openssl, "verify", "-CAfile", str(out.trust_bundle), str(out.cert(name))]
+    assert subprocess.run([*verify[:2], "-no_check_time", *verify[2:]], capture_output=True).returncode == 0
+    assert subprocess.run(verify, capture_output=True).returncode != 0
     return folder
 
 
