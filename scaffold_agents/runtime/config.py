@@ -254,7 +254,7 @@ _LOOPBACK_HOSTS = ("127.", "localhost", "[::1]", "::1")
 
 
 def _endpoint_host(endpoint: str) -> str:
-    address = endpoint.partition("/")[2].split("#", 1)[0]
+    address = endpoint.partition("/")[2].split("#", 1)[0].split("?", 1)[0]
     return address.rpartition(":")[0] or address
 
 

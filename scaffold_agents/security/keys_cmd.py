@@ -128,9 +128,13 @@ def run(args: argparse.Namespace) -> int:
         _check_days(args)
         store = KeyStore(args.keys)
         hosts = list(args.host)
-        if args.name == "router" and not hosts:
-            hosts = ["localhost", "127.0.0.1", "::1"]
         existed = store.cert(args.name).exists()
+        if existed and not hosts:
+            # A renewal keeps the names the old certificate answered to (the router's hosts).
+            hosts = [san.split(":", 1)[1] for san in read_certificate(store.cert(args.name)).sans
+                     if san != f"DNS:{args.name}"]
+        elif args.name == "router" and not hosts:
+            hosts = ["localhost", "127.0.0.1", "::1"]
         if existed:
             store.retire([args.name], ca=False)
         cert = read_certificate(store.issue(args.name, hosts=hosts, days=args.days))

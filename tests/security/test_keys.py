@@ -101,6 +101,10 @@ def test_issue_renews_one_certificate_and_retires_the_old_one(tmp_path, made):
     assert verifies(store.trust_bundle, store.cert("robot-cf1"))
     retired = list((keys / "retired").glob("*/robot-cf1.crt"))
     assert len(retired) == 1 and read_certificate(retired[0]).serial == before.serial
+    # The router's renewal keeps the hosts its clients dial.
+    router_before = read_certificate(store.cert("router")).sans
+    assert scaffold(["keys", "issue", "--keys", str(keys), "--name", "router"]) == 0
+    assert read_certificate(store.cert("router")).sans == router_before
     # A new operator joins the same way.
     assert scaffold(["keys", "issue", "--keys", str(keys), "--name", "operator-carol"]) == 0
     assert "operator-carol" in store.names()
