@@ -44,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--loss", type=float, default=0.0, help="message loss probability per hop (default 0)")
     parser.add_argument("--fleet", default=str(DEFAULT_FLEET), help="scenario fleet file (default deploy/eval_swap.toml)")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    parser.add_argument("--rows", default=None, metavar="FILE",
+                        help="append every episode's summary to FILE (JSON lines) and skip episodes already in it")
     parser.add_argument("--workers", type=int, default=None, help="worker processes (default: one per core)")
     parser.add_argument("--compute-ms", type=float, default=None,
                         help="charge this much per planning cycle instead of its measured CPU time")
@@ -88,7 +90,8 @@ def run(args: argparse.Namespace) -> dict:
     print(f"bench delay: {len(jobs)} episodes of {Path(args.fleet).name} ({len(fleet.robots)} robots, "
           f"{len(fleet.humans)} humans), delays {delays} ms, variants {variants}", file=sys.stderr, flush=True)
     started = time.monotonic()
-    rows = run_many(jobs, workers=args.workers, progress=stderr_progress("delay"))
+    rows = run_many(jobs, workers=args.workers, progress=stderr_progress("delay"),
+                    rows_file=Path(args.rows) if args.rows else None)
     wall = time.monotonic() - started
     table: dict[str, list[dict]] = {}
     for variant in variants:

@@ -20,8 +20,8 @@ the lab, so the fleet fits when
 
     robots x (cycle_p50 x rate + tracking CPU per second) + lab CPU per second  <=  cores x 1 s
 
-with the tracking and lab costs measured in the fast-time harness
-(``scaffold_agents.eval``) on ``deploy/eval_swap.toml``. ``max_realtime_robots``
+with the tracking-process and lab costs measured on the real-process path
+(``TRACKING_MS_PER_S``, ``LAB_MS_PER_S_PER_ROBOT``). ``max_realtime_robots``
 is the largest robot count meeting that for the paper's 10 humans (per humans
 count in ``max_realtime_robots_by_humans``), found from the measured cells by
 interpolating the per-cycle cost linearly in the robot count.
@@ -44,11 +44,12 @@ from scaffold_agents.errors import UserError
 
 T0 = 1_700_000_000.0
 ROOT = Path(__file__).resolve().parents[2]
-# Tracking and lab CPU per simulated second, measured by the harness (docs/results.md):
-# per robot its tracking loop (100 Hz FaSTrack, setpoint, extpose, mission), per lab its
-# physics, firmware, crowd and mocap. Overridable for another machine.
-TRACKING_MS_PER_S = 45.0
-LAB_MS_PER_S_PER_ROBOT = 40.0
+# CPU per second besides the planning cycles, measured with ps on `scaffold launch
+# --fleet deploy/pair.toml` on this machine (docs/results.md): one `scaffold robot` process
+# without its planning worker (the 100 Hz tracking loop, zenoh, cflib) about 4 s per 47 s;
+# the lab, recorder and router together about 17 s per 72 s for two robots. Overridable.
+TRACKING_MS_PER_S = 85.0
+LAB_MS_PER_S_PER_ROBOT = 115.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,9 +61,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cores", type=int, default=None, help="cores to budget for (default: this machine's)")
     parser.add_argument("--tracking-ms-per-s", type=float, default=TRACKING_MS_PER_S,
-                        help="CPU ms per second of one robot's tracking loop (default: the harness's measurement)")
+                        help="CPU ms per second of one robot process without its planner (default: measured)")
     parser.add_argument("--lab-ms-per-s-per-robot", type=float, default=LAB_MS_PER_S_PER_ROBOT,
-                        help="CPU ms per second of the simulated lab, per robot (default: the harness's measurement)")
+                        help="CPU ms per second of the lab, recorder and router, per robot (default: measured)")
 
 
 def _counts(text: str, what: str) -> list[int]:
@@ -85,25 +86,29 @@ def scale_fleet(base, robots: int, humans: int, seed: int):
     rx, ry = (x1 - x0) / 2 - 1.5, (y1 - y0) / 2 - 1.5
     template = base.robots[0]
     placed: list[Robot] = []
-    k = 0
-    attempts = 0
-    while len(placed) < robots:
-        attempts += 1
-        if attempts > 50 * robots:
-            raise UserError(f"cannot place {robots} robots on a ring in this room")
-        angle = 2 * math.pi * k / (2 * robots) + (math.pi / (4 * robots)) * (attempts // (2 * robots))
-        k += 1
-        start = (round(cx + rx * math.cos(angle), 3), round(cy + ry * math.sin(angle), 3), 0.0)
-        goal = (round(cx - rx * math.cos(angle), 3), round(cy - ry * math.sin(angle), 3), 0.0)
-        if any(o.contains(p[:2], margin=0.6) for o in base.obstacles for p in (start, goal)):
-            continue
-        if any(max(abs(start[0] - r.start[0]), abs(start[1] - r.start[1])) < 1.0
-               or max(abs(goal[0] - r.goal[0]), abs(goal[1] - r.goal[1])) < 1.0
-               or max(abs(start[0] - r.goal[0]), abs(start[1] - r.goal[1])) < 1.0 for r in placed):
-            continue
-        n = len(placed)
-        placed.append(template.model_copy(update={
-            "id": f"r{n + 1}", "priority": n, "uri": f"udp://127.0.0.1:{20000 + n}", "start": start, "goal": goal}))
+
+    def far(a, b) -> bool:
+        return max(abs(a[0] - b[0]), abs(a[1] - b[1])) >= 1.0
+
+    # Rings inward until everybody has a pad; each pad's goal is the antipode on its ring.
+    for ring in range(4):
+        ex, ey = rx - 2.5 * ring, ry - 2.5 * ring
+        steps = 2 * robots
+        for k in range(steps):
+            if len(placed) == robots:
+                break
+            angle = 2 * math.pi * k / steps + ring * math.pi / steps
+            start = (round(cx + ex * math.cos(angle), 3), round(cy + ey * math.sin(angle), 3), 0.0)
+            goal = (round(cx - ex * math.cos(angle), 3), round(cy - ey * math.sin(angle), 3), 0.0)
+            if any(o.contains(p[:2], margin=0.6) for o in base.obstacles for p in (start, goal)):
+                continue
+            if all(far(p, q) for r in placed for p in (start, goal) for q in (r.start, r.goal)):
+                n = len(placed)
+                placed.append(template.model_copy(update={
+                    "id": f"r{n + 1}", "priority": n, "uri": f"udp://127.0.0.1:{20000 + n}",
+                    "start": start, "goal": goal}))
+    if len(placed) < robots:
+        raise UserError(f"cannot place {robots} robots on rings in this room")
     fleet = base.model_copy(update={"robots": placed, "links": [], "mocap": base.mocap.model_copy(update={"occlusions": []})})
     walkers = random_walkers(fleet.model_copy(update={"humans": base.humans[:1]}), seed, count=humans)
     walkers = [w.model_copy(update={"goals": w.goals[:1]}) for w in walkers]

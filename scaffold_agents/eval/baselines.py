@@ -35,6 +35,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma separated (default: every variant but the delay ablation)")
     parser.add_argument("--fleet", default=str(DEFAULT_FLEET))
     parser.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
+    parser.add_argument("--rows", default=None, metavar="FILE",
+                        help="append every episode's summary to FILE (JSON lines) and skip episodes already in it")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--json", action="store_true", help="one JSON object on the last stdout line")
 
@@ -62,7 +64,8 @@ def run(args: argparse.Namespace) -> dict:
             options = EpisodeOptions(variant=variant, delay_s=delay / 1e3, jitter_s=delay / 4e3, delay_scope=args.scope)
             jobs += [job(fleet, args.seed + k, options, tag=f"{variant}@{delay:g}ms") for k in range(args.runs)]
     started = time.monotonic()
-    rows = run_many(jobs, workers=args.workers, progress=stderr_progress("baselines"))
+    rows = run_many(jobs, workers=args.workers, progress=stderr_progress("baselines"),
+                    rows_file=Path(args.rows) if args.rows else None)
     table = {v: {f"{d:g}": aggregate([r for r in rows if r["tag"] == f"{v}@{d:g}ms"]) for d in delays}
              for v in variants}
     return {"fleet": Path(args.fleet).name, "runs": args.runs, "delays_ms": delays, "scope": args.scope,

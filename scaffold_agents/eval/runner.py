@@ -10,12 +10,14 @@ turns a list of them into the table rows of ``docs/results.md``.
 
 from __future__ import annotations
 
+import json
 import logging
 import multiprocessing
 import os
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
@@ -56,26 +58,63 @@ def run_job(item: Job) -> dict:
     return summary
 
 
+def _load_rows(path: Path | None) -> dict[tuple[str, int], dict]:
+    if path is None or not path.exists():
+        return {}
+    rows = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            row = json.loads(line)
+            rows[(row["tag"], int(row["seed"]))] = row
+        except (ValueError, KeyError):
+            continue  # a line cut short by an interrupted run
+    return rows
+
+
 def run_many(jobs: list[Job], workers: int | None = None,
-             progress: Callable[[int, int, dict], None] | None = None) -> list[dict]:
-    """Run every job; results in job order. ``workers=1`` runs in this process."""
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
+             progress: Callable[[int, int, dict], None] | None = None, rows_file: Path | None = None) -> list[dict]:
+    """Run every job; results in job order. ``workers=1`` runs in this process.
+
+    With ``rows_file`` every finished episode is appended to it (JSON lines) as it
+    ends, and episodes already there (same tag and seed) are not run again: an
+    interrupted sweep resumes where it stopped.
+    """
     results: list[dict | None] = [None] * len(jobs)
-    if workers <= 1:
-        _init_worker()
-        for k, item in enumerate(jobs):
-            results[k] = run_job(item)
-            if progress:
-                progress(k + 1, len(jobs), results[k])
-        return results  # type: ignore[return-value]
-    context = multiprocessing.get_context("fork")
-    with context.Pool(workers, initializer=_init_worker, maxtasksperchild=None) as pool:
-        done = 0
-        for k, summary in pool.imap_unordered(_indexed, list(enumerate(jobs)), chunksize=1):
-            results[k] = summary
-            done += 1
-            if progress:
-                progress(done, len(jobs), summary)
+    done_before = _load_rows(rows_file)
+    todo = []
+    for k, item in enumerate(jobs):
+        found = done_before.get((item.tag, item.seed))
+        if found is not None:
+            results[k] = found
+        else:
+            todo.append((k, item))
+    sink = rows_file.open("a", encoding="utf-8") if rows_file is not None else None
+
+    def finished(k: int, summary: dict, done: int) -> None:
+        results[k] = summary
+        if sink is not None:
+            sink.write(json.dumps(summary) + "\n")
+            sink.flush()
+        if progress:
+            progress(done, len(jobs), summary)
+
+    try:
+        done = len(jobs) - len(todo)
+        workers = workers or min(max(1, len(todo)), os.cpu_count() or 1)
+        if workers <= 1:
+            _init_worker()
+            for k, item in todo:
+                done += 1
+                finished(k, run_job(item), done)
+        elif todo:
+            context = multiprocessing.get_context("fork")
+            with context.Pool(workers, initializer=_init_worker) as pool:
+                for k, summary in pool.imap_unordered(_indexed, todo, chunksize=1):
+                    done += 1
+                    finished(k, summary, done)
+    finally:
+        if sink is not None:
+            sink.close()
     return results  # type: ignore[return-value]
 
 
