@@ -309,6 +309,7 @@ class RobotNode:
             t_now=now, mode=mode, wants_flight=wants_flight, goal=goal, pose=own,
             pose_age_s=now - pose.t + self.skew if pose is not None else 0.0, observations=observations,
             peers=tuple(self._peer_plans(now)) if wants_flight else (),
+            previous=self._plan,
         )
         try:
             outputs = self.blocks.planning(inputs)

@@ -54,6 +54,10 @@ class PlanningInputs:
     pose_age_s: float  # now minus the pose's capture time, plus the clock-skew bound
     observations: dict[str, list[tuple[float, float, float]]]  # human id -> [(t, x, y)] since last cycle
     peers: tuple[PeerPlan, ...] = ()
+    # The last plan this robot published: every new plan continues its committed part. It
+    # travels with the inputs (rather than living in the cycle) so a restarted worker keeps
+    # the promise its predecessor made.
+    previous: Plan | None = None
 
 
 @dataclass(frozen=True)
@@ -106,8 +110,6 @@ class PlanningCycle:
         self.prediction_model = prediction_model
         self._predictors: dict[str, HumanPredictor] = {}
         self._last_seen: dict[str, tuple[float, float]] = {}
-        # The last plan published: every new plan continues its committed part.
-        self._last: Plan | None = None
 
     def run(self, inputs: PlanningInputs) -> PlanningOutputs:
         started = time.perf_counter()
@@ -125,7 +127,7 @@ class PlanningCycle:
             return self._standing_plan(inputs, teb, "fallback", common)
         if not inputs.wants_flight:
             return self._standing_plan(inputs, teb, "grounded", common)
-        previous = self._last
+        previous = inputs.previous
         request = PlanRequest(
             t_now=inputs.t_now,
             position=np.asarray(pose.position),
@@ -140,7 +142,6 @@ class PlanningCycle:
             previous=previous,
         )
         result = self.planner.plan(request)
-        self._last = result.plan
         return PlanningOutputs(
             result.plan, "fallback" if result.status == "failed" else "nominal", True, teb,
             status=result.status, reason=result.reason, max_risk=float(result.max_risk),
@@ -181,5 +182,4 @@ class PlanningCycle:
             position[2] /= 2
         t = inputs.t_now
         plan = Plan(Trajectory.hover(t, position), made_at=t, committed_until=t + self.spec.commit_horizon_s)
-        self._last = plan
         return PlanningOutputs(plan, state, False, tuple(float(v) for v in teb), **common)

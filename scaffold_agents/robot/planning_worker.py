@@ -54,17 +54,30 @@ def _serve(conn: Connection, fleet_path: str, robot_id: str) -> None:
 
 
 class PlanningWorker:
-    """A planning cycle in its own process; call it like ``PlanningCycle.run``."""
+    """A planning cycle in its own process; call it like ``PlanningCycle.run``.
 
-    def __init__(self, fleet_path: str, robot_id: str, *, start_timeout_s: float = 120.0) -> None:
+    A worker that dies is started again on the next call (at most ``max_restarts`` times);
+    meanwhile the robot flies its last plan, which is committed and ends in a hover. The
+    plan it must continue comes with every call, so nothing promised is lost with it.
+    """
+
+    def __init__(self, fleet_path: str, robot_id: str, *, start_timeout_s: float = 120.0,
+                 max_restarts: int = 5) -> None:
+        self.fleet_path = fleet_path
+        self.robot_id = robot_id
+        self.start_timeout_s = start_timeout_s
+        self.restarts_left = max_restarts
+        self._seq = 0
+        self._start()
+
+    def _start(self) -> None:
         context = multiprocessing.get_context("spawn")
         self._conn, child = context.Pipe()
-        self._process = context.Process(target=_serve, args=(child, fleet_path, robot_id),
-                                        name=f"planning-{robot_id}", daemon=True)
+        self._process = context.Process(target=_serve, args=(child, self.fleet_path, self.robot_id),
+                                        name=f"planning-{self.robot_id}", daemon=True)
         self._process.start()
         child.close()
-        self._seq = 0
-        kind, _, value = self._receive(start_timeout_s)
+        kind, _, value = self._receive(self.start_timeout_s)
         if kind != "ready":
             self.close()
             raise WorkerError(f"the planning worker could not start: {value}")
@@ -80,13 +93,28 @@ class PlanningWorker:
         try:
             return self._conn.recv()
         except (EOFError, OSError) as exc:
+            self._abandon()
             raise WorkerError(f"the planning worker's pipe broke: {exc}") from None
 
+    def _abandon(self) -> None:
+        """A broken pipe: make sure that worker is gone, so the next call starts a new one."""
+        if self._process.is_alive():
+            self._process.kill()
+        self._process.join(timeout=2.0)
+
     def __call__(self, inputs: PlanningInputs, timeout_s: float = 2.0) -> PlanningOutputs:
+        if not self._process.is_alive():
+            if self.restarts_left <= 0:
+                raise WorkerError(f"the planning worker died (code {self._process.exitcode}) too often")
+            self.restarts_left -= 1
+            log.error("the planning worker died (code %s): starting a new one", self._process.exitcode)
+            self._conn.close()
+            self._start()
         self._seq += 1
         try:
             self._conn.send((self._seq, inputs))
         except (BrokenPipeError, OSError) as exc:
+            self._abandon()
             raise WorkerError(f"the planning worker's pipe broke: {exc}") from None
         deadline = time.monotonic() + timeout_s
         while True:

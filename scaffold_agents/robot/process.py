@@ -19,7 +19,7 @@ from scaffold_agents.errors import UserError
 from scaffold_agents.robot.blocks import build_blocks
 from scaffold_agents.robot.crazyflie_link import CrazyflieLink, LinkError
 from scaffold_agents.robot.node import NodeOptions, RobotNode
-from scaffold_agents.robot.planning_worker import PlanningWorker
+from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.runtime.bus import WallClock
 from scaffold_agents.runtime.realtime import make_realtime
 from scaffold_agents.runtime.config import load_fleet
@@ -94,7 +94,10 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
 
     log.info("computing or loading the tracking error bound; starting the planning worker")
-    worker = PlanningWorker(str(args.fleet), args.id)
+    try:
+        worker = PlanningWorker(str(args.fleet), args.id)
+    except WorkerError as exc:
+        raise UserError(f"robot {args.id}: {exc}") from None
     blocks = build_blocks(fleet, args.id, planning=worker)
     log.info("TEB %s m", [round(float(v), 3) for v in blocks.tracking_error_bound_m])
     transport = Transport.open(fleet.zenoh, connect=args.connect, listen=args.listen)

@@ -3,17 +3,24 @@
 Humans are columns from the floor to ``human_height``; the robot's box meets
 one when its centre is inside the footprint (TEB + body radius + human
 radius) and the box's bottom is below the human's top. The predictor answers
-``P(some human's centre in a box at time t)``.
+``P(some human's centre in a box at time t)`` (an upper bound on the true
+probability) and, optionally, the same per human.
 
 Dense in time. A segment of duration ``T`` is cut into ``S = ceil(T / step)``
-slices of ``delta = T / S``; slice ``j`` is queried at its midpoint
-``tau_j`` with the footprint grown by ``(v_p + v_h) delta / 2`` per axis: in
-half a slice the robot moves at most ``v_p delta / 2`` and a human at most
-``v_h delta / 2``, so a human inside the true footprint at any time of the
-slice was inside the grown one at ``tau_j``. The slice's risk bounds the
-whole slice; the segment's risk is the largest slice risk.
+slices of ``delta = T / S``. Each slice is probed twice, just inside its two
+ends, with the footprint grown by ``(v_p + v_h) delta`` per axis: in a slice
+the robot moves at most ``v_p delta`` and a human at most ``v_h delta``, so a
+human inside the true footprint at any instant of the slice is inside the
+grown footprint at both probes. Two probes rather than one midpoint because a
+grid predictor is only time-consistent *between* its own steps: the real one
+returns a step's own value at the step instant and a larger, dilated bound
+just off it (``human_pred/risk.py``), so every instant of the slice must share
+a step interval with a probe; with steps at least ``delta`` apart one of the
+two always does. Per human the slice bound is the larger probe; humans
+combine by noisy-OR. With only the combined risk, ``1 - (1 - r_a)(1 - r_b)``
+bounds the same thing (each human's probes are in there).
 
-Exposure. For the escape, ``sum_j (risk_j - P_th)^+ delta`` over the window.
+Exposure. For the escape, ``sum_slices (risk - P_th)^+ delta`` over the window.
 
 Only segments that can start inside the window (from nodes the robot can
 reach by then) are queried, all in one call.
@@ -53,6 +60,21 @@ def segment_samples(
     return seg, positions, times, (durations / slices)[seg]
 
 
+def slice_probes(
+    positions: np.ndarray, times: np.ndarray, slice_s: np.ndarray, velocity: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The two probes of each slice (centred at ``times``), just inside its ends: (2Q, 3), (2Q,).
+
+    Rows ``[0, Q)`` are the early probes, ``[Q, 2Q)`` the late ones.
+    """
+    inset = np.minimum(1e-4, slice_s / 4.0)
+    offset = slice_s / 2.0 - inset
+    early_t, late_t = times - offset, times + offset
+    early_p = positions - velocity * offset[:, None]
+    late_p = positions + velocity * offset[:, None]
+    return np.concatenate([early_p, late_p]), np.concatenate([early_t, late_t])
+
+
 def query_risk(
     risk: RiskFn,
     positions: np.ndarray,
@@ -61,20 +83,38 @@ def query_risk(
     own_half_width: np.ndarray,
     speed_mps: float,
     config: PlannerConfig,
+    velocity: np.ndarray | None = None,
+    per_human: RiskFn | None = None,
 ) -> np.ndarray:
-    """Risk per sample (0 where the robot's box is above every human); NaN from the predictor counts as 1."""
+    """The risk bound of each slice (0 where the robot's box is above every human).
+
+    ``positions`` / ``times_abs``: slice centres; ``velocity``: the robot's velocity in
+    each slice (0 when omitted). NaN from the predictor counts as 1.
+    """
     out = np.zeros(positions.shape[0])
     relevant = positions[:, 2] - own_half_width[2] < config.human_height_m
     if not relevant.any():
         return out
-    grow = (speed_mps + config.human_speed_mps) * slice_s[relevant] / 2.0
+    n = int(relevant.sum())
+    vel = np.zeros((n, 3)) if velocity is None else velocity[relevant]
+    probe_p, probe_t = slice_probes(positions[relevant], times_abs[relevant], slice_s[relevant], vel)
+    grow = (speed_mps + config.human_speed_mps) * slice_s[relevant]
     footprint = own_half_width[:2] + config.human_radius_m
-    half_width = footprint[None, :] + grow[:, None]
-    values = np.asarray(risk(positions[relevant, :2], times_abs[relevant], half_width), dtype=np.float64).reshape(-1)
-    if values.shape[0] != int(relevant.sum()):
-        raise ValueError(f"risk function returned {values.shape[0]} values for {int(relevant.sum())} queries")
-    values = np.where(np.isfinite(values), values, 1.0)
-    out[relevant] = np.clip(values, 0.0, 1.0)
+    half_width = np.tile(footprint[None, :] + grow[:, None], (2, 1))
+    if per_human is not None:
+        values = np.asarray(per_human(probe_p[:, :2], probe_t, half_width), dtype=np.float64)
+        if values.ndim != 2 or values.shape[1] != 2 * n:
+            raise ValueError(f"per-human risk returned shape {values.shape} for {2 * n} queries")
+        values = np.clip(np.where(np.isfinite(values), values, 1.0), 0.0, 1.0)
+        worst = np.maximum(values[:, :n], values[:, n:])  # (H, n): each human's larger probe
+        bound = 1.0 - np.prod(1.0 - worst, axis=0)
+    else:
+        values = np.asarray(risk(probe_p[:, :2], probe_t, half_width), dtype=np.float64).reshape(-1)
+        if values.shape[0] != 2 * n:
+            raise ValueError(f"risk function returned {values.shape[0]} values for {2 * n} queries")
+        values = np.clip(np.where(np.isfinite(values), values, 1.0), 0.0, 1.0)
+        bound = 1.0 - (1.0 - values[:n]) * (1.0 - values[n:])
+    out[relevant] = bound
     return out
 
 
@@ -92,14 +132,15 @@ def window_risk_tables(
     speed_mps: float,
     config: PlannerConfig,
     extra: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+    per_human: RiskFn | None = None,
 ) -> tuple[RiskTables, np.ndarray | None]:
     """Risk and exposure of every edge that can be used in each window layer.
 
     ``source_layer[v]``: the first layer at which node v can be reached at all
     (Chebyshev distance over speed); edge e is queried in layer k only when its
-    source can be there. ``extra`` = (positions, times_rel, slice_s, _) of more
-    samples (the committed prefix) evaluated in the same call; their risks are
-    returned second.
+    source can be there. ``extra`` = (positions, times_rel, slice_s, velocities) of
+    more slices (the committed prefix) evaluated in the same call; their risks are
+    returned second. ``per_human``: the predictor's per-human query, for the tighter bound.
     """
     K = t_layers.shape[0] - 1
     E = e_src.shape[0]
@@ -112,17 +153,21 @@ def window_risk_tables(
     exposure[:] = np.inf
     t0 = t_layers[ks]
     t1 = t_layers[ks + 1]
-    seg, pos, times, slice_s = segment_samples(node_pos[e_src[es]], node_pos[e_dst[es]], t0, t1, config.human_check_step_s)
+    p0, p1 = node_pos[e_src[es]], node_pos[e_dst[es]]
+    seg, pos, times, slice_s = segment_samples(p0, p1, t0, t1, config.human_check_step_s)
+    velocity = ((p1 - p0) / np.maximum(t1 - t0, 1e-12)[:, None])[seg]
     in_window = times - slice_s / 2.0 < window_end
     n_main = int(in_window.sum())
     all_pos = pos[in_window]
     all_t = times[in_window]
     all_slice = slice_s[in_window]
+    all_vel = velocity[in_window]
     if extra is not None:
         all_pos = np.concatenate([all_pos, extra[0]])
         all_t = np.concatenate([all_t, extra[1]])
         all_slice = np.concatenate([all_slice, extra[2]])
-    values = query_risk(risk, all_pos, all_t + t_ref, all_slice, own_half_width, speed_mps, config)
+        all_vel = np.concatenate([all_vel, extra[3]])
+    values = query_risk(risk, all_pos, all_t + t_ref, all_slice, own_half_width, speed_mps, config, all_vel, per_human)
     sample_risk = np.zeros(seg.shape[0])
     sample_risk[in_window] = values[:n_main]
     worst = np.zeros(ks.shape[0])
@@ -131,4 +176,4 @@ def window_risk_tables(
     np.add.at(excess, seg, np.maximum(sample_risk - config.p_th, 0.0) * slice_s)
     risk_table[ks, es] = worst
     exposure[ks, es] = excess
-    return RiskTables(risk_table, exposure, int(all_pos.shape[0])), (values[n_main:] if extra is not None else None)
+    return RiskTables(risk_table, exposure, 2 * int(all_pos.shape[0])), (values[n_main:] if extra is not None else None)

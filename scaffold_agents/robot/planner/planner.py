@@ -262,12 +262,13 @@ class TrajectoryPlanner:
                 prefix.positions[:-1], prefix.positions[1:], p_rel[:-1], p_rel[1:], cfg.human_check_step_s
             )
             keep = times - slice_s / 2 < window_end
-            extra = (pos[keep], times[keep], slice_s[keep], seg[keep])
+            seg_v = (prefix.positions[1:] - prefix.positions[:-1]) / np.diff(p_rel)[:, None]
+            extra = (pos[keep], times[keep], slice_s[keep], seg_v[seg[keep]])
         map_done = time.perf_counter()
         try:
             tables, prefix_risk = window_risk_tables(
                 request.risk, win_pos, e_src, e_dst, e_reach, source_layer, t_layers, window_end, t_now,
-                own_h, v_p, cfg, extra,
+                own_h, v_p, cfg, extra, request.risk_per_human,
             )
         except Exception as exc:
             return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
@@ -285,10 +286,18 @@ class TrajectoryPlanner:
         # then the priority order (higher-priority tubes). A robot is never pushed into a human to
         # make room for a higher-priority plan: rule 3 already keeps both robots apart.
 
+        e_kept = np.zeros((k1, e_src.shape[0]), dtype=np.uint8)
+        if request.previous is not None:
+            on_previous = request.previous.trajectory.position_at(t_now + t_layers)  # (k1 + 1, 3)
+            for k in range(k1):
+                e_kept[k] = (np.abs(win_pos[e_src] - on_previous[k]).max(axis=1) < _SNAP) & (
+                    np.abs(win_pos[e_dst] - on_previous[k + 1]).max(axis=1) < _SNAP
+                )
+
         def window(obs: MovingObstacles):
             reach_strict, parent, best, best_parent = window_dp(
                 win_pos, e_src, e_dst, e_static, e_reach, tables.risk, tables.exposure, cfg.p_th, start_v, t_layers,
-                *obs.kernel_args(),
+                *obs.kernel_args(), e_kept,
             )
             return np.nonzero(reach_strict[k1])[0], parent, best, best_parent
 
@@ -315,10 +324,17 @@ class TrajectoryPlanner:
             )
             return status, K, R_lat, R_sp
 
+        def previous_at(K: int) -> np.ndarray:
+            out = np.full((K + 1, 3), np.nan)
+            if request.previous is not None and K >= k1:
+                layer_times = t_now + tg0 + dt * np.arange(K + 1)
+                out[k1:] = request.previous.trajectory.position_at(layer_times[k1:])
+            return out
+
         def assemble(frontier_parent: np.ndarray, K: int, R_lat, R_sp) -> tuple[np.ndarray, np.ndarray]:
             ids = backtrack(
                 nx, ny, lattice.x0, lattice.y0, lattice.levels, res, dt, tg0, k1, K, static.ok, DIRECTIONS,
-                sp_pos, e2_src, e2_dst, *ob, goal_id, sp.p0, R_lat, R_sp,
+                sp_pos, e2_src, e2_dst, *ob, goal_id, sp.p0, R_lat, R_sp, previous_at(K),
             )
             if ids[0] < 0:
                 raise RuntimeError("backtrack found no predecessor (forward and backward checks disagree)")
@@ -374,10 +390,15 @@ class TrajectoryPlanner:
                     det_frontier = np.nonzero(np.isfinite(escape_best[k1]))[0]
                     escape_obs, relaxed = hard, ("humans", "priority")
                 if det_frontier.size:
+                    # Where the humans are headed counts first: an escape that ends in their
+                    # held distribution is caught again next cycle (a walker is faster than us).
                     exposure = escape_best[k1, det_frontier]
-                    cutoff = exposure.min() * (1 + 1e-9) + 1e-12
-                    order = det_frontier[np.argsort(exposure, kind="stable")]
-                    found = goal_or_hold(det_frontier[exposure <= cutoff], escape_parent, escape_obs, order)
+                    clear = ~frozen_unsafe(det_frontier)
+                    pool = det_frontier[clear] if clear.any() else det_frontier
+                    pool_exposure = exposure[clear] if clear.any() else exposure
+                    cutoff = pool_exposure.min() * (1 + 1e-9) + 1e-12
+                    order = det_frontier[np.lexsort((exposure, ~clear))]
+                    found = goal_or_hold(pool[pool_exposure <= cutoff], escape_parent, escape_obs, order)
                     reason = "escape: human risk above P_th on every reachable path; least exposure, "
                     if found is None:
                         search_fail = "escape_blocked"

@@ -61,7 +61,8 @@ class PlannerConfig:
     human_radius_m: float = 0.25
     human_speed_mps: float = 1.4  # the fastest a human moves between two risk samples
     human_horizon_s: float = 2.0  # human risk is a hard constraint on [t_now, t_now + this]
-    human_check_step_s: float = 0.1  # risk samples along a segment at most this far apart
+    # Risk slices along a segment at most this long (two probes each; at most the predictor's step).
+    human_check_step_s: float = 0.05
     # Extra clearance on top of TEBs and body radii against static obstacles and peers (m):
     # it absorbs rounding and lets the sampled checker agree with the exact search.
     clearance_m: float = 0.02
@@ -111,7 +112,7 @@ class PlannerConfig:
             peer_timeout_s=fleet.timing.peer_timeout_s,
             human_speed_mps=_walking_speed_bound(fleet),
             human_horizon_s=fleet.prediction.horizon_s,
-            human_check_step_s=min(0.1, fleet.prediction.time_step_s),
+            human_check_step_s=min(0.05, fleet.prediction.time_step_s),
         )
         if fleet.humans:
             values["human_radius_m"] = max(h.radius_m for h in fleet.humans)
@@ -213,6 +214,8 @@ class PlanRequest:
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     peers: tuple[PeerPlan, ...] = ()
     risk: RiskFn | None = None
+    # The same query per human, (N,) -> (H, N) (e.g. CollisionRisk.per_human): a tighter dense bound.
+    risk_per_human: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None = None
     previous: Plan | None = None
     # Absolute time up to which human risk is a hard constraint (default t_now + human_horizon_s).
     human_window_end: float | None = None

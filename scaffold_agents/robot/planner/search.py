@@ -66,8 +66,13 @@ def hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb,
 
 @njit(cache=True)
 def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, start_v, t_layers,
-              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
-    """Phase 1 over layers 0..K: (strict reach, strict parent edge, least exposure, its parent edge)."""
+              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, e_kept):
+    """Phase 1 over layers 0..K: (strict reach, strict parent edge, least exposure, its parent edge).
+
+    A node's strict parent is the first edge that reaches it. ``e_kept[k, e]`` marks the
+    edges that continue the previous plan in layer k; they go first, so an unchanged plan
+    stays unchanged (no dithering inside the window), then the rest in the given order.
+    """
     K = t_layers.shape[0] - 1
     V = node_pos.shape[0]
     E = e_src.shape[0]
@@ -85,7 +90,10 @@ def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, s
         t0 = t_layers[k]
         t1 = t_layers[k + 1]
         obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
-        for e in range(E):
+        for i in range(2 * E):
+            e = i if i < E else i - E
+            if (i < E) != (e_kept[k, e] == 1):
+                continue
             if e_static[e] == 0 or e_reach[k, e] == 0:
                 continue
             s = e_src[e]
@@ -326,13 +334,18 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
 
 @njit(cache=True)
 def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_src, e_dst,
-              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, goal_id, start_pos, R_lat, R_sp):
+              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, goal_id, start_pos, R_lat, R_sp,
+              previous):
     """Node ids for layers k1..K of one minimum-time path ending at goal_id.
 
-    Among valid predecessors it prefers moving over waiting (so waits come
-    early, before setting off), then keeping the previous move's direction,
-    then the node nearest the straight line from the start: straight runs,
-    few turns.
+    ``previous`` (K + 1, 3): where the previous plan is at each layer's time (NaN where
+    unknown). Among equally fast paths the one that stays on it wins, so a robot does
+    not dither between equivalent routes from one cycle to the next.
+
+    Among valid predecessors it avoids going back the way it came (a wait in
+    disguise), prefers moving over waiting (so waits come early, before setting
+    off), then keeping the previous move's direction, then the node nearest the
+    straight line from the start: straight runs, few turns.
     """
     nz = levels.shape[0]
     n_lat = nx * ny * nz
@@ -371,7 +384,7 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
                 if not _is_set(R_lat, R_sp, k, pred, nx, ny, n_lat):
                     continue
                 _position(pred, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
-                score = _score(p0, p1, last_move, have_move, start_pos)
+                score = _score(p0, p1, last_move, have_move, start_pos) - _kept(p0, previous, k) - _kept(p0, previous, k)
                 if score >= best_score:
                     continue
                 if segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
@@ -386,7 +399,7 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
             if not _is_set(R_lat, R_sp, k, pred, nx, ny, n_lat):
                 continue
             _position(pred, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
-            score = _score(p0, p1, last_move, have_move, start_pos)
+            score = _score(p0, p1, last_move, have_move, start_pos) - _kept(p0, previous, k)
             if score >= best_score:
                 continue
             if segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
@@ -407,16 +420,33 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
 
 
 @njit(cache=True)
+def _kept(p0, previous, k):
+    # dominates every other preference (waiting included): the previous plan stands unless it got slower
+    if k >= previous.shape[0]:
+        return 0.0
+    for a in range(3):
+        if not abs(p0[a] - previous[k, a]) <= 1e-6:
+            return 0.0
+    return 100.0
+
+
+@njit(cache=True)
 def _score(p0, p1, last_move, have_move, start_pos):
-    # waiting last, then keeping the direction, then staying near the straight line start -> p1
+    # never back and forth (that is a wait in disguise, and a jerky one), then waiting last,
+    # then keeping the direction, then staying near the straight line start -> p1
     turn = 0.0
     wait = 10.0
+    reverse = 30.0 if have_move else 0.0
     for a in range(3):
         step = p1[a] - p0[a]
         if have_move and abs(step - last_move[a]) > 1e-9:
             turn = 1.0
         if abs(step) > 1e-12:
             wait = 0.0
+        if abs(step + last_move[a]) > 1e-9:
+            reverse = 0.0
+    if wait > 0.0:
+        reverse = 0.0
     seg2 = 0.0
     dot = 0.0
     for a in range(3):
@@ -426,4 +456,4 @@ def _score(p0, p1, last_move, have_move, start_pos):
     d2 = 0.0
     for a in range(3):
         d2 += (p0[a] - start_pos[a] - u * (p1[a] - start_pos[a])) ** 2
-    return wait + 0.3 * turn + np.sqrt(d2)
+    return reverse + wait + 0.3 * turn + np.sqrt(d2)

@@ -1,0 +1,49 @@
+"""The planning worker: same answers as the in-process cycle, and it survives being killed."""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+
+from scaffold_agents.robot.blocks import build_planning_cycle
+from scaffold_agents.robot.planning import OwnPose, PlanningInputs
+from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
+from scaffold_agents.runtime.config import load_fleet
+from tests.fleets import ROOT
+
+PAIR = ROOT / "deploy" / "pair.toml"
+
+
+def _inputs(t: float, previous=None) -> PlanningInputs:
+    walk = [(t - 1.0 + 0.05 * k, 4.0, 0.5 + 0.055 * k) for k in range(20)]
+    return PlanningInputs(t_now=t, mode="flying", wants_flight=True, goal=(7.0, 5.0, 0.0),
+                          pose=OwnPose(t - 0.01, (1.0, 1.0, 1.0), (0.0, 0.0, 0.0)), pose_age_s=0.01,
+                          observations={"h1": walk}, previous=previous)
+
+
+def test_worker_matches_the_in_process_cycle_and_restarts_after_a_kill():
+    fleet = load_fleet(PAIR)
+    local = build_planning_cycle(fleet, "cf1")
+    worker = PlanningWorker(str(PAIR), "cf1")
+    try:
+        t = 1.8e9
+        here, there = local.run(_inputs(t)), worker(_inputs(t), timeout_s=30)
+        assert here.status == there.status == "ok"
+        np.testing.assert_allclose(here.plan.trajectory.positions, there.plan.trajectory.positions)
+        first_pid = worker.pid
+        os.kill(first_pid, signal.SIGKILL)
+        try:
+            worker(_inputs(t + 0.1, there.plan), timeout_s=30)
+        except WorkerError:
+            pass  # the cycle in flight when it died may be lost
+        again = worker(_inputs(t + 0.2, there.plan), timeout_s=60)
+        assert worker.pid != first_pid
+        # The new worker continues the plan its predecessor published: same committed part.
+        committed = there.plan.committed_until
+        ts = np.linspace(t + 0.2, committed, 20)
+        np.testing.assert_allclose(again.plan.trajectory.position_at(ts), there.plan.trajectory.position_at(ts),
+                                   atol=1e-9)
+    finally:
+        worker.close()
