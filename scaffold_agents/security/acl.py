@@ -74,7 +74,7 @@ def permissions(fleet: Fleet, identity: Identity) -> Permissions:
     raise ValueError(f"unknown role {identity.role!r}")
 
 
-def _rules_for(identity: Identity, perms: Permissions) -> list[dict]:
+def _rules_for(identity: Identity, perms: Permissions, prefix: str) -> list[dict]:
     rules: list[dict] = []
 
     def rule(suffix: str, flow: str, messages: list[str], key_exprs: list[str]) -> None:
@@ -87,7 +87,9 @@ def _rules_for(identity: Identity, perms: Permissions) -> list[dict]:
         rule("all-out", "egress", _ALL_MESSAGES, ["**"])
         return rules
     rule("write", "ingress", PUBLISH, perms.writes)
-    rule("interest", "egress", ["declare_subscriber"], perms.writes)
+    # A client sends a publication only to subscribers it has heard of; a declaration like
+    # robot/*/plan is not inside robot/<id>/**, so declarations are visible fleet-wide.
+    rule("interest", "egress", ["declare_subscriber"], [prefix] if perms.writes else [])
     rule("token", "ingress", ["liveliness_token"], perms.tokens)
     rule("subscribe", "ingress", ["declare_subscriber"], perms.reads)
     rule("read", "egress", PUBLISH, perms.reads)
@@ -102,7 +104,7 @@ def access_control(fleet: Fleet) -> dict:
     subjects: list[dict] = []
     policies: list[dict] = []
     for identity in fleet_identities(fleet):
-        own = _rules_for(identity, permissions(fleet, identity))
+        own = _rules_for(identity, permissions(fleet, identity), f"scaffold/{fleet.name}/**")
         rules += own
         subjects.append({"id": identity.name, "cert_common_names": [identity.name]})
         policies.append({"id": identity.name, "subjects": [identity.name], "rules": [r["id"] for r in own]})

@@ -200,8 +200,9 @@ class KeyStore:
         return read_certificate(self.ca_cert)
 
     def issue(self, name: str, *, hosts: list[str] = (), days: int = LEAF_DAYS,
-              organization: str = "scaffold") -> Certificate:
-        """A new private key and a certificate for ``name`` signed by this directory's CA (replacing any)."""
+              organization: str = "scaffold") -> Path:
+        """A new private key and a certificate for ``name`` signed by this directory's CA (replacing any);
+        returns the certificate's path."""
         _check_name(name)
         if not self.has_ca:
             raise KeysError(f"{self.ca_key} is missing: the CA's private key is needed to sign "
@@ -229,7 +230,7 @@ class KeyStore:
             _write_public(self.cert(name), cert.read_bytes())
         with open(self.ca_dir / "serials.txt", "a") as serials:
             serials.write(f"{serial} {name} {datetime.now(timezone.utc):%Y-%m-%dT%H:%M:%SZ}\n")
-        return read_certificate(self.cert(name))
+        return self.cert(name)
 
     def retire(self, names: list[str], *, ca: bool) -> Path:
         """Move ``names``' files (and the CA's, if ``ca``) to ``retired/<time>/``; return that folder."""
