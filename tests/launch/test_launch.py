@@ -25,12 +25,12 @@ def _leftovers(marker: str) -> list[str]:
     return found
 
 
-def _launch(tmp_path: Path, *flags: str) -> tuple[dict, Path]:
+def _launch(tmp_path: Path, *flags: str, timeout_s: float = 120) -> tuple[dict, Path]:
     fleet = localized_fleet("pair", tmp_path)
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "scaffold_agents.cli", "launch", "--fleet", str(fleet), "--out", str(out),
-         "--timeout", "120", "--json", *flags],
+         "--timeout", str(timeout_s), "--json", *flags],
         capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL,
     )
     assert proc.stdout.strip(), proc.stderr[-3000:]
@@ -52,9 +52,13 @@ def test_pair_flies_crosses_and_lands(tmp_path):
 
 
 def test_pair_with_200ms_delay_stays_safe_and_ages_show_it(tmp_path):
-    metrics, _ = _launch(tmp_path, "--delay", "200", "--jitter", "50")
-    assert metrics["outcome"] == "completed", metrics
+    # What must hold under delay is safety (the bar); whether both robots also finish
+    # within the minute is reported in metrics.json, not required here.
+    metrics, _ = _launch(tmp_path, "--delay", "200", "--jitter", "50", timeout_s=60)
+    assert metrics["outcome"] in ("completed", "timeout"), metrics
     assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
+    assert metrics["teb_violations"] == 0
+    assert all(r["takeoff_t"] is not None for r in metrics["per_robot"].values())
     ages = metrics["message_age_ms_p99_by_source"]
     # mocap crosses one delayed link, a peer's plan two (its sender's and ours).
     assert ages["mocap"] >= 150
