@@ -16,7 +16,14 @@ planning cycle every ``1 / planning_rate_hz``:
 Plan time is one robot's whole cycle after the predictions exist: building the
 collision-risk tables from them, turning peers' plans into obstacles, the
 search and the output; wall-clock (``plan_ms_*``) and, because the machine may
-be shared, the same interval in CPU time (``plan_cpu_ms_*``). ``success_rate`` is the fraction of cycles that ended
+be shared, the same interval in CPU time (``plan_cpu_ms_*``).
+
+``success_rate``: cycles that produced a new plan ("ok", or "escape" when no
+plan keeps human risk below P_th, which a human walking at a 0.4 m/s drone
+forces); ``ok_rate``: cycles where every constraint held, P_th included;
+``escape_rate``, ``failed_rate`` (rule-5 holds). How many escapes a replay has
+depends on how the humans' routes meet the robots (``--humans-ahead`` shifts
+them). ``success_rate`` is the fraction of cycles that ended
 "ok" (a plan to the goal with every constraint held); a sample of plans is
 also run through the independent dense-time checker (``checker_violations``).
 The TEB comes from the FaSTrack block (``scaffold_agents.robot.fastrack``);
@@ -49,6 +56,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resolution", type=float, default=None, help="planner resolution in m (default: the fleet's)")
     parser.add_argument("--max-cycles", type=int, default=1200, help="stop the replay after this many cycles")
     parser.add_argument("--check-every", type=int, default=4, help="run the dense-time checker on every n-th plan")
+    parser.add_argument("--humans-ahead", type=float, default=PREROLL_S,
+                        help=f"seconds the humans walk (and are observed) before take-off (default {PREROLL_S})")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a PlannerConfig field (e.g. human_hold_margin_m=0.5), repeatable")
     parser.add_argument("--no-cold-compile", action="store_true", help="skip measuring the JIT compile time from an empty cache")
@@ -149,17 +158,21 @@ def run(args: argparse.Namespace) -> dict:
     started = time.perf_counter()
     warm_up()
     first_call = time.perf_counter() - started
-    result = replay_mission(fleet, overrides, max_cycles=args.max_cycles, check_every=args.check_every, progress=True)
+    if not (0.0 <= args.humans_ahead <= 60.0):
+        raise UserError("--humans-ahead must be in [0, 60] s")
+    result = replay_mission(fleet, overrides, max_cycles=args.max_cycles, check_every=args.check_every, progress=True,
+                            humans_ahead_s=args.humans_ahead)
     result["compile_cold_s"] = None if cold is None else round(cold, 2)
     result["first_call_s"] = round(first_call, 3)
     return result
 
 
 def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 1200, check_every: int = 4,
-                   progress: bool = False, teb_m: np.ndarray | None = None) -> dict:
+                   progress: bool = False, teb_m: np.ndarray | None = None, humans_ahead_s: float = PREROLL_S) -> dict:
     """Fly a fleet file's mission kinematically with the real predictor and planner (see the module docstring).
 
     ``teb_m``: use this TEB for every robot instead of asking the FaSTrack block.
+    ``humans_ahead_s``: how long the humans have been walking (and observed) at take-off.
     """
     from scaffold_agents.human_pred.fleet import model_from_fleet
     from scaffold_agents.human_pred.predictor import HumanPredictor
@@ -190,12 +203,14 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
     planners = {r.id: TrajectoryPlanner(cfg) for r in robots}
     cycle = 1.0 / fleet.timing.planning_rate_hz
 
+    walk_start = T0 - humans_ahead_s
+
     def observe(t: float) -> None:
         for walker, predictor in zip(walkers, predictors):
-            predictor.observe(t, walker.at(t - (T0 - PREROLL_S)))
+            predictor.observe(t, walker.at(t - walk_start))
 
-    for k in range(int(round(PREROLL_S / cycle))):
-        observe(T0 - PREROLL_S + k * cycle)
+    for k in range(int(round(humans_ahead_s / cycle))):
+        observe(walk_start + k * cycle)
 
     flying = {r.id: None for r in robots}
     published: dict[str, object] = {}
@@ -235,7 +250,8 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
             )
             request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64), np.asarray(robot.goal, dtype=np.float64),
                                   rt.planner_speed_mps, tebs[robot.id], robot.body_radius_m, robot.priority,
-                                  peers=peers, risk=risk.probability, previous=flying[robot.id])
+                                  peers=peers, risk=risk.probability, risk_per_human=risk.per_human,
+                                  previous=flying[robot.id])
             result = planners[robot.id].plan(request)
             elapsed = (time.perf_counter() - tick) * 1e3
             cpu_ms.append((time.thread_time() - cpu_tick) * 1e3)
@@ -271,7 +287,7 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
                     min_rr = min(min_rr, gap)
                 for walker in walkers:
                     if refs[a][2] - half[a][2] < fleet.safety.human_height_m:
-                        d = float(np.linalg.norm(refs[a][:2] - walker.at(tau - (T0 - PREROLL_S))))
+                        d = float(np.linalg.norm(refs[a][:2] - walker.at(tau - walk_start)))
                         min_rh = min(min_rh, d - walker.radius - fleet.robot(a).body_radius_m)
         for r in robots:
             if r.id not in arrived_at and np.allclose(flying[r.id].trajectory.position_at(t), r.goal, atol=1e-6):
@@ -293,7 +309,12 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
         "plan_ms_p50_by_rank": [round(_percentile(v, 50), 3) for v in by_rank],
         "plan_ms_p99_by_rank": [round(_percentile(v, 99), 3) for v in by_rank],
         "resolution_m": cfg.resolution_m,
-        "success_rate": round(ok / n_plans, 4),
+        # success: the cycle produced a new plan (not the rule-5 hold of a failure); an escape is
+        # the required answer to a start made unsafe by a human, so it counts, and is shown apart
+        "success_rate": round((ok + statuses["escape"]) / n_plans, 4),
+        "ok_rate": round(ok / n_plans, 4),
+        "escape_rate": round(statuses["escape"] / n_plans, 4),
+        "failed_rate": round(statuses["failed"] / n_plans, 4),
         "plans": n_plans,
         "statuses": dict(statuses),
         "not_ok_reasons": dict(reasons),
@@ -316,4 +337,5 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
         "teb_source": teb_source,
         "planner_speed_mps": types[robots[0].id].planner_speed_mps,
         "cycle_s": cycle,
+        "humans_ahead_s": humans_ahead_s,
     }

@@ -22,7 +22,7 @@ def test_pair_mission_with_real_predictions():
     out = replay_mission(fleet, max_cycles=400, check_every=1, teb_m=np.array([0.24, 0.24, 0.22]))
     assert out["robots_at_goal"] == 2
     assert out["checker_violations"] == 0 and out["checked"] > 300
-    assert out["statuses"].get("failed", 0) == 0
-    assert out["success_rate"] >= 0.95
+    assert out["statuses"].get("failed", 0) == 0 and out["success_rate"] == 1.0
+    assert out["ok_rate"] >= 0.95
     assert out["min_sep_robot_robot_m"] > 0.0
     assert out["min_sep_robot_human_m"] > 0.0
