@@ -44,18 +44,59 @@ class WalkerRisk:
         self.walkers = list(walkers)
         self.calls = 0
 
-    def __call__(self, xy, t, half_width) -> np.ndarray:
+    def per_human(self, xy, t, half_width) -> np.ndarray:
+        """(H, N): each walker's probability of being in the box."""
         self.calls += 1
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         t = np.asarray(t, dtype=np.float64).reshape(-1)
         hw = np.broadcast_to(np.asarray(half_width, dtype=np.float64), xy.shape)
-        free = np.ones(xy.shape[0])
-        for w in self.walkers:
+        out = np.zeros((len(self.walkers), xy.shape[0]))
+        for i, w in enumerate(self.walkers):
             c = w.centre(t)
             scale = w.sigma * np.sqrt(2.0)
-            mass = np.prod(0.5 * (erf((xy + hw - c) / scale) - erf((xy - hw - c) / scale)), axis=-1)
-            free *= 1.0 - w.weight * mass
-        return 1.0 - free
+            out[i] = w.weight * np.prod(0.5 * (erf((xy + hw - c) / scale) - erf((xy - hw - c) / scale)), axis=-1)
+        return out
+
+    def __call__(self, xy, t, half_width) -> np.ndarray:
+        return 1.0 - np.prod(1.0 - self.per_human(xy, t, half_width), axis=0)
+
+
+class SteppedRisk:
+    """A grid predictor's time behaviour on top of walkers: what ``human_pred.risk`` does.
+
+    Each walker is known only at its own steps ``t0_i + k dt``; at a step instant
+    the answer is that step's value, in between the larger of the two neighbouring
+    steps with the box grown by how far the walker can get (``v_h |t - t_k|``).
+    A valid upper bound on the walkers' true probability, but not continuous in
+    time: it dips at every step instant, and the steps of different walkers are
+    out of phase.
+    """
+
+    def __init__(self, walkers: list[Walker], dt: float = 0.1, reach: float = 1.5, phases: list[float] | None = None):
+        self.walkers = list(walkers)
+        self.dt, self.reach = dt, reach
+        self.phases = list(phases) if phases is not None else [0.037 * i for i in range(len(walkers))]
+
+    def per_human(self, xy, t, half_width) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        hw = np.broadcast_to(np.asarray(half_width, dtype=np.float64), xy.shape)
+        out = np.zeros((len(self.walkers), xy.shape[0]))
+        for i, (w, phase) in enumerate(zip(self.walkers, self.phases)):
+            single = WalkerRisk([w])
+            u = (t - (w.t0 + phase)) / self.dt
+            k = np.floor(u)
+            on_step = np.abs(u - np.round(u)) < 1e-6
+            t_lo = w.t0 + phase + k * self.dt
+            t_hi = t_lo + self.dt
+            lo = single.per_human(xy, t_lo, hw + self.reach * (t - t_lo)[:, None])[0]
+            hi = single.per_human(xy, t_hi, hw + self.reach * (t_hi - t)[:, None])[0]
+            at = single.per_human(xy, w.t0 + phase + np.round(u) * self.dt, hw)[0]
+            out[i] = np.where(on_step, at, np.maximum(lo, hi))
+        return out
+
+    def __call__(self, xy, t, half_width) -> np.ndarray:
+        return 1.0 - np.prod(1.0 - self.per_human(xy, t, half_width), axis=0)
 
 
 def config(
@@ -99,6 +140,7 @@ def request(
     peers: tuple[PeerPlan, ...] = (),
     risk=None,
     previous: Plan | None = None,
+    per_human=None,
 ) -> PlanRequest:
     return PlanRequest(
         t_now,
@@ -110,6 +152,7 @@ def request(
         priority,
         peers=tuple(peers),
         risk=risk,
+        risk_per_human=per_human,
         previous=previous,
     )
 

@@ -5,7 +5,8 @@ take-off from the floor or start in the air, land on a pad or stop in the
 air), up to three peers with random plans of random age (some gone, some
 dead, some with capped growth), up to three walking humans with real
 Gaussian risk, and sometimes a previous plan to splice onto. "ok" plans must
-pass every check, humans included; "escape" plans every deterministic check;
+pass every check, humans included (also for a risk function that, like the
+real grid predictor, dips at its step instants); "escape" plans every deterministic check;
 "failed" results must still carry a reason and a flyable hold that keeps the
 commitment. Nothing may raise.
 """
@@ -76,25 +77,30 @@ def scenes(draw):
             S.Walker((u(0, size[0]), u(0, size[1])), (walk * np.cos(heading), walk * np.sin(heading)), t,
                      sigma=u(0.15, 0.5), weight=u(0.2, 1.0))
         )
-    risk = S.WalkerRisk(walkers) if walkers else None
+    kind = draw(st.sampled_from(["smooth", "stepped"]))
+    risk = None
+    if walkers:
+        # "stepped" behaves in time like the real grid predictor (see scenes.SteppedRisk)
+        risk = S.WalkerRisk(walkers) if kind == "smooth" else S.SteppedRisk(walkers, reach=cfg.human_speed_mps)
+    per_human = risk.per_human if risk is not None and draw(st.booleans()) else None
     splice = draw(st.sampled_from([None, 0.1, 0.35]))
-    return cfg, teb, radius, speed, start, goal, tuple(peers), risk, splice
+    return cfg, teb, radius, speed, start, goal, tuple(peers), (risk, per_human), splice
 
 
 @settings(max_examples=int(__import__("os").environ.get("PLANNER_EXAMPLES", "120")), deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(scenes())
 def test_every_plan_passes_the_dense_time_checker(scene):
-    cfg, teb, radius, speed, start, goal, peers, risk, splice = scene
+    cfg, teb, radius, speed, start, goal, peers, (risk, per_human), splice = scene
     planner = planner_for(cfg)
     previous = None
     t = S.T0
     if splice is not None:
         first = planner.plan(S.request(t - splice, start, goal, priority=2, speed=speed, teb=teb, radius=radius,
-                                       peers=peers, risk=risk))
+                                       peers=peers, risk=risk, per_human=per_human))
         if first.status != "failed":
             previous = first.plan
     req = S.request(t, start, goal, priority=2, speed=speed, teb=teb, radius=radius, peers=peers, risk=risk,
-                    previous=previous)
+                    previous=previous, per_human=per_human)
     result = planner.plan(req)
     event(f"status={result.status}: {result.reason.split(':')[0]}")
     assert result.plan is not None

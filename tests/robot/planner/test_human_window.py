@@ -1,0 +1,45 @@
+"""The dense risk bound of a slice covers every instant of it, also for a predictor that dips at its steps."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scaffold_agents.robot.planner.human_window import query_risk
+from tests.robot.planner import scenes as S
+
+CFG = S.config((10.0, 10.0, 3.0), human_speed_mps=1.5)
+HALF = S.TEB + S.RADIUS
+
+walker = st.builds(
+    S.Walker,
+    st.tuples(st.floats(2, 8), st.floats(2, 8)),
+    st.tuples(st.floats(-1.0, 1.0), st.floats(-1.0, 1.0)),
+    st.just(S.T0),
+    sigma=st.floats(0.1, 0.5),
+    weight=st.floats(0.3, 1.0),
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.lists(walker, min_size=1, max_size=3),
+    st.tuples(st.floats(3, 7), st.floats(3, 7)),
+    st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)),
+    st.floats(0.0, 2.0),
+    st.sampled_from([0.05, 0.1]),
+    st.lists(st.floats(0.0, 0.1), min_size=3, max_size=3),
+    st.booleans(),
+)
+def test_slice_bound_covers_every_instant(walkers, centre, velocity, offset, slice_s, phases, per_human):
+    risk = S.SteppedRisk(walkers, dt=0.1, reach=CFG.human_speed_mps, phases=phases[: len(walkers)])
+    t_mid = S.T0 + offset
+    pos = np.array([[centre[0], centre[1], 1.0]])
+    vel = np.array([[velocity[0], velocity[1], 0.0]])
+    bound = query_risk(risk, pos, np.array([t_mid]), np.array([slice_s]), HALF, 0.4, CFG, vel,
+                       risk.per_human if per_human else None)[0]
+    ts = t_mid + np.linspace(-slice_s / 2, slice_s / 2, 201)
+    ts = np.unique(np.concatenate([ts, np.round((ts - S.T0) / 0.1) * 0.1 + S.T0]))  # include step instants
+    ts = ts[(ts >= t_mid - slice_s / 2) & (ts <= t_mid + slice_s / 2)]
+    xy = pos[0, :2] + vel[0, :2] * (ts - t_mid)[:, None]
+    pointwise = risk(xy, ts, HALF[:2] + CFG.human_radius_m)
+    assert bound >= pointwise.max() - 1e-9
