@@ -109,13 +109,16 @@ class Certificate:
         return (self.not_after - datetime.now(timezone.utc)).total_seconds() / 86400
 
 
+def _common_name(block: str) -> str:
+    match = re.search(r"commonName\s*=\s*(.+)", block)
+    return match.group(1).strip() if match else ""
+
+
 def read_certificate(path: Path) -> Certificate:
     text = _openssl("x509", "-in", str(path), "-noout", "-subject", "-issuer", "-serial", "-enddate",
                     "-ext", "subjectAltName", "-nameopt", "multiline")
-    issuer_block = text.split("issuer=", 1)[1] if "issuer=" in text else ""
-    subject_block = text.split("subject=", 1)[1].split("issuer=", 1)[0] if "subject=" in text else ""
-    subject_cn = (re.search(r"commonName\s*=\s*(.+)", subject_block) or [None, ""])[1].strip()
-    issuer_cn = (re.search(r"commonName\s*=\s*(.+)", issuer_block) or [None, ""])[1].strip()
+    subject_block, _, rest = text.partition("issuer=")
+    subject_cn, issuer_cn = _common_name(subject_block), _common_name(rest)
     serial = re.search(r"serial=([0-9A-Fa-f]+)", text).group(1).lower()
     end = re.search(r"notAfter=(.+)", text).group(1).strip()
     not_after = datetime.strptime(end, "%b %d %H:%M:%S %Y %Z").replace(tzinfo=timezone.utc)

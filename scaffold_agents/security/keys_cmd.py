@@ -20,7 +20,7 @@ from pathlib import Path
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime.config import Fleet, load_fleet
-from scaffold_agents.security.certs import CA_DAYS, LEAF_DAYS, KeyStore, KeysError, read_certificate
+from scaffold_agents.security.certs import CA_DAYS, LEAF_DAYS, KeyStore, read_certificate
 from scaffold_agents.security.identities import fleet_identities
 from scaffold_agents.security.tls import zenohd_config
 
@@ -90,10 +90,10 @@ def _issue_all(store: KeyStore, fleet: Fleet, operators: list[str], hosts: list[
     return names
 
 
-def _check_days(args: argparse.Namespace) -> None:
+def _check_days(args: argparse.Namespace, new_ca: bool = True) -> None:
     if not 1 <= args.days <= 3650 or not 1 <= args.ca_days <= 7300:
         raise UserError("--days must be within 1..3650 and --ca-days within 1..7300")
-    if args.days > args.ca_days:
+    if new_ca and args.days > args.ca_days:
         raise UserError("--days cannot exceed --ca-days: a certificate cannot outlive its CA")
 
 
@@ -106,95 +106,111 @@ def _summary(store: KeyStore, names: list[str]) -> None:
         print(f"  {name:<20} until {cert.not_after:%Y-%m-%d}{sans}")
 
 
-def run(args: argparse.Namespace) -> int:
-    command = args.keys_command
-    if command == "init":
-        _check_days(args)
-        fleet = load_fleet(args.fleet)
-        store = KeyStore(args.out)
-        if store.ca_key.exists() or store.trust_bundle.exists():
-            if not args.force:
-                raise UserError(f"{args.out} already holds a CA: use `scaffold keys issue` to add a certificate, "
-                                f"`scaffold keys rotate` to replace them all, or --force")
-            store.retire(store.names(), ca=True)
-        store.create_ca(fleet.name, days=args.ca_days)
-        names = _issue_all(store, fleet, args.operator, args.host, args.days)
-        _summary(store, names)
-        if fleet.zenoh.tls is None:
-            print(f"next: add to {args.fleet}:\n  [zenoh.tls]\n  keys_dir = \"{args.out}\"\n"
-                  f"and make every endpoint tls/... with mode = \"client\"", file=sys.stderr)
-        return 0
-    if command == "issue":
-        _check_days(args)
-        store = KeyStore(args.keys)
-        hosts = list(args.host)
-        existed = store.cert(args.name).exists()
-        if existed and not hosts:
-            # A renewal keeps the names the old certificate answered to (the router's hosts).
-            hosts = [san.split(":", 1)[1] for san in read_certificate(store.cert(args.name)).sans
-                     if san != f"DNS:{args.name}"]
-        elif args.name == "router" and not hosts:
-            hosts = ["localhost", "127.0.0.1", "::1"]
-        if existed:
-            store.retire([args.name], ca=False)
-        cert = read_certificate(store.issue(args.name, hosts=hosts, days=args.days))
-        print(f"{'renewed' if existed else 'issued'} {cert.subject_cn} until {cert.not_after:%Y-%m-%d}: "
-              f"{store.cert(args.name)}, {store.key(args.name)}")
-        return 0
-    if command == "rotate":
-        _check_days(args)
-        fleet = load_fleet(args.fleet)
-        store = KeyStore(args.keys)
-        if not store.has_ca:
-            raise UserError(f"{args.keys} holds no CA to rotate: scaffold keys init --fleet {args.fleet} --out {args.keys}")
-        extra_operators = [n.removeprefix("operator-") for n in store.names() if n.startswith("operator-")]
-        retired = store.retire(store.names(), ca=True)
-        store.create_ca(fleet.name, days=args.ca_days)
-        names = _issue_all(store, fleet, [*extra_operators, *args.operator], args.host, args.days)
-        _summary(store, names)
-        print(f"old CA and certificates moved to {retired}; copy the new files to every machine, "
-              f"then restart every process (docs/deploy.md, Security)", file=sys.stderr)
-        return 0
-    if command == "list":
-        store = KeyStore(args.keys)
-        if not store.trust_bundle.exists():
-            raise UserError(f"{args.keys}: no ca.crt (not a keys directory)")
-        if store.has_ca:
-            ca = read_certificate(store.ca_cert)
-            print(f"CA {ca.subject_cn} until {ca.not_after:%Y-%m-%d} ({ca.days_left:.0f} days)")
-        else:
-            print("no CA key here (a machine's copy): only ca.crt and its own certificates")
-        for name in store.names():
-            cert = read_certificate(store.cert(name))
-            warn = "  EXPIRES SOON" if cert.days_left < 30 else ""
-            print(f"  {name:<20} issuer {cert.issuer_cn!r}, until {cert.not_after:%Y-%m-%d} "
-                  f"({cert.days_left:.0f} days){warn}")
-        return 0
-    if command == "export":
-        store = KeyStore(args.keys)
-        try:
-            ca, cert, key = store.check_identity(args.name)
-        except KeysError as exc:
-            raise UserError(str(exc)) from None
-        out = KeyStore(args.out)
-        out.root.mkdir(parents=True, exist_ok=True)
-        out.root.chmod(0o700)
-        shutil.copyfile(ca, out.trust_bundle)
-        shutil.copyfile(cert, out.cert(args.name))
-        out.key(args.name).touch(mode=0o600)
-        out.key(args.name).chmod(0o600)
-        out.key(args.name).write_bytes(key.read_bytes())
-        print(f"{args.out}: ca.crt, {args.name}.crt, {args.name}.key (no CA key)")
-        return 0
-    if command == "zenohd":
-        fleet = load_fleet(args.fleet)
-        if fleet.zenoh.tls is None:
-            raise UserError(f"{args.fleet} has no [zenoh.tls] table")
-        listen = args.listen or ([fleet.zenoh.router] if fleet.zenoh.router else None)
-        if not listen:
-            raise UserError(f"{args.fleet} has no [zenoh] router endpoint: give --listen tls/0.0.0.0:7447")
-        keys_dir = args.keys_dir or str(Path(fleet.zenoh.tls.keys_dir).resolve())
-        print(json.dumps(zenohd_config(fleet, keys_dir, listen), indent=2))
-        return 0
-    raise UserError(f"unknown keys command {command!r}")
+def _init(args: argparse.Namespace) -> int:
+    _check_days(args)
+    fleet = load_fleet(args.fleet)
+    store = KeyStore(args.out)
+    if store.ca_key.exists() or store.trust_bundle.exists():
+        if not args.force:
+            raise UserError(f"{args.out} already holds a CA: use `scaffold keys issue` to add a certificate, "
+                            f"`scaffold keys rotate` to replace them all, or --force")
+        store.retire(store.names(), ca=True)
+    store.create_ca(fleet.name, days=args.ca_days)
+    names = _issue_all(store, fleet, args.operator, args.host, args.days)
+    _summary(store, names)
+    if fleet.zenoh.tls is None:
+        print(f"next: add to {args.fleet}:\n  [zenoh.tls]\n  keys_dir = \"{args.out}\"\n"
+              f"and make every endpoint tls/... with mode = \"client\"", file=sys.stderr)
+    return 0
 
+
+def _issue(args: argparse.Namespace) -> int:
+    _check_days(args, new_ca=False)
+    store = KeyStore(args.keys)
+    if store.has_ca:
+        ca_days_left = read_certificate(store.ca_cert).days_left
+        if args.days > ca_days_left:
+            raise UserError(f"the CA expires in {ca_days_left:.0f} days, before a {args.days}-day certificate "
+                            f"would: give --days {int(ca_days_left)} or rotate the CA (scaffold keys rotate)")
+    hosts = list(args.host)
+    existed = store.cert(args.name).exists()
+    if existed and not hosts:
+        # A renewal keeps the names the old certificate answered to (the router's hosts).
+        hosts = [san.split(":", 1)[1] for san in read_certificate(store.cert(args.name)).sans
+                 if san != f"DNS:{args.name}"]
+    elif args.name == "router" and not hosts:
+        hosts = ["localhost", "127.0.0.1", "::1"]
+    if existed:
+        store.retire([args.name], ca=False)
+    cert = read_certificate(store.issue(args.name, hosts=hosts, days=args.days))
+    print(f"{'renewed' if existed else 'issued'} {cert.subject_cn} until {cert.not_after:%Y-%m-%d}: "
+          f"{store.cert(args.name)}, {store.key(args.name)}")
+    return 0
+
+
+def _rotate(args: argparse.Namespace) -> int:
+    _check_days(args)
+    fleet = load_fleet(args.fleet)
+    store = KeyStore(args.keys)
+    if not store.has_ca:
+        raise UserError(f"{args.keys} holds no CA to rotate: scaffold keys init --fleet {args.fleet} --out {args.keys}")
+    # Operators added with `issue` since init keep their place.
+    extra_operators = [n.removeprefix("operator-") for n in store.names() if n.startswith("operator-")]
+    retired = store.retire(store.names(), ca=True)
+    store.create_ca(fleet.name, days=args.ca_days)
+    names = _issue_all(store, fleet, [*extra_operators, *args.operator], args.host, args.days)
+    _summary(store, names)
+    print(f"old CA and certificates moved to {retired}; copy the new files to every machine, "
+          f"then restart every process (docs/deploy.md, Security)", file=sys.stderr)
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    store = KeyStore(args.keys)
+    if not store.trust_bundle.exists():
+        raise UserError(f"{args.keys}: no ca.crt (not a keys directory)")
+    if store.has_ca:
+        ca = read_certificate(store.ca_cert)
+        print(f"CA {ca.subject_cn} until {ca.not_after:%Y-%m-%d} ({ca.days_left:.0f} days)")
+    else:
+        print("no CA key here (a machine's copy): only ca.crt and its own certificates")
+    for name in store.names():
+        cert = read_certificate(store.cert(name))
+        warn = "  EXPIRES SOON" if cert.days_left < 30 else ""
+        print(f"  {name:<20} issuer {cert.issuer_cn!r}, until {cert.not_after:%Y-%m-%d} "
+              f"({cert.days_left:.0f} days){warn}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    store = KeyStore(args.keys)
+    ca, cert, key = store.check_identity(args.name)
+    out = KeyStore(args.out)
+    out.root.mkdir(parents=True, exist_ok=True)
+    out.root.chmod(0o700)
+    shutil.copyfile(ca, out.trust_bundle)
+    shutil.copyfile(cert, out.cert(args.name))
+    out.key(args.name).touch(mode=0o600)
+    out.key(args.name).chmod(0o600)
+    out.key(args.name).write_bytes(key.read_bytes())
+    print(f"{args.out}: ca.crt, {args.name}.crt, {args.name}.key (no CA key)")
+    return 0
+
+
+def _zenohd(args: argparse.Namespace) -> int:
+    fleet = load_fleet(args.fleet)
+    if fleet.zenoh.tls is None:
+        raise UserError(f"{args.fleet} has no [zenoh.tls] table")
+    listen = args.listen or ([fleet.zenoh.router] if fleet.zenoh.router else None)
+    if not listen:
+        raise UserError(f"{args.fleet} has no [zenoh] router endpoint: give --listen tls/0.0.0.0:7447")
+    keys_dir = args.keys_dir or str(Path(fleet.zenoh.tls.keys_dir).resolve())
+    print(json.dumps(zenohd_config(fleet, keys_dir, listen), indent=2))
+    return 0
+
+
+_COMMANDS = {"init": _init, "issue": _issue, "rotate": _rotate, "list": _list, "export": _export, "zenohd": _zenohd}
+
+
+def run(args: argparse.Namespace) -> int:
+    return _COMMANDS[args.keys_command](args)

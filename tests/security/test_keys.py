@@ -134,4 +134,8 @@ def test_keys_errors_are_one_line(tmp_path, capsys, made):
     assert scaffold(["keys", "init", "--fleet", str(fleet_path), "--out", str(tmp_path / "k"), "--days", "9000"]) == 2
     assert "--days" in capsys.readouterr().err
     assert scaffold(["keys", "issue", "--keys", str(tmp_path / "none"), "--name", "bad name"]) == 2
+    capsys.readouterr()
+    _, store = made
+    assert scaffold(["keys", "issue", "--keys", str(store.root), "--name", "robot-cf1", "--days", "2000"]) == 2
+    assert "the CA expires in" in capsys.readouterr().err
 
