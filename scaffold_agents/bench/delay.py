@@ -82,11 +82,14 @@ def run(args: argparse.Namespace) -> dict:
     compute = args.compute_ms / 1e3 if args.compute_ms is not None else "cpu"
     variants = [args.variant] + ([] if args.no_ablation else ["no_inflation"])
     jobs = []
-    for variant in variants:
-        for delay in delays:
-            options = EpisodeOptions(variant=variant, delay_s=delay / 1e3, jitter_s=delay / 1e3 * args.jitter_fraction,
-                                     loss=args.loss, compute=compute, delay_scope=args.scope)
-            jobs += [job(fleet, args.seed + k, options, tag=f"{variant}@{delay:g}ms") for k in range(args.runs)]
+    # Seed by seed, so that a sweep stopped early (and resumed from --rows) has every cell equally filled.
+    for k in range(args.runs):
+        for variant in variants:
+            for delay in delays:
+                options = EpisodeOptions(variant=variant, delay_s=delay / 1e3,
+                                         jitter_s=delay / 1e3 * args.jitter_fraction, loss=args.loss,
+                                         compute=compute, delay_scope=args.scope)
+                jobs.append(job(fleet, args.seed + k, options, tag=f"{variant}@{delay:g}ms"))
     print(f"bench delay: {len(jobs)} episodes of {Path(args.fleet).name} ({len(fleet.robots)} robots, "
           f"{len(fleet.humans)} humans), delays {delays} ms, variants {variants}", file=sys.stderr, flush=True)
     started = time.monotonic()
@@ -131,6 +134,13 @@ def run(args: argparse.Namespace) -> dict:
         "min_sep_robot_robot_m_no_inflation": column(ablated, "min_sep_robot_robot_m"),
         "min_sep_robot_human_m": column(main, "min_sep_robot_human_m"),
         "min_sep_robot_human_m_no_inflation": column(ablated, "min_sep_robot_human_m"),
+        "reference_conflict_episodes": column(main, "reference_conflict_episodes"),
+        "reference_conflict_episodes_no_inflation": column(ablated, "reference_conflict_episodes"),
+        "reference_conflicts_measured_on": column(main, "reference_conflicts_measured_on"),
+        "reference_min_gap_m": column(main, "reference_min_gap_m"),
+        "reference_min_gap_m_no_inflation": column(ablated, "reference_min_gap_m"),
+        "teb_violations": column(main, "teb_violations"),
+        "teb_violations_no_inflation": column(ablated, "teb_violations"),
         "message_age_ms_p99": column(main, "message_age_ms_p99"),
         "table": table,
         "episodes": len(rows),

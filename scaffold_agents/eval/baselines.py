@@ -59,10 +59,13 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError("--runs must be at least 1")
     fleet = load_fleet(args.fleet)
     jobs = []
-    for variant in variants:
-        for delay in delays:
-            options = EpisodeOptions(variant=variant, delay_s=delay / 1e3, jitter_s=delay / 4e3, delay_scope=args.scope)
-            jobs += [job(fleet, args.seed + k, options, tag=f"{variant}@{delay:g}ms") for k in range(args.runs)]
+    # Seed by seed, so that a run stopped early (and resumed from --rows) has every cell equally filled.
+    for k in range(args.runs):
+        for variant in variants:
+            for delay in delays:
+                options = EpisodeOptions(variant=variant, delay_s=delay / 1e3, jitter_s=delay / 4e3,
+                                         delay_scope=args.scope)
+                jobs.append(job(fleet, args.seed + k, options, tag=f"{variant}@{delay:g}ms"))
     started = time.monotonic()
     rows = run_many(jobs, workers=args.workers, progress=stderr_progress("baselines"),
                     rows_file=Path(args.rows) if args.rows else None)

@@ -126,6 +126,8 @@ class EpisodeResult:
             "min_clearance_robot_static_m": m["min_clearance_robot_static_m"],
             "time_to_goal_s_mean": float(np.mean(ttg)) if ttg else None,
             "mission_time_s": m["mission_time_s"], "teb_violations": m["teb_violations"],
+            "reference_conflicts": m["reference_conflicts"]["episodes"],
+            "reference_min_gap_m": m["reference_conflicts"]["min_gap_m"],
             "path_length_m_mean": float(np.mean(list(self.path_length_m.values()))) if self.path_length_m else None,
             "message_age_ms_p99": m["message_age_ms_p99"],
             "message_age_ms_p99_by_source": m["message_age_ms_p99_by_source"],
@@ -207,6 +209,50 @@ def _path_lengths(truth: Truth, robot_ids: list[str]) -> dict[str, float]:
         steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
         out[rid] = float(np.sum(steps[on[1:] & on[:-1]]))
     return out
+
+
+def reference_conflicts(run: RunData, airborne: np.ndarray) -> dict:
+    """How often two airborne robots' *reference* boxes overlapped: the safety contract itself.
+
+    Each robot's reference is the plan in force at each truth sample (the latest by
+    ``made_at``, as ``metrics.teb_check`` takes it), its box that plan's TEB plus the
+    body radius. Rules 1-3 (docs/safety.md) keep these boxes apart at every instant;
+    bodies only touch if that fails *and* the tracking errors use up the TEBs, so
+    this counts what the age-aware inflation protects even where no body touched.
+    ``episodes``: maximal runs of overlapping samples, all pairs; ``min_gap_m``: the
+    smallest per-axis gap between two boxes (negative: overlapping).
+    """
+    from scaffold_agents.record import metrics as m
+
+    truth = run.truth
+    t = truth.t
+    robots = run.fleet.robots
+    refs = np.full((t.size, len(robots), 3), np.nan)
+    half = np.full((t.size, len(robots), 3), np.nan)
+    for r, robot in enumerate(robots):
+        plans = run.plans.get(robot.id, [])
+        if not plans:
+            continue
+        index = m.plan_in_force_index(np.array([p.made_at for p in plans]), t)
+        for k in np.unique(index[index >= 0]):
+            plan = plans[k]
+            if plan.state in ("grounded", "estopped"):
+                continue
+            where = np.flatnonzero(index == k)
+            refs[where, r] = m.interpolate_path(plan.times, plan.positions, t[where])
+            half[where, r] = plan.teb + plan.body_radius_m
+    count, min_gap = 0, None
+    for i in range(len(robots)):
+        for j in range(i + 1, len(robots)):
+            with np.errstate(invalid="ignore"):
+                gap = np.max(np.abs(refs[:, i] - refs[:, j]) - half[:, i] - half[:, j], axis=1)
+                both = airborne[:, i] & airborne[:, j] & np.isfinite(gap)
+                overlap = both & (gap < -1e-6)
+            count += int(m.episodes(overlap[:, None])[0])
+            if both.any():
+                low = float(np.min(gap[both]))
+                min_gap = low if min_gap is None else min(min_gap, low)
+    return {"episodes": count, "min_gap_m": None if min_gap is None else round(min_gap, 4)}
 
 
 def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOptions()) -> EpisodeResult:
@@ -328,8 +374,9 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
         message_counts=dict(network.sent), first_log_time=T0, last_log_time=clock.t, truncated=False,
         problem="", unreadable=0,
     )
-    metrics, _ = compute_metrics(run)
+    metrics, score = compute_metrics(run)
     metrics["outcome"] = outcome
+    metrics["reference_conflicts"] = reference_conflicts(run, score.airborne)
     metrics["rejected_messages"] = {n.robot.id: buses[i].rejections.snapshot() for i, n in enumerate(nodes)}
     return EpisodeResult(
         seed=seed, variant=options.variant, outcome=outcome, sim_time_s=clock.t - T0,

@@ -171,6 +171,10 @@ def aggregate(rows: list[dict]) -> dict:
         "mission_time_s": _mean(_values(rows, "mission_time_s")),
         "path_length_m": _mean(_values(rows, "path_length_m_mean")),
         "teb_violations": sum(int(r["teb_violations"] or 0) for r in rows),
+        # Reference-box overlaps (the safety contract), over the episodes that measured it.
+        "reference_conflict_episodes": sum(1 for r in rows if (r.get("reference_conflicts") or 0) > 0),
+        "reference_conflicts_measured_on": sum(1 for r in rows if r.get("reference_conflicts") is not None),
+        "reference_min_gap_m": _min(_values(rows, "reference_min_gap_m")),
         "message_age_ms_p99": _mean(_values(rows, "message_age_ms_p99")),
         "cpu_time_s_per_episode": _mean(_values(rows, "cpu_time_s")),
         "sim_time_s_per_episode": _mean(_values(rows, "sim_time_s")),

@@ -26,10 +26,12 @@ def _kinds(counts: dict) -> str:
 
 def delay_table(result: dict) -> str:
     lines = [
-        "| one-way delay (ms) | jitter (ms) | plan age p99 (ms) | collision-free % | collision-free %, inflation off "
-        "| episodes with contact r-r/r-h/r-static | same, inflation off | min sep robot-robot (m) | same, inflation off "
+        "| one-way delay (ms) | jitter (ms) | plan age p99 (ms) | episodes | collision-free % | collision-free %, inflation off "
+        "| episodes with contact r-r/r-h/r-static | same, inflation off "
+        "| episodes with reference-box overlap | same, inflation off | min reference-box gap (m) | same, inflation off "
+        "| min sep robot-robot (m) | same, inflation off "
         "| min sep robot-human (m) | success % | timeouts | time to goal (s) | x 0 ms | time to goal, inflation off (s) |",
-        "|" + "---|" * 15,
+        "|" + "---|" * 20,
     ]
     main = result["table"][result["variant"]]
     off = result["table"].get("no_inflation", [{}] * len(main))
@@ -37,9 +39,13 @@ def delay_table(result: dict) -> str:
         row, row_off = main[k], off[k] if off else {}
         lines.append("| " + " | ".join([
             _fmt(delay, 0), _fmt(result["jitter_ms"][k], 0), _fmt(row["message_age_ms_p99"], 0),
+            str(row["episodes"]),
             _fmt(row["collision_free_pct"], 0), _fmt(row_off.get("collision_free_pct"), 0),
             _kinds(row["episodes_with_collision_by_kind"]),
             _kinds(row_off["episodes_with_collision_by_kind"]) if row_off else "-",
+            f"{row.get('reference_conflict_episodes', '-')} of {row.get('reference_conflicts_measured_on', '-')}",
+            f"{row_off.get('reference_conflict_episodes', '-')} of {row_off.get('reference_conflicts_measured_on', '-')}",
+            _fmt(row.get("reference_min_gap_m"), 3), _fmt(row_off.get("reference_min_gap_m"), 3),
             _fmt(row["min_sep_robot_robot_m"]), _fmt(row_off.get("min_sep_robot_robot_m")),
             _fmt(row["min_sep_robot_human_m"]), _fmt(row["success_pct"], 0), str(row["timeouts"]),
             _fmt(row["time_to_goal_s"], 1), _fmt(result["time_to_goal_ratio_vs_0ms"][k]),
