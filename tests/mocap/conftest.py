@@ -16,37 +16,11 @@ from scaffold_agents.runtime.config import Zenoh, parse_fleet
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Transport
 from tests.mocap.fleets import fleet_text
+from tests.util import Inbox, wait_for  # noqa: F401  (re-exported for the mocap tests)
 
 PEER = Zenoh(mode="peer")
 
 
-def wait_for(predicate, timeout=10.0, period=0.01):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()
-
-
-class Inbox:
-    """Collects what a handler receives, thread-safely."""
-
-    def __init__(self):
-        self.items = []
-        self.lock = threading.Lock()
-
-    def __call__(self, item):
-        with self.lock:
-            self.items.append(item)
-
-    def snapshot(self):
-        with self.lock:
-            return list(self.items)
-
-    def __len__(self):
-        with self.lock:
-            return len(self.items)
 
 
 class ScriptedMock:

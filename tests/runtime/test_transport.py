@@ -13,17 +13,11 @@ from scaffold_agents.runtime.config import Zenoh
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Impairment, Transport
 from tests.runtime.messages import examples
+from tests.util import Inbox, wait_for
 
 PEER = Zenoh(mode="peer")
 
 
-def wait_for(predicate, timeout=10.0, period=0.01):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period)
-    return predicate()
 
 
 @pytest.fixture
@@ -36,18 +30,6 @@ def pair():
     a.close()
 
 
-class Inbox:
-    def __init__(self):
-        self.items = []
-        self.lock = threading.Lock()
-
-    def __call__(self, received):
-        with self.lock:
-            self.items.append(received)
-
-    def __len__(self):
-        with self.lock:
-            return len(self.items)
 
 
 def test_two_os_processes_exchange_poses(spawn):
