@@ -38,6 +38,7 @@ import zenoh
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Zenoh as ZenohSettings
+from scaffold_agents.runtime.config import is_loopback_endpoint
 
 log = logging.getLogger("scaffold.transport")
 
@@ -76,7 +77,6 @@ def tls_settings(settings: ZenohSettings, identity: str | None) -> dict[str, obj
         raise TransportError(str(exc)) from None
     from scaffold_agents.security.tls import link_settings
 
-    # Nothing but TLS: an endpoint override to tcp/... fails instead of going around it.
     return link_settings(ca.resolve(), cert.resolve(), key.resolve(), verify_name=tls.verify_name)
 
 
@@ -99,9 +99,10 @@ def zenoh_config(
     listen = settings.listen if listen is None else listen
     plain = [e for e in [*connect, *listen] if not e.startswith(("tls/", "quic/"))]
     if settings.tls is None and plain:
-        if settings.insecure:
-            _warn_once(f"insecure: plain TCP ({', '.join(plain)}): anyone who can reach these ports can "
-                       f"publish to the fleet (commands, plans, poses); use [zenoh.tls] on a shared network")
+        if settings.insecure or not all(is_loopback_endpoint(e) for e in plain):
+            _warn_once(f"{'insecure: ' if settings.insecure else ''}plain TCP ({', '.join(plain)}): anyone who "
+                       f"can reach these ports can publish to the fleet (commands, plans, poses); use [zenoh.tls] "
+                       f"on a shared network")
         else:
             _warn_once(f"plain TCP on this machine ({', '.join(plain)}): any local user can publish to the "
                        f"fleet; use [zenoh.tls] beyond a demo")

@@ -86,9 +86,11 @@ def test_plain_tcp_warns(caplog, monkeypatch):
     with caplog.at_level(logging.WARNING, logger="scaffold.transport"):
         zenoh_config(Zenoh(mode="client", connect=["tcp/192.168.1.1:7447"], insecure=True))
         zenoh_config(Zenoh(mode="client", connect=["tcp/127.0.0.1:7447"]))
+        zenoh_config(Zenoh(mode="client"), connect=["tcp/10.1.2.3:7447"])  # an override beyond loopback
     text = caplog.text
-    assert "insecure: plain TCP (tcp/192.168.1.1:7447)" in text
+    assert "insecure: plain TCP (tcp/192.168.1.1:7447): anyone who can reach these ports" in text
     assert "plain TCP on this machine (tcp/127.0.0.1:7447)" in text
+    assert "plain TCP (tcp/10.1.2.3:7447): anyone who can reach these ports" in text
 
 
 def test_a_tls_process_needs_its_identity_and_its_files(tmp_path, monkeypatch):
