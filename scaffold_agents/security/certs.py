@@ -251,10 +251,6 @@ class KeyStore:
                     os.replace(path, folder / ("ca" if path.parent == self.ca_dir else "") / path.name)
         return folder
 
-    def set_trust(self, *pem_files: Path) -> None:
-        """The trust bundle becomes the concatenation of ``pem_files`` (e.g. the new CA and the old one)."""
-        _write_public(self.trust_bundle, b"".join(p.read_bytes() for p in pem_files))
-
 
 def _write_public(path: Path, data: bytes) -> None:
     tmp = path.with_name(path.name + ".tmp")

@@ -26,7 +26,6 @@ Role = Literal["robot", "lab", "mocap", "recorder", "monitor", "operator", "rout
 FIXED: tuple[tuple[str, Role], ...] = (
     ("router", "router"), ("lab", "lab"), ("mocap", "mocap"), ("recorder", "recorder"), ("monitor", "monitor"),
 )
-ENV_IDENTITY = "SCAFFOLD_IDENTITY"
 
 
 @dataclass(frozen=True)
@@ -57,10 +56,3 @@ def fleet_identities(fleet: Fleet, extra_operators: list[str] = ()) -> list[Iden
     out += [Identity(operator_identity(n), "operator") for n in names]
     return out
 
-
-def identity_of(fleet: Fleet, name: str) -> Identity:
-    for identity in fleet_identities(fleet):
-        if identity.name == name:
-            return identity
-    known = ", ".join(i.name for i in fleet_identities(fleet))
-    raise ValueError(f"{name!r} is not an identity of fleet {fleet.name!r} (known: {known})")

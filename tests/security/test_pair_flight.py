@@ -43,8 +43,8 @@ def test_pair_flies_over_tls_with_zero_collisions(tmp_path):
         robots = [group.start(f"robot-{r.id}", scaffold_command("robot", "--fleet", path, "--id", r.id),
                               env={"SCAFFOLD_IDENTITY": f"robot-{r.id}"})
                   for r in sorted(fleet.fleet.robots, key=lambda r: r.priority)]
-        # Done when both have reached their goals and landed; a robot that reached its goal but is still
-        # landing when the time is up is scored too (the landing is the planner's business, not the link's).
+        # Done when both have landed; a robot that reached its goal but is still landing when the time
+        # is up counts as arrived (landing is the planner's business, not the link's).
         deadline = time.monotonic() + 120
         landed = False
         while time.monotonic() < deadline and not landed:
@@ -55,10 +55,6 @@ def test_pair_flies_over_tls_with_zero_collisions(tmp_path):
             time.sleep(0.2)
         with lock:
             final = dict(statuses)
-        # If this fails, compare tests/launch/test_launch.py::test_pair_flies_crosses_and_lands: the same
-    # scenario over plain TCP.
-    assert len(final) == 2 and all(s.goal_reached for s in final.values()), \
-        {rid: (s.mode, s.goal_reached, s.position, s.detail) for rid, s in final.items()}
         for child in robots:
             group.stop(child, 12.0)
         for child in (sim, recorder):
@@ -67,15 +63,19 @@ def test_pair_flies_over_tls_with_zero_collisions(tmp_path):
         if monitor is not None:
             monitor.close()
         group.stop_all(5.0)
+    metrics = write_report(run_dir, figures=False)
+    shown = ("robots_reporting_goal", "robots_at_goal", "collisions", "min_sep_robot_robot_m",
+             "min_sep_robot_human_m", "mission_time_s", "teb_violations", "rejected_messages",
+             "message_age_ms_p99_by_source")
+    print("pair over TLS:", "landed" if landed else "not both landed in 120 s", {k: metrics.get(k) for k in shown})
     # Each robot heard its peer through the router's rules, and nothing it received was refused.
     for rid, other in (("cf1", "cf2"), ("cf2", "cf1")):
         assert other in final[rid].message_ages_ms and "mocap" in final[rid].message_ages_ms
         assert sum(final[rid].rejected.values()) == 0, final[rid].rejected
-    metrics = write_report(run_dir, figures=False)
-    shown = ("robots_reporting_goal", "robots_at_goal", "collisions", "min_sep_robot_robot_m", "min_sep_robot_human_m", "mission_time_s",
-             "teb_violations", "rejected_messages", "message_age_ms_p99_by_source")
-    print("pair over TLS:", {k: metrics.get(k) for k in shown})
-    print("pair over TLS: landed" if landed else "pair over TLS: at the goals, not both landed in 120 s")
+    # If this fails, compare tests/launch/test_launch.py::test_pair_flies_crosses_and_lands: the same
+    # scenario over plain TCP.
+    assert len(final) == 2 and all(s.goal_reached for s in final.values()), \
+        {rid: (s.mode, s.goal_reached, s.position, s.detail) for rid, s in final.items()}
     assert metrics["robots_reporting_goal"] == 2, metrics
     assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
     assert metrics["rejected_messages"] == {}
