@@ -139,6 +139,23 @@ def parse(key: str) -> ParsedKey:
     return ParsedKey(fleet, kind, name)
 
 
+def key_for(fleet: str, message: Message) -> str:
+    """The key ``message`` travels on (its owner's; truth on the lab's "bodies" stream)."""
+    if isinstance(message, Pose):
+        return mocap(fleet, message.body)
+    if isinstance(message, Plan):
+        return plan(fleet, message.robot_id)
+    if isinstance(message, Status):
+        return status(fleet, message.robot_id)
+    if isinstance(message, Command):
+        return command(fleet, message.target)
+    if isinstance(message, MocapStatus):
+        return bridge_status(fleet, message.bridge)
+    if isinstance(message, Truth):
+        return truth(fleet)
+    raise KeyLayoutError(f"no key for a {type(message).__name__}")
+
+
 def payload_matches_key(parsed: ParsedKey, message: Message) -> str | None:
     """Why ``message`` may not travel on ``parsed``'s key, or None if it may."""
     want = parsed.message_type

@@ -26,11 +26,7 @@ CLIENT = Zenoh(mode="client")
 
 
 def key_for(message):
-    return {
-        "pose": lambda m: keys.mocap("lab", m.body), "plan": lambda m: keys.plan("lab", m.robot_id),
-        "status": lambda m: keys.status("lab", m.robot_id), "command": lambda m: keys.command("lab", m.target),
-        "truth": lambda m: keys.truth("lab"),
-    }[message.TYPE](message)
+    return keys.key_for("lab", message)
 
 
 @pytest.fixture

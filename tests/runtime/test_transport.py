@@ -54,14 +54,7 @@ def test_every_message_type_crosses(pair):
     time.sleep(0.3)
     sent = examples()
     for message in sent:
-        key = {
-            "pose": lambda m: keys.mocap("lab", m.body),
-            "plan": lambda m: keys.plan("lab", m.robot_id),
-            "status": lambda m: keys.status("lab", m.robot_id),
-            "command": lambda m: keys.command("lab", m.target),
-            "truth": lambda m: keys.truth("lab"),
-            "mocap_status": lambda m: keys.bridge_status("lab", m.bridge),
-        }[message.TYPE](message)
+        key = keys.key_for("lab", message)
         a.publish(key, message)
     assert wait_for(lambda: len(inbox) == len(sent))
     assert [r.message for r in inbox.items] == sent
