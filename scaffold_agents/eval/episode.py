@@ -89,6 +89,9 @@ class EpisodeOptions:
     max_time_s: float | None = None  # simulated seconds; default fleet.timing.mission_timeout_s
     wire_kinds: frozenset[str] = DEFAULT_WIRE_KINDS  # key kinds sent as bytes through wire.encode/decode
     keep_series: bool = False  # keep truth arrays in the result (for figures and the agreement test)
+    # The robot processes come up this long after the lab (scaffold launch: ~10 s for the
+    # lab, the kernels' preparation and cflib's connection), while the humans already walk.
+    robots_start_s: float = 0.0
 
 
 @dataclass
@@ -300,16 +303,15 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
         blocks = build_blocks(fleet, robot.id, planning=timed)
         node = RobotNode(fleet, robot.id, clock=clock, bus=bus, link=SimDroneLink(core.firmware(robot.id), clock),
                          blocks=blocks, options=NodeOptions(auto_start=True))
-        node.start()
-        node.status_tick(force=True)
-        node.mission.mode = "connecting"
         nodes.append(node)
         buses.append(bus)
 
     tracking_dt = 1.0 / fleet.timing.tracking_rate_hz
     planning_dt = 1.0 / fleet.timing.planning_rate_hz
-    next_track = [T0 + rng.uniform(0.0, tracking_dt) for _ in nodes]
-    next_plan = [T0 + rng.uniform(0.0, planning_dt) for _ in nodes]
+    t_start = T0 + options.robots_start_s
+    started_nodes = False
+    next_track = [t_start + rng.uniform(0.0, tracking_dt) for _ in nodes]
+    next_plan = [t_start + rng.uniform(0.0, planning_dt) for _ in nodes]
     pose_keys = {body: keys.mocap(fleet.name, body) for body in mocap.body_ids}
     max_time = options.max_time_s if options.max_time_s is not None else fleet.timing.mission_timeout_s
     end = T0 + max_time
@@ -324,6 +326,12 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
         c0 = time.thread_time()
         core.advance(t)
         clock.t = t
+        if not started_nodes and t >= t_start:
+            started_nodes = True
+            for node in nodes:  # as scaffold robot: subscribe, first status, then connect
+                node.start()
+                node.status_tick(force=True)
+                node.mission.mode = "connecting"
         for frame in mocap.due(t):
             positions = frame.positions.tolist()
             orientations = frame.quaternions.tolist()
@@ -362,7 +370,7 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
                     next_plan[i] = t + spent
         if t >= done_check:
             done_check = t + 0.1
-            if all(node.mission.mode in TERMINAL_MODES for node in nodes) and t > T0 + 1.0:
+            if started_nodes and all(node.mission.mode in TERMINAL_MODES for node in nodes) and t > t_start + 1.0:
                 outcome = "completed"
                 break
     for node in nodes:

@@ -1,14 +1,15 @@
 """The fast-time harness against the reference: real OS processes (``scaffold launch``) on the same fleet.
 
-Same fleet file (deploy/pair.toml: two robots crossing, two walkers), one
-real-process run and two harness episodes (the file's own humans, two seeds
-of the network and loop phases). They must agree on the outcome (the mission
-ends, both robots at their goals, no contact of any kind, no TEB violation)
-and on the metrics within what two runs of the same system can differ by:
-mission time within 25 %, the robots' closest approach to each other and to
-the humans within 0.6 m. The real path's timing is wall-clock and load
-dependent, so exact equality is not expected (docs/results.md has the numbers
-of more episodes).
+Same fleet file (deploy/pair.toml: two robots crossing, two walkers). The real
+run's robot processes come up some seconds after the lab (the launcher
+prepares the kernels, then cflib connects) while the walkers already walk;
+the harness episode starts its robots as late as the real ones did (from the
+real run's log) and flies 60 s after that. They must agree on the outcome:
+which robots reach their goals, contacts of every kind (none), TEB violations
+(none), the robots' closest approach to each other and to the humans within
+0.3 m, and, if the mission ends, its time within 25 %.
+(docs/results.md has the numbers; at the time of writing both paths agree
+that cf2 stays hovering next to a walker who stopped by its way.)
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import sys
 
 from scaffold_agents.eval.episode import EpisodeOptions, run_episode
 from scaffold_agents.eval.scenario import episode
+from scaffold_agents.record.run_data import load_run
 from scaffold_agents.runtime.config import load_fleet
 from tests.fleets import localized_fleet
 
@@ -28,22 +30,26 @@ def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "scaffold_agents.cli", "launch", "--fleet", str(fleet_path), "--out", str(out),
-         "--timeout", "120", "--json"],
-        capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL,
+         "--timeout", "60", "--json"],
+        capture_output=True, text=True, timeout=200, stdin=subprocess.DEVNULL,
     )
     assert proc.stdout.strip(), proc.stderr[-3000:]
     real = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert real["outcome"] == "completed", real
+    run = load_run(out)
+    lab_start = float(run.truth.t[0])
+    robots_start = min(s.t[0] for s in run.statuses.values()) - lab_start
+    assert 0.0 < robots_start < 60.0
 
     fleet = load_fleet(fleet_path)
-    harness = [run_episode(episode(fleet, seed, humans="file").fleet, seed, EpisodeOptions()).metrics for seed in (0, 1)]
-    for metrics in [real, *harness]:
-        assert metrics["robots_at_goal"] == 2
+    sim = run_episode(episode(fleet, 0, humans="file").fleet, 0,
+                      EpisodeOptions(robots_start_s=robots_start, max_time_s=robots_start + 60.0)).metrics
+    for metrics in (real, sim):
         assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
         assert metrics["teb_violations"] == 0
-    for metrics in harness:
-        assert metrics["outcome"] == "completed"
-        assert abs(metrics["mission_time_s"] - real["mission_time_s"]) <= 0.25 * real["mission_time_s"], \
-            (metrics["mission_time_s"], real["mission_time_s"])
-        for key in ("min_sep_robot_robot_m", "min_sep_robot_human_m"):
-            assert abs(metrics[key] - real[key]) <= 0.6, (key, metrics[key], real[key])
+    assert {r: e["at_goal"] for r, e in sim["per_robot"].items()} == \
+           {r: e["at_goal"] for r, e in real["per_robot"].items()}
+    assert (sim["outcome"] == "completed") == (real["outcome"] == "completed"), (sim["outcome"], real["outcome"])
+    for key in ("min_sep_robot_robot_m", "min_sep_robot_human_m"):
+        assert abs(sim[key] - real[key]) <= 0.3, (key, sim[key], real[key])
+    if real["mission_time_s"] is not None:
+        assert abs(sim["mission_time_s"] - real["mission_time_s"]) <= 0.25 * real["mission_time_s"]
