@@ -34,3 +34,16 @@ class Inbox:
     def __len__(self):
         with self.lock:
             return len(self.items)
+
+
+def wait_for_line(stream, text: str, max_lines: int = 20) -> str:
+    """Read lines from a child's stream until one contains ``text`` (warnings may come first)."""
+    seen = []
+    for _ in range(max_lines):
+        line = stream.readline()
+        if not line:
+            break
+        seen.append(line)
+        if text in line:
+            return line
+    raise AssertionError(f"no line with {text!r} among {seen!r}")

@@ -51,8 +51,9 @@ class LaunchResult:
 def _endpoint_host_port(endpoint: str) -> tuple[str, int]:
     proto, _, address = endpoint.partition("/")
     host, _, port = address.rpartition(":")
-    if proto != "tcp" or not host or not port.isdigit():
-        raise UserError(f"the local launcher needs a tcp router endpoint like tcp/127.0.0.1:7447, not {endpoint!r}")
+    if proto not in ("tcp", "tls") or not host or not port.isdigit():
+        raise UserError(f"the local launcher needs a tcp or tls router endpoint like tcp/127.0.0.1:7447, "
+                        f"not {endpoint!r}")
     return host.strip("[]"), int(port)
 
 
@@ -133,6 +134,10 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
     progress = Progress(fleet, options.progress)
     timeout_s = options.timeout_s or fleet.timing.mission_timeout_s
     links = link_settings(fleet, options)
+    tls = fleet.zenoh.tls
+    if tls is not None and not (Path(tls.keys_dir) / "ca.crt").exists():
+        raise UserError(f"the fleet uses TLS but {tls.keys_dir}/ca.crt does not exist: make the keys with "
+                        f"scaffold keys init --fleet {options.fleet_path} --out {tls.keys_dir}")
     monitor: Transport | None = None
     outcome, detail = "interrupted", "stopped by the user"
     try:
@@ -143,7 +148,7 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
                 raise UserError(f"something already listens on {router_endpoint}: another fleet running? "
                                 "stop it or give this fleet another [zenoh] router endpoint")
             router = group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router",
-                                            "--listen", router_endpoint, "--lease-ms", str(fleet.zenoh.lease_ms)])
+                                            "--fleet", str(fleet_copy), "--listen", router_endpoint])
             if not wait_tcp(host, port, 10.0, router):
                 raise UserError(f"the zenoh router did not come up on {router_endpoint}:\n{router.tail()}")
             progress.say(f"router on {router_endpoint}")
@@ -155,7 +160,7 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
             link_args = []
             for rid, link in delayed.items():
                 port = free_port()
-                robot_connect[rid] = f"tcp/127.0.0.1:{port}"
+                robot_connect[rid] = f"{router_endpoint.partition('/')[0]}/127.0.0.1:{port}"
                 link_args += ["--link", f"127.0.0.1:{port}={host}:{port_of(router_endpoint)},"
                                         f"{link.delay_ms:g},{link.jitter_ms:g}"]
             proxy = group.start("delay_proxy", [sys.executable, "-m", "scaffold_agents.launch.delay_proxy", *link_args])
@@ -168,10 +173,11 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
         prepare = group.start("prepare", [sys.executable, "-m", "scaffold_agents.robot.blocks", str(fleet_copy)])
         prepare.expected_exit = True
         progress.say("preparing FaSTrack tables and compiled kernels (cached after the first run)")
-        recorder = group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)))
+        recorder = group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)),
+                               env={"SCAFFOLD_IDENTITY": "recorder"})
         if not wait_log_line(recorder, "recording", 20.0):
             raise UserError(f"the recorder did not start:\n{recorder.tail()}")
-        sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)))
+        sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)), env={"SCAFFOLD_IDENTITY": "lab"})
         for robot in fleet.robots:
             if robot.simulated and not wait_crtp("127.0.0.1", robot.udp_port, 20.0, sim):
                 raise UserError(f"the simulated lab did not answer on {robot.uri}:\n{sim.tail()}")
@@ -182,7 +188,7 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
             raise UserError("preparing the robots' tables took more than 10 minutes") from None
         if prepare.returncode() != 0:
             raise UserError(f"preparing the robots' blocks failed:\n{prepare.tail()}")
-        monitor = Transport.open(fleet.zenoh)
+        monitor = Transport.open(fleet.zenoh, identity="monitor")
         monitor.subscribe(keys.statuses_all(fleet.name), progress.on_status, expected=wire.Status)
         for robot in sorted(fleet.robots, key=lambda r: r.priority):
             args = ["robot", "--fleet", str(fleet_copy), "--id", robot.id, *options.robot_args]
@@ -190,7 +196,7 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
                 args += ["--connect", robot_connect[robot.id]]
             if links[robot.id].loss > 0:
                 args += ["--loss", f"{links[robot.id].loss:g}"]
-            group.start(f"robot-{robot.id}", scaffold_command(*args))
+            group.start(f"robot-{robot.id}", scaffold_command(*args), env={"SCAFFOLD_IDENTITY": f"robot-{robot.id}"})
         progress.say(f"{len(fleet.robots)} robot processes started; mission timeout {timeout_s:g} s")
         deadline = time.monotonic() + timeout_s
         last_summary = time.monotonic()

@@ -20,7 +20,7 @@ import threading
 import zenoh
 
 from scaffold_agents.errors import UserError
-from scaffold_agents.runtime.config import Zenoh, load_fleet
+from scaffold_agents.runtime.config import Zenoh, is_loopback_endpoint, load_fleet
 from scaffold_agents.runtime.transport import zenoh_config
 
 
@@ -52,7 +52,11 @@ def main(argv: list[str] | None = None) -> int:
             if not args.listen:
                 raise UserError("give --listen ENDPOINT or --fleet FLEET.toml")
             listen = args.listen
-            settings = Zenoh(mode="router", listen=listen, lease_ms=args.lease_ms or 1000)
+            exposed = [e for e in listen if not is_loopback_endpoint(e)]
+            if exposed:
+                print(f"router: plain TCP on {', '.join(exposed)}: anyone who reaches it can publish to the "
+                      f"fleet (use --fleet with a [zenoh.tls] table beyond a test network)", file=sys.stderr)
+            settings = Zenoh(mode="router", listen=listen, lease_ms=args.lease_ms or 1000, insecure=bool(exposed))
         config = zenoh_config(settings, mode="router", connect=[], listen=listen, identity=args.identity,
                               access_control=access_control)
         session = zenoh.open(config)

@@ -132,7 +132,8 @@ def build(args: argparse.Namespace, console=None) -> tuple[Bridge, Transport]:
             math.inf if info.connect_retries else 5.0),
         reopen_in_process=not info.singleton, exclusive=info.exclusive, max_stuck_calls=info.max_stuck_calls,
     )
-    transport = Transport.open(fleet.zenoh, mode=args.mode, connect=args.connect, listen=args.listen)
+    transport = Transport.open(fleet.zenoh, mode=args.mode, connect=args.connect, listen=args.listen,
+                               identity=os.environ.get("SCAFFOLD_IDENTITY") or "mocap")
     bridge = Bridge(processor, lambda: connect(system, options), transport, bridge_settings, console=console)
     return bridge, transport
 

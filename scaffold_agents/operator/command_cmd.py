@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import getpass
 import re
 import time
@@ -25,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sender", help="who gives the order (default: the user name)")
     parser.add_argument("--repeat", type=int, default=3, help="send it this many times, 50 ms apart (default 3)")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint instead of the fleet's")
+    parser.add_argument("--identity", help="certificate name on a TLS fleet (default operator-SENDER)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
         sender = "op_" + sender[:28]
     if not 1 <= args.repeat <= 100:
         raise UserError("--repeat must be between 1 and 100")
-    transport = Transport.open(fleet.zenoh, connect=args.connect)
+    transport = Transport.open(fleet.zenoh, connect=args.connect,
+                               identity=args.identity or os.environ.get("SCAFFOLD_IDENTITY") or f"operator-{sender}")
     try:
         time.sleep(0.3)  # let the robots' subscriptions reach us: the first put may otherwise go nowhere
         key = keys.command(fleet.name, args.target)

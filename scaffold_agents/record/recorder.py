@@ -20,6 +20,7 @@ or as a process: ``scaffold record --fleet F --out RUN_DIR [--duration S]``
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import shutil
 import threading
@@ -120,7 +121,8 @@ class Recorder:
         self._writer.flush()
         self._thread = threading.Thread(target=self._write_loop, name="scaffold-recorder", daemon=True)
         self._thread.start()
-        self.transport = self._given_transport or Transport.open(self.fleet.zenoh, **self._open_args)
+        open_args = {"identity": os.environ.get("SCAFFOLD_IDENTITY") or "recorder", **self._open_args}
+        self.transport = self._given_transport or Transport.open(self.fleet.zenoh, **open_args)
         self._accepting = True
         self._subscription = self.transport.subscribe(keys.everything(self.fleet.name), self._on_message)
         self.transport.watch_liveliness(keys.alive_all(self.fleet.name), self._on_liveliness)

@@ -128,6 +128,7 @@ class PlanningCycle:
         if not inputs.wants_flight:
             return self._standing_plan(inputs, teb, "grounded", common)
         previous = inputs.previous
+        risk = CollisionRisk(predictions) if predictions else None
         request = PlanRequest(
             t_now=inputs.t_now,
             position=np.asarray(pose.position),
@@ -138,7 +139,8 @@ class PlanningCycle:
             body_radius_m=self.spec.body_radius_m,
             priority=self.spec.priority,
             peers=inputs.peers,
-            risk=CollisionRisk(predictions).probability if predictions else None,
+            risk=risk.probability if risk is not None else None,
+            risk_per_human=risk.per_human if risk is not None else None,
             previous=previous,
         )
         result = self.planner.plan(request)

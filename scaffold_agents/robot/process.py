@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import threading
@@ -100,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"robot {args.id}: {exc}") from None
     blocks = build_blocks(fleet, args.id, planning=worker)
     log.info("TEB %s m", [round(float(v), 3) for v in blocks.tracking_error_bound_m])
-    transport = Transport.open(fleet.zenoh, connect=args.connect, listen=args.listen)
+    transport = Transport.open(fleet.zenoh, connect=args.connect, listen=args.listen,
+                               identity=os.environ.get("SCAFFOLD_IDENTITY") or f"robot-{args.id}")
     link = CrazyflieLink(robot.uri)
     node = RobotNode(fleet, args.id, clock=WallClock(), bus=transport, link=link, blocks=blocks,
                      options=NodeOptions(auto_start=not args.wait_for_takeoff,

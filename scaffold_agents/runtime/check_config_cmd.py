@@ -35,6 +35,9 @@ def summary(fleet: Fleet) -> str:
         f"planning {t.planning_rate_hz} Hz, commit horizon {t.commit_horizon_s} s",
         f"  zenoh: {z.mode}, connect {z.connect}, listen {z.listen}, router {z.router}, "
         f"multicast {'on' if z.multicast_scouting else 'off'}, lease {z.lease_ms} ms",
+        (f"  security: mutual TLS, keys in {z.tls.keys_dir}, operators {z.tls.operators}, access control "
+         f"{'on' if z.tls.access_control else 'off'}") if z.tls else
+        f"  security: plain TCP{' (insecure = true: reachable beyond this machine)' if z.insecure else ', loopback only'}",
     ]
     return "\n".join(lines)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import time
@@ -62,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
         from scaffold_agents.runtime.transport import Transport
         from scaffold_agents.sim.sink import ZenohSink
 
-        transport = Transport.open(fleet.zenoh, mode=args.mode, connect=args.connect, listen=args.listen)
+        transport = Transport.open(fleet.zenoh, mode=args.mode, connect=args.connect, listen=args.listen,
+                                   identity=os.environ.get("SCAFFOLD_IDENTITY") or "lab")
         sink = ZenohSink(transport, fleet)
     try:
         lab = Lab(fleet, sink=sink)

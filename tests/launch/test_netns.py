@@ -13,6 +13,7 @@ from scaffold_agents.record.mcap_log import read_log
 from scaffold_agents.runtime.config import Zenoh
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import zenoh_config
+from tests.util import wait_for_line
 
 REASON = netns.unavailable_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}")
@@ -42,6 +43,7 @@ goal = [5.0, 5.0, 0.0]
 [zenoh]
 mode = "client"
 connect = ["{endpoint}"]
+insecure = true
 """)
     return path
 
@@ -66,7 +68,7 @@ def test_two_namespaces_talk_through_the_root_router_only(tmp_path, spawn):
             recorder = spawn(b.command([sys.executable, "-m", "scaffold_agents.cli", "record", "--fleet", str(fleet),
                                         "--out", str(run_dir), "--json"]),
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            assert "recording" in recorder.stderr.readline()
+            wait_for_line(recorder.stderr, "recording")
             time.sleep(1.0)
             publisher = spawn(a.command([sys.executable, "-m", "scaffold_agents.bench.pose_stream", "--connect",
                                          f"tcp/{a.host_ip}:{port}", "--rate", "100", "--count", "200"]))

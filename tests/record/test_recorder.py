@@ -8,6 +8,8 @@ import sys
 import time
 
 import pytest
+
+from tests.util import wait_for_line
 import zenoh
 from mcap.reader import make_reader
 
@@ -119,7 +121,7 @@ def test_a_killed_recorder_leaves_a_readable_log(tmp_path, fleet, router, spawn)
     run_dir = tmp_path / "run"
     proc = spawn([sys.executable, "-m", "scaffold_agents.cli", "record", "--fleet", str(fleet), "--out", str(run_dir)],
                  stderr=subprocess.PIPE, text=True)
-    assert "recording" in proc.stderr.readline()
+    wait_for_line(proc.stderr, "recording")
     publisher = Transport.open(CLIENT, connect=[router])
     try:
         time.sleep(0.5)
@@ -147,7 +149,7 @@ def test_sigterm_and_duration_finish_the_file(tmp_path, fleet, router, spawn):
         args = [sys.executable, "-m", "scaffold_agents.cli", "record", "--fleet", str(fleet), "--out", str(run_dir),
                 "--json"] + (["--duration", "1.5"] if how == "duration" else [])
         proc = spawn(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        assert "recording" in proc.stderr.readline()
+        wait_for_line(proc.stderr, "recording")
         if how == "sigterm":
             time.sleep(0.5)
             proc.send_signal(signal.SIGTERM)

@@ -30,6 +30,11 @@ def test_shipped_fleets_load():
     assert (len(pair.robots), len(pair.humans)) == (2, 2)
 
 
+def test_every_shipped_fleet_file_validates():
+    for path in sorted((ROOT / "deploy").glob("*.toml")):
+        load_fleet(path)
+
+
 def test_minimal_fleet_gets_defaults():
     fleet = parse_fleet(MINIMAL)
     assert fleet.name == "lab"
