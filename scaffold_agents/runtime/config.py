@@ -158,7 +158,7 @@ class Human(_Strict):
 
 class Safety(_Strict):
     # A state is unsafe when the human collision probability in its TEB exceeds this.
-    p_th: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    p_th: Annotated[float, Field(gt=0, lt=1)] = 0.1
     # Height of a human, as a vertical column from the floor (m).
     human_height_m: PositiveFloat = 2.0
     # Bound on clock skew between machines; added to every age computed.
