@@ -32,10 +32,8 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import random
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -119,7 +117,6 @@ def replay(fleet, cycles: int, preroll_s: float) -> dict:
     """Every robot's planning cycle on ``fleet``, kinematically; CPU ms per timed cycle."""
     from scaffold_agents.eval.variants import planning_for
     from scaffold_agents.robot.planner.problem import PeerPlan
-    from scaffold_agents.robot.planner.trajectory import Trajectory
     from scaffold_agents.robot.planning import OwnPose, PlanningInputs
     from scaffold_agents.sim.humans import Crowd
 

@@ -34,8 +34,6 @@ writes a real run's ``metrics.json``.
 
 from __future__ import annotations
 
-import logging
-import math
 import random
 import time
 from collections import defaultdict

@@ -20,7 +20,6 @@ agreement test flies exactly the file).
 
 from __future__ import annotations
 
-import math
 import random
 from dataclasses import dataclass
 

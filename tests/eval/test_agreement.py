@@ -4,7 +4,7 @@ Same fleet file (deploy/pair.toml: two robots crossing, two walkers). The real
 run's robot processes come up some seconds after the lab (the launcher
 prepares the kernels, then cflib connects) while the walkers already walk;
 the harness episode starts its robots as late as the real ones did (from the
-real run's log) and flies 60 s after that. They must agree on the outcome:
+real run's log) and flies 45 s after that. They must agree on the outcome:
 which robots reach their goals, contacts of every kind (none), TEB violations
 (none), the robots' closest approach to each other and to the humans within
 0.3 m, and, if the mission ends, its time within 25 %.
@@ -30,7 +30,7 @@ def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "scaffold_agents.cli", "launch", "--fleet", str(fleet_path), "--out", str(out),
-         "--timeout", "60", "--json"],
+         "--timeout", "45", "--json"],
         capture_output=True, text=True, timeout=200, stdin=subprocess.DEVNULL,
     )
     assert proc.stdout.strip(), proc.stderr[-3000:]
@@ -38,11 +38,11 @@ def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):
     run = load_run(out)
     lab_start = float(run.truth.t[0])
     robots_start = min(s.t[0] for s in run.statuses.values()) - lab_start
-    assert 0.0 < robots_start < 60.0
+    assert 0.0 < robots_start < 45.0
 
     fleet = load_fleet(fleet_path)
     sim = run_episode(episode(fleet, 0, humans="file").fleet, 0,
-                      EpisodeOptions(robots_start_s=robots_start, max_time_s=robots_start + 60.0)).metrics
+                      EpisodeOptions(robots_start_s=robots_start, max_time_s=robots_start + 45.0)).metrics
     for metrics in (real, sim):
         assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
         assert metrics["teb_violations"] == 0

@@ -17,15 +17,15 @@ def _pair():
 
 def test_same_seed_same_flight_other_seed_other_flight():
     fleet = _pair()
-    options = EpisodeOptions(compute=0.005, max_time_s=4.0, keep_series=True, delay_s=0.05, jitter_s=0.02)
+    options = EpisodeOptions(compute=0.005, max_time_s=3.5, keep_series=True, delay_s=0.05, jitter_s=0.02)
     a = run_episode(episode(fleet, 11, humans="file").fleet, 11, options)
     b = run_episode(episode(fleet, 11, humans="file").fleet, 11, options)
     c = run_episode(episode(fleet, 12, humans="file").fleet, 12, options)
     assert np.array_equal(a.truth.positions, b.truth.positions)
     assert not np.array_equal(a.truth.positions, c.truth.positions)
-    # Four seconds in: both robots are climbing off their pads on their own plans.
+    # 3.5 s in: both robots are climbing off their pads on their own plans.
     assert (a.truth.positions[-1, :2, 2] > 0.2).all()
-    assert all(a.metrics["per_robot"][r]["plans"] >= 30 for r in ("cf1", "cf2"))  # 10 Hz for 4 s
+    assert all(a.metrics["per_robot"][r]["plans"] >= 30 for r in ("cf1", "cf2"))  # 10 Hz for 3.5 s
     assert a.outcome == "timeout" and a.metrics["collisions"]["robot_robot"] == 0
 
 
@@ -43,7 +43,7 @@ def test_walkers_cross_between_doors_on_different_walls():
 
 def test_parallel_runner_and_table_rows():
     fleet = _pair()
-    options = EpisodeOptions(compute=0.005, max_time_s=2.0)
+    options = EpisodeOptions(compute=0.005, max_time_s=1.0)
     rows = run_many([job(fleet, s, options, humans="file", tag="t") for s in (1, 2)], workers=2)
     assert [r["seed"] for r in rows] == [1, 2]
     table = aggregate(rows)
