@@ -95,9 +95,16 @@ def test_own_mocap_dropout_holds_then_lands(lab_factory, tmp_path):
     lab.start_robot("cf2")
     lab.watch.wait(lambda: lab.watch.mode("cf2") == "holding", 60, "cf2 holding")
     at_hold = lab.watch.truth_position("cf2").copy()
+    blind_from = time.monotonic()
     lab.watch.wait(lambda: lab.watch.mode("cf2") == "landed", 30, "cf2 landed on its onboard estimator")
+    blind_s = time.monotonic() - blind_from
     status = lab.watch.last_status("cf2")
     assert not status.goal_reached
     final = lab.watch.truth_position("cf2")
     assert final[2] < 0.1
-    assert np.linalg.norm(final[:2] - at_hold[:2]) < 0.5, "drifted while descending blind"
+    # Blind, the IMU cannot feel the wind's velocity term: the drone may drift d_v per second,
+    # which is what its published standing plan promises peers (robot/fastrack/latency.py).
+    robot_type = lab.fleet.robot_type("cf2")
+    bound = 0.3 + robot_type.disturbance_velocity_mps * (blind_s + 1.0)
+    drift = float(np.linalg.norm(final[:2] - at_hold[:2]))
+    assert drift < bound, f"drifted {drift:.2f} m in {blind_s:.1f} s blind (bound {bound:.2f} m)"
