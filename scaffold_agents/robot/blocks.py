@@ -86,7 +86,9 @@ def build_blocks(fleet: Fleet, robot_id: str, planning: PlanningFn | None = None
     """The blocks for one robot; ``planning`` defaults to a cycle in this process."""
     robot_type = fleet.robot_type(robot_id)
     solution = _solution(fleet, robot_id)
-    controller = TrackingController(solution, ActuatorMap.from_robot_type(robot_type))
+    # Replay the commands over the oldest pose the mission still calls fresh.
+    oldest_pose_s = fleet.safety.delay_bound_s + fleet.timing.mocap_timeout_s + fleet.safety.clock_skew_bound_s
+    controller = TrackingController(solution, ActuatorMap.from_robot_type(robot_type), history_s=oldest_pose_s + 0.05)
     if planning is None:
         planning = build_planning_cycle(fleet, robot_id).run
     return Blocks(controller=controller, tracking_error_bound_m=solution.tracking_error_bound_m, planning=planning)

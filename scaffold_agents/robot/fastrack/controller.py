@@ -245,6 +245,7 @@ class BatchTrackingController:
         batch: int = 1,
         natural_frequency_rad_s: tuple[float, float] = (5.0, 5.0),
         blend: bool = True,
+        history_s: float = 0.25,
     ) -> None:
         params = solution.params
         self.solution = solution
@@ -272,9 +273,10 @@ class BatchTrackingController:
         consts[_C_G] = GRAVITY_MPS2
         consts[_C_BLEND] = 1.0 if blend else 0.0
         self._consts = consts
-        # Enough remembered commands to replay a pose up to 0.25 s old (older than the
-        # configured latency voids the guarantee, but the prediction is still the best guess).
-        self.history_depth = int(math.ceil(max(self.max_pose_age_s, 0.25) / params.hold_s)) + 2
+        # Enough remembered commands to replay a pose up to ``history_s`` old: a pose older
+        # than the configured latency only keeps its bound grown by robot/fastrack/latency.py
+        # if the whole age is replayed, so the robot sizes this to the oldest pose it accepts.
+        self.history_depth = int(math.ceil(max(self.max_pose_age_s, history_s) / params.hold_s)) + 2
         self.state_in = np.zeros((batch, 4, 3))
         self.out_cmd = np.zeros((batch, 3))
         self.out_diag = np.zeros((batch, 3, N_DIAG))
@@ -351,8 +353,9 @@ class TrackingController:
     something else in between (take-off, another mode), call ``reset()`` before resuming.
     """
 
-    def __init__(self, solution: FastrackSolution, actuator: ActuatorMap, natural_frequency_rad_s: tuple[float, float] = (5.0, 5.0)) -> None:
-        self._batch = BatchTrackingController(solution, actuator, 1, natural_frequency_rad_s)
+    def __init__(self, solution: FastrackSolution, actuator: ActuatorMap,
+                 natural_frequency_rad_s: tuple[float, float] = (5.0, 5.0), history_s: float = 0.25) -> None:
+        self._batch = BatchTrackingController(solution, actuator, 1, natural_frequency_rad_s, history_s=history_s)
         self._state = self._batch.state_in[0]
         self._cmd = self._batch.out_cmd[0]
         self._diag = self._batch.out_diag[0]
