@@ -85,7 +85,7 @@ def run_many(jobs: list[Job], workers: int | None = None,
     for k, item in enumerate(jobs):
         found = done_before.get((item.tag, item.seed))
         if found is not None:
-            results[k] = found
+            results[k] = {**found, "resumed": True}
         else:
             todo.append((k, item))
     sink = rows_file.open("a", encoding="utf-8") if rows_file is not None else None
