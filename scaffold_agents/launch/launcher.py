@@ -141,6 +141,17 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
     monitor: Transport | None = None
     outcome, detail = "interrupted", "stopped by the user"
     try:
+        # Tables and compiled kernels first (minutes on a fresh machine, seconds once cached), so
+        # that the lab, whose humans start walking at once, starts only when the robots can follow.
+        prepare = group.start("prepare", [sys.executable, "-m", "scaffold_agents.robot.blocks", str(fleet_copy)])
+        prepare.expected_exit = True
+        progress.say("preparing FaSTrack tables and compiled kernels (cached after the first run)")
+        try:
+            prepare.proc.wait(timeout=900)
+        except subprocess.TimeoutExpired:
+            raise UserError("preparing the robots' tables took more than 15 minutes") from None
+        if prepare.returncode() != 0:
+            raise UserError(f"preparing the robots' blocks failed:\n{prepare.tail()}")
         router_endpoint = fleet.zenoh.router
         if router_endpoint:
             host, port = _endpoint_host_port(router_endpoint)
@@ -170,9 +181,6 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
                     raise UserError(f"the delay proxy did not come up:\n{proxy.tail()}")
             progress.say("delay proxy: " + ", ".join(
                 f"{rid} {link.delay_ms:g}±{link.jitter_ms:g} ms" for rid, link in delayed.items()))
-        prepare = group.start("prepare", [sys.executable, "-m", "scaffold_agents.robot.blocks", str(fleet_copy)])
-        prepare.expected_exit = True
-        progress.say("preparing FaSTrack tables and compiled kernels (cached after the first run)")
         recorder = group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)),
                                env={"SCAFFOLD_IDENTITY": "recorder"})
         if not wait_log_line(recorder, "recording", 20.0):
@@ -182,12 +190,6 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
             if robot.simulated and not wait_crtp("127.0.0.1", robot.udp_port, 20.0, sim):
                 raise UserError(f"the simulated lab did not answer on {robot.uri}:\n{sim.tail()}")
         progress.say(f"simulated lab up ({len(fleet.robots)} Crazyflies, {len(fleet.humans)} humans)")
-        try:
-            prepare.proc.wait(timeout=600)
-        except subprocess.TimeoutExpired:
-            raise UserError("preparing the robots' tables took more than 10 minutes") from None
-        if prepare.returncode() != 0:
-            raise UserError(f"preparing the robots' blocks failed:\n{prepare.tail()}")
         monitor = Transport.open(fleet.zenoh, identity="monitor")
         monitor.subscribe(keys.statuses_all(fleet.name), progress.on_status, expected=wire.Status)
         for robot in sorted(fleet.robots, key=lambda r: r.priority):
