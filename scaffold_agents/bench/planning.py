@@ -23,9 +23,10 @@ plan keeps human risk below P_th, which a human walking at a 0.4 m/s drone
 forces); ``ok_rate``: cycles where every constraint held, P_th included;
 ``escape_rate``, ``failed_rate`` (rule-5 holds). How many escapes a replay has
 depends on how the humans' routes meet the robots (``--humans-ahead`` shifts
-them). ``success_rate`` is the fraction of cycles that ended
-"ok" (a plan to the goal with every constraint held); a sample of plans is
-also run through the independent dense-time checker (``checker_violations``).
+them). A sample of plans is also run through the independent dense-time
+checker (``checker_violations``): the hard constraints (arena, static
+obstacles, higher-priority tubes) for every plan, P_th too unless the plan is
+an escape.
 The TEB comes from the FaSTrack block (``scaffold_agents.robot.fastrack``);
 if that cannot be loaded, a stand-in of 1.25 x the closed-form bound is used
 and ``teb_source`` says so.

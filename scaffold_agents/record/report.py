@@ -102,6 +102,28 @@ def _arrival(score: RunScore, r: int) -> dict:
     return out
 
 
+def _replanning(plans: list, arrival: dict, period_s: float) -> dict:
+    """The planning rate as the plans show it, from take-off to arrival.
+
+    ``replan_hz_mean``: plans published per second over that span (the loop's long-run
+    rate, which a windowed estimate like ``Status.replan_hz`` scatters around by the
+    wake-up jitter of its end points); ``planning_cycles_missed``: gaps between
+    consecutive plans longer than 1.5 periods, each counted as the cycles it skipped.
+    """
+    start, end = arrival["takeoff_t"], arrival["arrival_t"]
+    if start is None or not plans:
+        return {"replan_hz_mean": None, "planning_cycles_missed": None}
+    made = sorted(p.made_at for p in plans)
+    last = end if end is not None else made[-1]
+    times = [t for t in made if start <= t <= last]
+    if len(times) < 2 or times[-1] <= times[0]:
+        return {"replan_hz_mean": None, "planning_cycles_missed": None}
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    missed = sum(int(round(g / period_s)) - 1 for g in gaps if g > 1.5 * period_s)
+    return {"replan_hz_mean": _round((len(times) - 1) / (times[-1] - times[0]), 3),
+            "planning_cycles_missed": missed}
+
+
 def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     fleet = run.fleet
     score = RunScore(run)
@@ -147,6 +169,7 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
             "teb_max_error_ratio": _round(teb["max_error_ratio"]),
             "teb_violations_reported": status.teb_violations[-1] if status and status.teb_violations else None,
             "plans": len(plans),
+            **_replanning(plans, arrival, 1.0 / fleet.timing.planning_rate_hz),
         }
         if status:
             flying = [i for i, mode in enumerate(status.mode) if mode == "flying"]
@@ -230,6 +253,9 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         "predict_ms_p50": _round(m.percentile(predict_ms, 50), 3),
         "predict_ms_p99": _round(m.percentile(predict_ms, 99), 3),
         "replan_hz_min": _round(min(hz_min), 3) if hz_min else None,
+        "replan_hz_mean_min": _round(min((e["replan_hz_mean"] for e in per_robot.values()
+                                          if e.get("replan_hz_mean") is not None), default=None), 3),
+        "planning_cycles_missed": sum(e.get("planning_cycles_missed") or 0 for e in per_robot.values()),
         "tracking_period_ms_nominal": _round(1e3 / fleet.timing.tracking_rate_hz, 3),
         "tracking_period_p99_ms_max": _round(max(
             (e["tracking_period_p99_ms_max"] for e in per_robot.values() if e.get("tracking_period_p99_ms_max")),

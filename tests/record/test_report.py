@@ -80,6 +80,17 @@ def test_clean_run_scores_clean(clean_run):
     assert json.loads((run_dir / "metrics.json").read_text()) == metrics
 
 
+
+def test_replanning_rate_comes_from_the_plans(clean_run):
+    _, metrics = clean_run
+    # The scenario replans once a second against the fleet's 10 Hz: between cf2's take-off (t = 2.1)
+    # and arrival (13.56) it published at t = 3, 4, ..., 13: 10 gaps of one second, 9 cycles missed each.
+    cf2 = metrics["per_robot"]["cf2"]
+    assert cf2["replan_hz_mean"] == pytest.approx(1.0)
+    assert cf2["planning_cycles_missed"] == 10 * 9
+    assert metrics["replan_hz_mean_min"] <= 1.0
+    assert metrics["planning_cycles_missed"] >= cf2["planning_cycles_missed"]
+
 def test_figures_are_written(clean_run):
     run_dir, metrics = clean_run
     assert set(metrics["figures"]) >= {"paths.png", "separations.png", "beta.png"}
