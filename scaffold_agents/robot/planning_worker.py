@@ -18,6 +18,7 @@ import time
 from multiprocessing.connection import Connection
 
 from scaffold_agents.robot.planning import PlanningInputs, PlanningOutputs
+from scaffold_agents.runtime.realtime import make_normal
 
 log = logging.getLogger("scaffold.robot.planning")
 
@@ -29,6 +30,8 @@ class WorkerError(RuntimeError):
 def _serve(conn: Connection, fleet_path: str, robot_id: str) -> None:
     # The parent handles SIGINT/SIGTERM (it must land first); the worker just follows its pipe.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Started from the robot's real-time threads: the search must compete like any other job.
+    make_normal()
     from scaffold_agents.robot.blocks import build_planning_cycle
     from scaffold_agents.runtime.config import load_fleet
 

@@ -58,7 +58,7 @@ class _Loop(threading.Thread):
 
     def run(self) -> None:
         if self.realtime:
-            make_realtime(f"{self.name} loop")
+            make_realtime(f"{self.name} loop", priority=REALTIME_PRIORITY_TRACKING)
         next_tick = time.monotonic()
         while not self.stop.is_set():
             try:
@@ -72,6 +72,10 @@ class _Loop(threading.Thread):
                 time.sleep(delay)
             else:
                 next_tick = time.monotonic()
+
+
+REALTIME_PRIORITY_TRACKING = 10
+REALTIME_PRIORITY_THREADS = 5
 
 
 def run(args: argparse.Namespace) -> int:
@@ -101,6 +105,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"robot {args.id}: {exc}") from None
     blocks = build_blocks(fleet, args.id, planning=worker)
     log.info("TEB %s m", [round(float(v), 3) for v in blocks.tracking_error_bound_m])
+    # Every thread that can hold the GIL the tracking loop waits for (zenoh's and cflib's
+    # callbacks, the planning loop) must not sit preempted behind other processes while
+    # holding it: the threads created from here on inherit a real-time priority below the
+    # tracking loop's. The planning worker drops it again (planning_worker.make_normal).
+    make_realtime("robot process threads", priority=REALTIME_PRIORITY_THREADS)
     transport = Transport.open(fleet.zenoh, connect=args.connect, listen=args.listen,
                                identity=os.environ.get("SCAFFOLD_IDENTITY") or f"robot-{args.id}")
     link = CrazyflieLink(robot.uri)

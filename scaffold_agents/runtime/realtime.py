@@ -20,3 +20,15 @@ def make_realtime(name: str, priority: int = 10) -> bool:
         return False
     log.info("%s runs at real-time priority (SCHED_FIFO %d)", name, priority)
     return True
+
+
+def make_normal() -> None:
+    """Put the calling thread back on the normal time-sharing policy (always allowed).
+
+    For a process started from a real-time thread: it inherits SCHED_FIFO, and heavy
+    work at that priority would starve everything else on its core.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (PermissionError, OSError, AttributeError):
+        pass

@@ -47,3 +47,38 @@ def test_worker_matches_the_in_process_cycle_and_restarts_after_a_kill():
                                    atol=1e-9)
     finally:
         worker.close()
+
+
+def _policy(pid: int) -> int:
+    # /proc/<pid>/stat field 41 (after the command name in parentheses): the scheduling policy.
+    with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+        return int(f.read().rsplit(")", 1)[1].split()[38])
+
+
+def test_a_worker_started_from_a_real_time_thread_plans_at_normal_priority():
+    import threading
+
+    import pytest
+
+    from scaffold_agents.runtime.realtime import make_realtime
+
+    box = {}
+
+    def start_worker():
+        # As in scaffold robot: the planning loop's thread runs at real-time priority and restarts the worker.
+        if not make_realtime("test thread", priority=5):
+            box["skip"] = True
+            return
+        box["worker"] = PlanningWorker(str(PAIR), "cf1")
+
+    thread = threading.Thread(target=start_worker)
+    thread.start()
+    thread.join(timeout=120)
+    if box.get("skip"):
+        pytest.skip("SCHED_FIFO is not allowed here (needs root or CAP_SYS_NICE)")
+    worker = box["worker"]
+    try:
+        assert _policy(os.getpid()) == os.SCHED_OTHER  # only that thread was made real-time
+        assert _policy(worker.pid) == os.SCHED_OTHER
+    finally:
+        worker.close()
