@@ -50,6 +50,10 @@ ONBOARD_DESCENT_MPS = 0.25
 # cuts its motors after 2 s (crtp.md, setpoint watchdog); a margin for the fall on top.
 DEAD_DRONE_GROWTH_S = 2.5
 GROUND_Z_M = 0.05
+# A gone drone seen lying still on the floor this long after its loss has no motors left: it
+# cannot move until its process is back (and then its mocap shows it moving again).
+RESTING_SPEED_MPS = 0.05
+RESTING_HEIGHT_M = 0.15
 
 
 class DroneLink(Protocol):
@@ -196,7 +200,7 @@ class RobotNode:
             robot_id = keys.parse(key).name
         except keys.KeyLayoutError:
             return
-        self.peers.on_liveliness(robot_id, alive)
+        self.peers.on_liveliness(robot_id, alive, self.clock.now())
 
     def on_command(self, received: Received) -> None:
         command: wire.Command = received.message
@@ -360,7 +364,10 @@ class RobotNode:
         Gone (liveliness lost) or never heard from: nobody commands that drone, so its
         firmware watchdog levels it out and cuts its motors within DEAD_DRONE_GROWTH_S; it
         is an obstacle at its freshest known position (mocap if newer than its plan),
-        growing at its speed limit for that long.
+        growing at its speed limit for that long. Once that long has passed since the loss
+        and the mocap shows it lying still on the floor, its motors are off and it stays
+        where it lies: no growth, or a robot next to it when it died could never leave the
+        box grown around it (it grows as fast as the robot can fly).
         """
         peer_config = self.fleet.robot(peer.robot_id)
         peer_type = self.fleet.robot_types[peer_config.type]
@@ -377,12 +384,21 @@ class RobotNode:
         if pose is not None and (plan is None or pose.t > plan.made_at):
             return PeerPlan(peer.robot_id, peer_config.priority, Trajectory.hover(pose.t, np.asarray(pose.position)),
                             np.asarray(plan.teb_m) if plan is not None else self.teb, peer_config.body_radius_m,
-                            peer_type.planner_speed_mps, pose.t, pose.t, alive=False, max_growth_s=DEAD_DRONE_GROWTH_S)
+                            peer_type.planner_speed_mps, pose.t, pose.t, alive=False,
+                            max_growth_s=0.0 if self._resting(peer, pose) else DEAD_DRONE_GROWTH_S)
         if plan is not None:
             return PeerPlan(peer.robot_id, plan.priority, Trajectory(plan.times, plan.positions, plan.velocities),
                             np.asarray(plan.teb_m), plan.body_radius_m, plan.speed_limit_mps, plan.made_at,
                             plan.committed_until, alive=False, max_growth_s=DEAD_DRONE_GROWTH_S)
         return None
+
+    def _resting(self, peer: PeerState, pose: wire.Pose) -> bool:
+        """Gone for longer than its watchdog needs to cut the motors, and lying still on the floor."""
+        if peer.alive is not False or peer.lost_at is None:
+            return False
+        since_loss = pose.t - peer.lost_at - self.fleet.safety.clock_skew_bound_s
+        return (since_loss >= DEAD_DRONE_GROWTH_S and pose.position[2] <= RESTING_HEIGHT_M
+                and float(np.linalg.norm(pose.velocity)) <= RESTING_SPEED_MPS)
 
     # -- publishing ---------------------------------------------------------------------------
     def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: str, goal: np.ndarray) -> None:

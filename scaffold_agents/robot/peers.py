@@ -22,6 +22,7 @@ class PeerState:
     plan_age_at_receipt_s: float = 0.0
     pose: wire.Pose | None = None
     alive: bool | None = None  # None: no liveliness news yet
+    lost_at: float | None = None  # our clock when its liveliness went (None while alive or unknown)
     plans_received: int = 0
     stale_plans_dropped: int = 0
 
@@ -64,11 +65,17 @@ class PeerTable:
             if peer.pose is None or pose.t > peer.pose.t:
                 peer.pose = pose
 
-    def on_liveliness(self, robot_id: str, alive: bool) -> None:
+    def on_liveliness(self, robot_id: str, alive: bool, now: float | None = None) -> None:
+        """``now``: our clock at the news; a loss is dated by the first report of it."""
         if robot_id == self.own_id:
             return
         with self._lock:
-            self._peer(robot_id).alive = alive
+            peer = self._peer(robot_id)
+            if alive:
+                peer.lost_at = None
+            elif peer.alive is not False:
+                peer.lost_at = now
+            peer.alive = alive
 
     def snapshot(self) -> list[PeerState]:
         """Copies of every peer's state, for one planning cycle."""
