@@ -88,8 +88,9 @@ class EpisodeOptions:
     wire_kinds: frozenset[str] = DEFAULT_WIRE_KINDS  # key kinds sent as bytes through wire.encode/decode
     keep_series: bool = False  # keep truth arrays in the result (for figures and the agreement test)
     # The robot processes come up this long after the lab (scaffold launch: ~10 s for the
-    # lab, the kernels' preparation and cflib's connection), while the humans already walk.
-    robots_start_s: float = 0.0
+    # lab, the kernels' preparation and cflib's connection), while the humans already walk;
+    # one figure for all, or one per robot id (robots left out start at 0).
+    robots_start_s: float | dict[str, float] = 0.0
 
 
 @dataclass
@@ -306,10 +307,11 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
 
     tracking_dt = 1.0 / fleet.timing.tracking_rate_hz
     planning_dt = 1.0 / fleet.timing.planning_rate_hz
-    t_start = T0 + options.robots_start_s
-    started_nodes = False
-    next_track = [t_start + rng.uniform(0.0, tracking_dt) for _ in nodes]
-    next_plan = [t_start + rng.uniform(0.0, planning_dt) for _ in nodes]
+    starts = [T0 + (options.robots_start_s.get(r.id, 0.0) if isinstance(options.robots_start_s, dict)
+                    else options.robots_start_s) for r in fleet.robots]
+    node_started = [False] * len(nodes)
+    next_track = [start + rng.uniform(0.0, tracking_dt) for start in starts]
+    next_plan = [start + rng.uniform(0.0, planning_dt) for start in starts]
     pose_keys = {body: keys.mocap(fleet.name, body) for body in mocap.body_ids}
     max_time = options.max_time_s if options.max_time_s is not None else fleet.timing.mission_timeout_s
     end = T0 + max_time
@@ -324,9 +326,9 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
         c0 = time.thread_time()
         core.advance(t)
         clock.t = t
-        if not started_nodes and t >= t_start:
-            started_nodes = True
-            for node in nodes:  # as scaffold robot: subscribe, first status, then connect
+        for i, node in enumerate(nodes):
+            if not node_started[i] and t >= starts[i]:  # as scaffold robot: subscribe, first status, then connect
+                node_started[i] = True
                 node.start()
                 node.status_tick(force=True)
                 node.mission.mode = "connecting"
@@ -368,7 +370,7 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
                     next_plan[i] = t + spent
         if t >= done_check:
             done_check = t + 0.1
-            if started_nodes and all(node.mission.mode in TERMINAL_MODES for node in nodes) and t > t_start + 1.0:
+            if all(node_started) and all(node.mission.mode in TERMINAL_MODES for node in nodes) and t > max(starts) + 1.0:
                 outcome = "completed"
                 break
     for node in nodes:

@@ -37,12 +37,14 @@ def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):
     real = json.loads(proc.stdout.strip().splitlines()[-1])
     run = load_run(out)
     lab_start = float(run.truth.t[0])
-    robots_start = min(s.t[0] for s in run.statuses.values()) - lab_start
-    assert 0.0 < robots_start < 45.0
+    # Each robot process came up at its own moment (its first status); the harness starts each as late.
+    robots_start = {rid: s.t[0] - lab_start for rid, s in run.statuses.items()}
+    assert all(0.0 < start < 45.0 for start in robots_start.values()), robots_start
 
     fleet = load_fleet(fleet_path)
     sim = run_episode(episode(fleet, 0, humans="file").fleet, 0,
-                      EpisodeOptions(robots_start_s=robots_start, max_time_s=robots_start + 45.0)).metrics
+                      EpisodeOptions(robots_start_s=robots_start,
+                                     max_time_s=min(robots_start.values()) + 45.0)).metrics
     for metrics in (real, sim):
         assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
         assert metrics["teb_violations"] == 0
