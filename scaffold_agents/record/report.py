@@ -111,11 +111,8 @@ def _replanning(plans: list, arrival: dict, period_s: float) -> dict:
     consecutive plans longer than 1.5 periods, each counted as the cycles it skipped.
     """
     start, end = arrival["takeoff_t"], arrival["arrival_t"]
-    if start is None or not plans:
-        return {"replan_hz_mean": None, "planning_cycles_missed": None}
     made = sorted(p.made_at for p in plans)
-    last = end if end is not None else made[-1]
-    times = [t for t in made if start <= t <= last]
+    times = [t for t in made if start is not None and start <= t <= (end if end is not None else made[-1])]
     if len(times) < 2 or times[-1] <= times[0]:
         return {"replan_hz_mean": None, "planning_cycles_missed": None}
     gaps = [b - a for a, b in zip(times, times[1:])]

@@ -65,7 +65,7 @@ class PeerTable:
             if peer.pose is None or pose.t > peer.pose.t:
                 peer.pose = pose
 
-    def on_liveliness(self, robot_id: str, alive: bool, now: float | None = None) -> None:
+    def on_liveliness(self, robot_id: str, alive: bool, now: float) -> None:
         """``now``: our clock at the news; a loss is dated by the first report of it."""
         if robot_id == self.own_id:
             return

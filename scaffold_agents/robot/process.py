@@ -45,6 +45,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
 
 
+# The tracking loop above every other thread of the process (see run()).
+REALTIME_PRIORITY_TRACKING = 10
+REALTIME_PRIORITY_THREADS = 5
+
+
 class _Loop(threading.Thread):
     """Calls ``fn`` every ``period_s`` on an absolute schedule; a tick that overruns is not made up."""
 
@@ -72,10 +77,6 @@ class _Loop(threading.Thread):
                 time.sleep(delay)
             else:
                 next_tick = time.monotonic()
-
-
-REALTIME_PRIORITY_TRACKING = 10
-REALTIME_PRIORITY_THREADS = 5
 
 
 def run(args: argparse.Namespace) -> int:

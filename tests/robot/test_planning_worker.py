@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 
 import numpy as np
+import pytest
 
 from scaffold_agents.robot.blocks import build_planning_cycle
 from scaffold_agents.robot.planning import OwnPose, PlanningInputs
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.runtime.config import load_fleet
+from scaffold_agents.runtime.realtime import make_realtime
 from tests.fleets import ROOT
 
 PAIR = ROOT / "deploy" / "pair.toml"
@@ -56,12 +59,6 @@ def _policy(pid: int) -> int:
 
 
 def test_a_worker_started_from_a_real_time_thread_plans_at_normal_priority():
-    import threading
-
-    import pytest
-
-    from scaffold_agents.runtime.realtime import make_realtime
-
     box = {}
 
     def start_worker():
