@@ -21,6 +21,14 @@ combine by noisy-OR. With only the combined risk, ``1 - (1 - r_a)(1 - r_b)``
 bounds the same thing (each human's probes are in there).
 
 Exposure. For the escape, ``sum_slices (risk - P_th)^+ delta`` over the window.
+With ``standing``, each slice's risk is the larger of the prediction's at the
+slice's time and at ``t_ref``: the person may also stay where they are now.
+The escape needs that second hypothesis because it runs exactly when the
+prediction has been failing. A person who stops or sidesteps (to dodge the
+drone, at a wall) looks irrational to the goal-directed model, so beta falls
+and the predicted mass spreads away from where they stand. Least exposure
+under that spread alone can steer the drone through the spot the person
+stands on.
 
 Only segments that can start inside the window (from nodes the robot can
 reach by then) are queried, all in one call.
@@ -85,11 +93,14 @@ def query_risk(
     config: PlannerConfig,
     velocity: np.ndarray | None = None,
     per_human: RiskFn | None = None,
+    held_at: float | None = None,
 ) -> np.ndarray:
     """The risk bound of each slice (0 where the robot's box is above every human).
 
     ``positions`` / ``times_abs``: slice centres; ``velocity``: the robot's velocity in
-    each slice (0 when omitted). NaN from the predictor counts as 1.
+    each slice (0 when omitted). ``held_at``: the humans held at their distribution of that
+    absolute time instead (both probes ask for it; only the robot moves within a slice).
+    NaN from the predictor counts as 1.
     """
     out = np.zeros(positions.shape[0])
     relevant = positions[:, 2] - own_half_width[2] < config.human_height_m
@@ -98,7 +109,10 @@ def query_risk(
     n = int(relevant.sum())
     vel = np.zeros((n, 3)) if velocity is None else velocity[relevant]
     probe_p, probe_t = slice_probes(positions[relevant], times_abs[relevant], slice_s[relevant], vel)
-    grow = (speed_mps + config.human_speed_mps) * slice_s[relevant]
+    v_h = config.human_speed_mps
+    if held_at is not None:
+        probe_t, v_h = np.full_like(probe_t, held_at), 0.0
+    grow = (speed_mps + v_h) * slice_s[relevant]
     footprint = own_half_width[:2] + config.human_radius_m
     half_width = np.tile(footprint[None, :] + grow[:, None], (2, 1))
     if per_human is not None:
@@ -133,6 +147,7 @@ def window_risk_tables(
     config: PlannerConfig,
     extra: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
     per_human: RiskFn | None = None,
+    standing: bool = False,
 ) -> tuple[RiskTables, np.ndarray | None]:
     """Risk and exposure of every edge that can be used in each window layer.
 
@@ -141,6 +156,8 @@ def window_risk_tables(
     source can be there. ``extra`` = (positions, times_rel, slice_s, velocities) of
     more slices (the committed prefix) evaluated in the same call; their risks are
     returned second. ``per_human``: the predictor's per-human query, for the tighter bound.
+    ``standing``: each window slice also counts the humans held where they are at ``t_ref``
+    (the escape's cost; see the module docstring).
     """
     K = t_layers.shape[0] - 1
     E = e_src.shape[0]
@@ -170,6 +187,10 @@ def window_risk_tables(
     values = query_risk(risk, all_pos, all_t + t_ref, all_slice, own_half_width, speed_mps, config, all_vel, per_human)
     sample_risk = np.zeros(seg.shape[0])
     sample_risk[in_window] = values[:n_main]
+    if standing:
+        held = query_risk(risk, all_pos[:n_main], all_t[:n_main] + t_ref, all_slice[:n_main], own_half_width,
+                          speed_mps, config, all_vel[:n_main], per_human, held_at=t_ref)
+        sample_risk[in_window] = np.maximum(sample_risk[in_window], held)
     worst = np.zeros(ks.shape[0])
     np.maximum.at(worst, seg, sample_risk)
     excess = np.zeros(ks.shape[0])

@@ -29,6 +29,7 @@ the rule-5 hold. ``plan`` never raises on a bad scene.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -36,7 +37,7 @@ from numba import njit
 
 from scaffold_agents.robot.planner import commitment
 from scaffold_agents.robot.planner.geometry import segment_blocked, obstacle_step_bounds, segment_hits_static
-from scaffold_agents.robot.planner.human_window import segment_samples, window_risk_tables
+from scaffold_agents.robot.planner.human_window import RiskTables, segment_samples, window_risk_tables
 from scaffold_agents.robot.planner.lattice import DIRECTIONS, Lattice, StaticMap, build_lattice, build_static_map
 from scaffold_agents.robot.planner.obstacle_map import MovingObstacles, pack_obstacles
 from scaffold_agents.robot.planner.peer_model import peer_obstacles
@@ -294,9 +295,9 @@ class TrajectoryPlanner:
                     np.abs(win_pos[e_dst] - on_previous[k + 1]).max(axis=1) < _SNAP
                 )
 
-        def window(obs: MovingObstacles):
+        def window(obs: MovingObstacles, costs: RiskTables = tables):
             reach_strict, parent, best, best_parent = window_dp(
-                win_pos, e_src, e_dst, e_static, e_reach, tables.risk, tables.exposure, cfg.p_th, start_v, t_layers,
+                win_pos, e_src, e_dst, e_static, e_reach, costs.risk, costs.exposure, cfg.p_th, start_v, t_layers,
                 *obs.kernel_args(), e_kept,
             )
             return np.nonzero(reach_strict[k1])[0], parent, best, best_parent
@@ -341,17 +342,18 @@ class TrajectoryPlanner:
             v = int(np.nonzero(win_ids == ids[0])[0][0])
             return self._window_path(v, frontier_parent, e_src, k1), nodes.positions(ids)
 
-        def goal_or_hold(frontier: np.ndarray, parents: np.ndarray, hold_obs: MovingObstacles, order: np.ndarray):
+        def goal_or_hold(frontier: np.ndarray, parents: np.ndarray, hold_obs: MovingObstacles, order: np.ndarray,
+                         unsafe: Callable[[np.ndarray], np.ndarray]):
             """To the goal from the frontier if possible, else hover at the first frontier node free forever."""
             status, K, R_lat, R_sp = run(frontier)
             if status == FOUND:
                 return (*assemble(parents, K, R_lat, R_sp), True)
-            for v in order[np.argsort(frozen_unsafe(order), kind="stable")]:
+            for v in order[np.argsort(unsafe(order), kind="stable")]:
                 if _hover_free(win_pos[v], t_layers[k1], *hold_obs.kernel_args()):
                     return self._window_path(int(v), parents, e_src, k1), np.zeros((0, 3)), False
             return None
 
-        strict_frontier, parent, best, best_parent = window(obstacles)
+        strict_frontier, parent, _, _ = window(obstacles)
         mode, relaxed, search_fail, found = "ok", (), None, None
         reason = "reached goal"
         if strict_frontier.size:
@@ -377,28 +379,44 @@ class TrajectoryPlanner:
                 yield_frontier, y_parent, _, _ = window(hard)
                 if yield_frontier.size:
                     to_goal = _chebyshev(win_pos[yield_frontier], goal)
-                    found = goal_or_hold(yield_frontier, y_parent, hard, yield_frontier[np.argsort(to_goal, kind="stable")])
+                    found = goal_or_hold(yield_frontier, y_parent, hard, yield_frontier[np.argsort(to_goal, kind="stable")],
+                                         frozen_unsafe)
                     relaxed = ("priority",)
                     reason = ("yield: keeping clear of a higher-priority plan would mean human risk above P_th; "
                               "crosses it inside the prediction window (its commitment is still avoided), ")
             if found is None:
-                det_frontier = np.nonzero(np.isfinite(best[k1]))[0]
-                escape_obs, escape_best, escape_parent = obstacles, best, best_parent
+                # The escape runs when the prediction is failing: each person may also stay where
+                # they are now (see human_window), for the exposure and for where it ends.
+                try:
+                    standing, _ = window_risk_tables(
+                        request.risk, win_pos, e_src, e_dst, e_reach, source_layer, t_layers, window_end, t_now,
+                        own_h, v_p, cfg, None, request.risk_per_human, standing=True,
+                    )
+                    _, _, unsafe_now = self._frozen_humans(request, nodes, win_ids, t_now, own_h, cfg,
+                                                           cfg.human_hold_margin_m)
+                except Exception as exc:
+                    return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
+                _, _, escape_best, escape_parent = window(obstacles, standing)
+                det_frontier = np.nonzero(np.isfinite(escape_best[k1]))[0]
+                escape_obs = obstacles
                 relaxed = ("humans",)
                 if not det_frontier.size and hard is not obstacles:
-                    _, _, escape_best, escape_parent = window(hard)
+                    _, _, escape_best, escape_parent = window(hard, standing)
                     det_frontier = np.nonzero(np.isfinite(escape_best[k1]))[0]
                     escape_obs, relaxed = hard, ("humans", "priority")
                 if det_frontier.size:
-                    # Where the humans are headed counts first: an escape that ends in their
-                    # held distribution is caught again next cycle (a walker is faster than us).
+                    # Where the humans are headed (or stand) counts first: an escape that ends in
+                    # their held distribution is caught again next cycle (a walker is faster than us).
+                    def escape_unsafe(v: np.ndarray) -> np.ndarray:
+                        return frozen_unsafe(v) | unsafe_now(v)
+
                     exposure = escape_best[k1, det_frontier]
-                    clear = ~frozen_unsafe(det_frontier)
+                    clear = ~escape_unsafe(det_frontier)
                     pool = det_frontier[clear] if clear.any() else det_frontier
                     pool_exposure = exposure[clear] if clear.any() else exposure
                     cutoff = pool_exposure.min() * (1 + 1e-9) + 1e-12
                     order = det_frontier[np.lexsort((exposure, ~clear))]
-                    found = goal_or_hold(pool[pool_exposure <= cutoff], escape_parent, escape_obs, order)
+                    found = goal_or_hold(pool[pool_exposure <= cutoff], escape_parent, escape_obs, order, escape_unsafe)
                     reason = "escape: human risk above P_th on every reachable path; least exposure, "
                     if found is None:
                         search_fail = "escape_blocked"

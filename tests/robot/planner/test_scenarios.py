@@ -125,7 +125,9 @@ def test_human_walking_at_a_hovering_drone_gets_the_least_risk_escape(walk):
     cfg = S.config((8.0, 6.0, 3.0))
     planner = TrajectoryPlanner(cfg)
     # hovering at (4, 3); a human 0.4 m away walks straight at it
-    risk = S.WalkerRisk([S.Walker((3.6, 3.0), (walk, 0.0), T, sigma=0.25)])
+    walker = S.Walker((3.6, 3.0), (walk, 0.0), T, sigma=0.25)
+    risk = S.WalkerRisk([walker])
+    standing = S.WalkerRisk([S.Walker(walker.start, (0.0, 0.0), T, sigma=walker.sigma)])
     hold = S.request(T, (4.0, 3.0, 1.0), (4.0, 3.0, 1.0), risk=risk)
     result = planner.plan(hold)
     assert result.status == "escape" and result.relaxed == ("humans",), result.reason
@@ -136,7 +138,15 @@ def test_human_walking_at_a_hovering_drone_gets_the_least_risk_escape(walk):
     fp = HALF[:2] + cfg.human_radius_m
 
     def exposure(path: np.ndarray) -> float:
-        return float(np.maximum(risk(path[:, :2], ts, fp) - cfg.p_th, 0).sum() * 0.02)
+        """The escape's cost: the human walks on as predicted, or stands where they are now.
+
+        With the planner's footprints: grown by how far robot and human can move in one
+        risk slice (human_window), a standing human only by the robot's part.
+        """
+        step = cfg.human_check_step_s
+        walks_on = risk(path[:, :2], ts, fp + (cfg.human_speed_mps + 0.4) * step)
+        stands = standing(path[:, :2], ts, fp + 0.4 * step)
+        return float(np.maximum(np.maximum(walks_on, stands) - cfg.p_th, 0).sum() * 0.02)
 
     stay = exposure(np.tile([4.0, 3.0, 1.0], (ts.size, 1)))
     escape = exposure(result.plan.trajectory.position_at(ts))
@@ -145,6 +155,26 @@ def test_human_walking_at_a_hovering_drone_gets_the_least_risk_escape(walk):
     for direction in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)]:
         dash = np.array([4.0, 3.0, 1.0]) + 0.4 * np.outer(ts - T, [*direction, 0])
         assert escape <= exposure(dash) + 1e-3
+
+
+@pytest.mark.parametrize("mirror", [(1, 1), (1, -1), (-1, 1), (-1, -1)])
+def test_an_escape_does_not_bet_on_a_person_walking_on(mirror):
+    """A person predicted to walk past the drone may stop instead: the escape keeps off where they stand.
+
+    Under the walking prediction alone the least exposure is to slip in behind the
+    person, through the spot they stand on now (0.28 m from it, against 0.76 m at the start).
+    """
+    sx, sy = mirror
+    cfg = S.config((8.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    spot = np.array([4.0 - 0.3 * sx, 3.0 - 0.7 * sy])
+    risk = S.WalkerRisk([S.Walker(tuple(spot), (0.4 * sx, 1.1 * sy), T, sigma=0.3)])
+    req = S.request(T, (4.0, 3.0, 1.0), (4.0, 3.0, 1.0), risk=risk)
+    result = planner.plan(req)
+    assert result.status == "escape" and result.relaxed == ("humans",), result.reason
+    ts = np.arange(T, T + cfg.human_horizon_s, 0.02)
+    distance = np.linalg.norm(result.plan.trajectory.position_at(ts)[:, :2] - spot, axis=1)
+    assert distance.min() >= distance[0] - 0.1, (distance[0], distance.min())
 
 
 def test_never_pushed_into_a_human_to_make_room_for_a_higher_priority_plan():
