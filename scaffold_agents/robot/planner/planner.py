@@ -21,7 +21,8 @@ What a cycle does (see the modules for the math):
 6. Output: absolute times, straight runs merged, the hover tail implied.
 
 If no path keeps human risk <= P_th inside the window (a human walked onto the
-robot), the least-exposure escape is returned instead of nothing; if no
+robot), the least-exposure escape is returned instead of nothing (every person
+either walking on as predicted or standing where they are now); if no
 deterministic path exists at all, the result is "failed" with a reason and
 the rule-5 hold. ``plan`` never raises on a bad scene.
 """

@@ -261,7 +261,8 @@ class PlanResult:
       higher-priority robot's tube inside the prediction window rather than fly into a
       human; every peer's commitment is still avoided), then human risk ("humans": no
       path keeps risk <= P_th, e.g. a human walked onto the robot; the plan minimises
-      predicted exposure ``sum (risk - P_th)^+ dt`` over the window). The arena, the
+      exposure ``sum (risk - P_th)^+ dt`` over the window, each person either walking on
+      as predicted or standing where they are now). The arena, the
       boxes and every peer's possible positions on the new piece always hold. It may
       stop short of the goal (``reaches_goal``).
     - "failed": no new plan; ``plan`` is the previous plan's committed part and a hover
