@@ -28,7 +28,8 @@ prediction has been failing. A person who stops or sidesteps (to dodge the
 drone, at a wall) looks irrational to the goal-directed model, so beta falls
 and the predicted mass spreads away from where they stand. Least exposure
 under that spread alone can steer the drone through the spot the person
-stands on.
+stands on. A held human does not move within a slice, so its footprint grows
+by the robot's ``v_p delta`` only, and both probes ask for time ``t_ref``.
 
 Only segments that can start inside the window (from nodes the robot can
 reach by then) are queried, all in one call.

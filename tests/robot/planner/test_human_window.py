@@ -52,15 +52,23 @@ def test_slice_bound_covers_every_instant(walkers, centre, velocity, offset, sli
     st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)),
     st.floats(0.0, 2.0),
     st.sampled_from([0.05, 0.1]),
+    st.floats(0.0, 0.1),
+    st.booleans(),
 )
-def test_standing_bound_covers_a_human_held_where_they_are_now(walkers, centre, velocity, offset, slice_s):
-    """The escape's second hypothesis: humans stay at their distribution of t_ref; only the robot moves."""
+def test_standing_bound_covers_a_human_held_where_they_are_now(walkers, centre, velocity, offset, slice_s,
+                                                                t_ref_offset, per_human):
+    """The escape's second hypothesis: humans stay at their distribution of t_ref; only the robot moves.
+
+    Probe and reference share the time t_ref (on a step or between two), so what is checked
+    is the robot's motion within the slice, not the predictor's time behaviour.
+    """
     risk = S.SteppedRisk(walkers, dt=0.1, reach=CFG.human_speed_mps)
-    t_ref = S.T0 + 0.013
+    t_ref = S.T0 + t_ref_offset
     t_mid = t_ref + offset
     pos = np.array([[centre[0], centre[1], 1.0]])
     vel = np.array([[velocity[0], velocity[1], 0.0]])
-    bound = query_risk(risk, pos, np.array([t_mid]), np.array([slice_s]), HALF, 0.4, CFG, vel, held_at=t_ref)[0]
+    bound = query_risk(risk, pos, np.array([t_mid]), np.array([slice_s]), HALF, 0.4, CFG, vel,
+                       risk.per_human if per_human else None, held_at=t_ref)[0]
     ts = t_mid + np.linspace(-slice_s / 2, slice_s / 2, 201)
     xy = pos[0, :2] + vel[0, :2] * (ts - t_mid)[:, None]
     held = risk(xy, np.full(ts.size, t_ref), HALF[:2] + CFG.human_radius_m)
