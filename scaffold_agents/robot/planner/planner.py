@@ -267,19 +267,21 @@ class TrajectoryPlanner:
             seg_v = (prefix.positions[1:] - prefix.positions[:-1]) / np.diff(p_rel)[:, None]
             extra = (pos[keep], times[keep], slice_s[keep], seg_v[seg[keep]])
         map_done = time.perf_counter()
+
+        def risk_failed(exc: Exception) -> PlanResult:
+            """A predictor that raises fails the cycle (rule-5 hold); plan() itself never raises."""
+            return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
+
         try:
             tables, prefix_risk = window_risk_tables(
                 request.risk, win_pos, e_src, e_dst, e_reach, source_layer, t_layers, window_end, t_now,
                 own_h, v_p, cfg, extra, request.risk_per_human,
             )
-        except Exception as exc:
-            return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
-        try:
             lat_block, sp_block, frozen_unsafe = self._frozen_humans(
                 request, nodes, win_ids, t_now + window_end, own_h, cfg, cfg.human_hold_margin_m
             )
         except Exception as exc:
-            return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
+            return risk_failed(exc)
         risk_done = time.perf_counter()
         committed_max_risk = float(prefix_risk.max()) if prefix_risk is not None and prefix_risk.size else 0.0
 
@@ -396,7 +398,7 @@ class TrajectoryPlanner:
                     _, _, unsafe_now = self._frozen_humans(request, nodes, win_ids, t_now, own_h, cfg,
                                                            cfg.human_hold_margin_m)
                 except Exception as exc:
-                    return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
+                    return risk_failed(exc)
                 _, _, escape_best, escape_parent = window(obstacles, standing)
                 det_frontier = np.nonzero(np.isfinite(escape_best[k1]))[0]
                 escape_obs = obstacles

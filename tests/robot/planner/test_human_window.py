@@ -20,21 +20,26 @@ walker = st.builds(
 )
 
 
-@settings(max_examples=200, deadline=None)
-@given(
+# A slice: the walkers, the robot's centre and velocity, the slice's time offset and length.
+SLICE = (
     st.lists(walker, min_size=1, max_size=3),
     st.tuples(st.floats(3, 7), st.floats(3, 7)),
     st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)),
     st.floats(0.0, 2.0),
     st.sampled_from([0.05, 0.1]),
-    st.lists(st.floats(0.0, 0.1), min_size=3, max_size=3),
-    st.booleans(),
 )
+
+
+def robot_box(centre, velocity) -> tuple[np.ndarray, np.ndarray]:
+    return np.array([[centre[0], centre[1], 1.0]]), np.array([[velocity[0], velocity[1], 0.0]])
+
+
+@settings(max_examples=200, deadline=None)
+@given(*SLICE, st.lists(st.floats(0.0, 0.1), min_size=3, max_size=3), st.booleans())
 def test_slice_bound_covers_every_instant(walkers, centre, velocity, offset, slice_s, phases, per_human):
     risk = S.SteppedRisk(walkers, dt=0.1, reach=CFG.human_speed_mps, phases=phases[: len(walkers)])
     t_mid = S.T0 + offset
-    pos = np.array([[centre[0], centre[1], 1.0]])
-    vel = np.array([[velocity[0], velocity[1], 0.0]])
+    pos, vel = robot_box(centre, velocity)
     bound = query_risk(risk, pos, np.array([t_mid]), np.array([slice_s]), HALF, 0.4, CFG, vel,
                        risk.per_human if per_human else None)[0]
     ts = t_mid + np.linspace(-slice_s / 2, slice_s / 2, 201)
@@ -46,15 +51,7 @@ def test_slice_bound_covers_every_instant(walkers, centre, velocity, offset, sli
 
 
 @settings(max_examples=200, deadline=None)
-@given(
-    st.lists(walker, min_size=1, max_size=3),
-    st.tuples(st.floats(3, 7), st.floats(3, 7)),
-    st.tuples(st.floats(-0.4, 0.4), st.floats(-0.4, 0.4)),
-    st.floats(0.0, 2.0),
-    st.sampled_from([0.05, 0.1]),
-    st.floats(0.0, 0.1),
-    st.booleans(),
-)
+@given(*SLICE, st.floats(0.0, 0.1), st.booleans())
 def test_standing_bound_covers_a_human_held_where_they_are_now(walkers, centre, velocity, offset, slice_s,
                                                                 t_ref_offset, per_human):
     """The escape's second hypothesis: humans stay at their distribution of t_ref; only the robot moves.
@@ -65,8 +62,7 @@ def test_standing_bound_covers_a_human_held_where_they_are_now(walkers, centre, 
     risk = S.SteppedRisk(walkers, dt=0.1, reach=CFG.human_speed_mps)
     t_ref = S.T0 + t_ref_offset
     t_mid = t_ref + offset
-    pos = np.array([[centre[0], centre[1], 1.0]])
-    vel = np.array([[velocity[0], velocity[1], 0.0]])
+    pos, vel = robot_box(centre, velocity)
     bound = query_risk(risk, pos, np.array([t_mid]), np.array([slice_s]), HALF, 0.4, CFG, vel,
                        risk.per_human if per_human else None, held_at=t_ref)[0]
     ts = t_mid + np.linspace(-slice_s / 2, slice_s / 2, 201)
