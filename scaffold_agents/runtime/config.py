@@ -145,15 +145,34 @@ class Robot(_Strict):
 
 
 class Human(_Strict):
-    """A simulated human: walks from ``start`` through ``goals`` in order."""
+    """A simulated human: walks from ``start`` through ``goals`` in order.
+
+    ``wait_s[k]`` is how long the person stands at ``goals[k]`` once there
+    (people stop at doors, next to a pad, in a corridor); with
+    ``after_last_goal = "stop"`` they stand at the last goal for good.
+    ``speed_mps`` goes up to a run. ``companion`` names another human this one
+    walks beside (a pair): it follows that person's route at their pace.
+    """
 
     id: Identifier
     start: Vec2
     goals: Annotated[list[Vec2], Field(min_length=1)]
-    speed_mps: Annotated[float, Field(gt=0, le=2.5)] = 1.2
+    speed_mps: Annotated[float, Field(gt=0, le=3.5)] = 1.2
     radius_m: PositiveFloat = 0.25
     # After the last goal: stay there ("stop") or walk the goals again ("loop").
     after_last_goal: Literal["stop", "loop"] = "stop"
+    # Seconds standing at each goal once reached (one per goal); none: walk straight on.
+    wait_s: list[NonNegativeFloat] | None = None
+    # Walks beside this human (their route, their pace) instead of its own goals.
+    companion: Identifier | None = None
+
+    @model_validator(mode="after")
+    def _waits(self) -> "Human":
+        if self.wait_s is not None and len(self.wait_s) != len(self.goals):
+            raise ValueError(f"wait_s has {len(self.wait_s)} values for {len(self.goals)} goals (one per goal)")
+        if self.companion == self.id:
+            raise ValueError(f"human {self.id!r} cannot be its own companion")
+        return self
 
 
 class Safety(_Strict):
@@ -399,6 +418,14 @@ class Fleet(_Strict):
         for j, goal in enumerate(self.prediction.goals or []):
             if not self.arena.contains(goal):
                 raise ValueError(f"prediction.goals[{j}]: {list(goal)} must be inside the arena")
+        human_ids = {h.id for h in self.humans}
+        for i, human in enumerate(self.humans):
+            if human.companion is None:
+                continue
+            if human.companion not in human_ids:
+                raise ValueError(f"humans[{i}].companion: {human.companion!r} is not a human of this fleet")
+            if next(h for h in self.humans if h.id == human.companion).companion is not None:
+                raise ValueError(f"humans[{i}].companion: {human.companion!r} walks beside someone itself (pairs only)")
         robot_ids = {r.id for r in self.robots}
         body_ids = robot_ids | {h.id for h in self.humans}
         for i, occlusion in enumerate(self.mocap.occlusions):
