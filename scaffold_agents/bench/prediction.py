@@ -51,7 +51,8 @@ from scaffold_agents.human_pred.risk import CollisionRisk
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_FLEET = ROOT / "deploy" / "paper.toml"
-DEFAULT_DATA_DIR = Path("/work/shared/data/pedestrians")
+# The ETH/UCY scenes kept in the repository (data/pedestrians/README.md: provenance and credit).
+DEFAULT_DATA_DIR = ROOT / "data" / "pedestrians"
 FRAME_S = 0.04  # 0.4 s per 10 frames
 LOOKAHEADS = (1.0, 2.0)
 
@@ -62,13 +63,15 @@ def _progress(message: str) -> None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", action="append", metavar="FILE", help="a pedestrian file (frame id x y); repeatable. "
-                        "Default: every *.txt in ../shared/data/pedestrians")
+                        "Default: every *.txt in the repository's data/pedestrians")
     parser.add_argument("--fleet", default=str(DEFAULT_FLEET), help="fleet file for the simulated runs (default: deploy/paper.toml)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per simulated population")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--fixed-beta", type=float, default=None, help="beta of the fixed-beta predictor (default: the largest)")
     parser.add_argument("--no-sim", action="store_true", help="skip the simulated populations (and the timing)")
     parser.add_argument("--no-data", action="store_true", help="skip the real pedestrian files")
+    parser.add_argument("--time-scale", type=float, default=1.0, metavar="K",
+                        help="replay the pedestrian files K times faster (people K times as fast); K > 0, default 1")
 
 
 # -- observations ----------------------------------------------------------------------
@@ -289,8 +292,11 @@ def _risk_timing(predictions: list) -> dict:
 # -- real pedestrians ------------------------------------------------------------------
 
 
-def load_pedestrians(path: Path) -> tuple[np.ndarray, dict]:
-    """Rows (frame, id, x, y) and per id (times, xy) sorted by time."""
+def load_pedestrians(path: Path, time_scale: float = 1.0) -> tuple[np.ndarray, dict]:
+    """Rows (frame, id, x, y) and per id (times, xy) sorted by time.
+
+    ``time_scale`` K replays the file K times faster: a frame's time is ``frame * 0.04 s / K``.
+    """
     try:
         rows = np.loadtxt(path, ndmin=2)
     except (OSError, ValueError) as exc:
@@ -301,12 +307,14 @@ def load_pedestrians(path: Path) -> tuple[np.ndarray, dict]:
     for pid in np.unique(rows[:, 1]):
         track = rows[rows[:, 1] == pid]
         track = track[np.argsort(track[:, 0], kind="stable")]
-        tracks[pid] = (track[:, 0] * FRAME_S, track[:, 2:4].copy())
+        tracks[pid] = (track[:, 0] * FRAME_S / time_scale, track[:, 2:4].copy())
     return rows, tracks
 
 
-def run_pedestrians(path: Path, fleet, fixed_beta: float) -> dict:
-    rows, tracks = load_pedestrians(path)
+def run_pedestrians(path: Path, fleet, fixed_beta: float, time_scale: float = 1.0) -> dict:
+    """Calibration of the adaptive and fixed-beta predictors on one file, replayed ``time_scale`` times faster."""
+    rows, tracks = load_pedestrians(path, time_scale)
+    frame_s = FRAME_S / time_scale
     lo = rows[:, 2:4].min(axis=0) - 1.0
     hi = rows[:, 2:4].max(axis=0) + 1.0
     goals = infer_goals([xy for _, xy in tracks.values()])
@@ -324,14 +332,14 @@ def run_pedestrians(path: Path, fleet, fixed_beta: float) -> dict:
     )
     models = {"adaptive": PredictionModel(betas=list(p.betas), **common), "fixed_beta": PredictionModel(betas=[fixed_beta], **common)}
     order = np.lexsort((rows[:, 1], rows[:, 0]))
-    out = {"pedestrians": len(tracks), "observations": len(rows), "goals": [[round(float(x), 2), round(float(y), 2)] for x, y in goals]}
+    out = {"pedestrians": len(tracks), "observations": len(rows), "time_scale": time_scale, "goals": [[round(float(x), 2), round(float(y), 2)] for x, y in goals]}
     for name, model in models.items():
         predictors: dict = {}
         tally = CoverageTally(LOOKAHEADS)
         betas = []
         for r in order:
             frame, pid, x, y = rows[r, :4]
-            t = frame * FRAME_S
+            t = frame * frame_s
             predictor = predictors.setdefault(pid, HumanPredictor(model, str(pid)))
             predictor.observe(t, (x, y))
             prediction = predictor.predict(t)
@@ -339,7 +347,8 @@ def run_pedestrians(path: Path, fleet, fixed_beta: float) -> dict:
             times, xy = tracks[pid]
             for lookahead in LOOKAHEADS:
                 k = int(round(lookahead / model.time_step))
-                truth = truth_at(times, xy, prediction.times[k], 10 * FRAME_S)
+                # Truth only between frames at most one recording interval apart.
+                truth = truth_at(times, xy, prediction.times[k], 10 * frame_s)
                 if truth is not None:
                     tally.add(prediction, lookahead, truth)
         summary = tally.summary()
@@ -355,6 +364,8 @@ def run(args: argparse.Namespace) -> dict:
     fixed_beta = args.fixed_beta if args.fixed_beta is not None else max(fleet.prediction.betas)
     if not (np.isfinite(fixed_beta) and fixed_beta > 0):
         raise UserError(f"--fixed-beta must be positive, got {fixed_beta}")
+    if not (np.isfinite(args.time_scale) and args.time_scale > 0):
+        raise UserError(f"--time-scale must be a finite number > 0 (K times faster), got {args.time_scale}")
     if args.no_data:
         data = []
     elif args.data:
@@ -411,7 +422,7 @@ def run(args: argparse.Namespace) -> dict:
         result["calibration"] = {"pedestrians": {}}
     for path in data:
         _progress(f"real pedestrians: {path.name}")
-        result["calibration"]["pedestrians"][path.stem] = run_pedestrians(path, fleet, fixed_beta)
+        result["calibration"]["pedestrians"][path.stem] = run_pedestrians(path, fleet, fixed_beta, args.time_scale)
     peds = result["calibration"]["pedestrians"]
     if peds:
         result["pedestrians_coverage_2s_min"] = min(v["adaptive"]["coverage_2s"] for v in peds.values())
