@@ -1,30 +1,35 @@
-"""A crowd of simulated pedestrians: goal-seeking walkers pushed around by social forces.
+"""A crowd of simulated pedestrians: people who walk, stop, stand, run and walk in pairs.
 
 Pure numpy (no clock, no network): time advances only through :meth:`Crowd.step`.
+Compiled helpers: the navigation field (:mod:`scaffold_agents.sim.navfield`)
+and the contact constraint (:mod:`scaffold_agents.sim.contacts`).
 
-Each human walks a list of goals at its own speed. Routes go around static
-obstacles: the walker heads for the first waypoint of its exact shortest path
-(:class:`~scaffold_agents.human_pred.shortest_path.VisibilityGraph`, corners
-offset by the body radius plus a margin), re-chosen every ``reroute_period_s``
-from wherever it has been pushed to. On top of that, a social-force model
-(Helbing and Molnar 1995) acts on the velocity, none of which the predictor
-knows about:
+The crowd shares none of the predictor's assumptions (and imports nothing
+from ``human_pred``): people route on their own travel-time field, which keeps
+them off walls and corners instead of along the exact shortest path, and a
+social-force model (Helbing and Molnar 1995) acts on the velocity:
 
-    dv/dt = (v0 e - v) / tau                                  drive toward the waypoint
+    dv/dt = (v_des - v) / tau                                 drive: route, pace, stopping, holding a spot
           + sum_j A_h exp((r_i + r_j - d_ij) / B_h) w(phi) n_ij  other humans (stronger ahead)
-          + side * |that| * right(e)                           pass others on the right
-          + sum_k A_r exp((r_i + r_k - d_ik) / B_r) n_ik        robots (positions given each step),
-          + side * |that ahead| * right(e)                       also passed on the right
+          + side * |that ahead| * right(e)                     pass others on the right
+          + sum_k A_k exp((r_i + r_k - d_ik) / B_k) n_ik        drones: hovering ones from afar,
+          + side * |that ahead| * right(e)                       parked ones like furniture
           + sum_o A_w exp((r_i - d_io) / B_w) n_io              obstacle boxes and arena walls
           + noise
 
-Speed is capped at ``max_speed_factor * v0``. After the force step, bodies that
-still overlap are separated and bodies that entered an obstacle or left the
-arena are put back (a hard contact constraint, as real bodies cannot
-interpenetrate); ``contacts_resolved`` counts how often that was needed.
+v_des is the person's speed along -grad T of the field to the current goal,
+braking comfortably (v <= sqrt(2 a d)) for a goal where they will stand. At
+a goal with ``wait_s`` they stand that long, holding the spot (pushed aside,
+they step back), then walk on; after the last goal they stand there for good
+("stop") or start over ("loop"). A companion has no route of its own: it
+takes its partner's route and pace and keeps a slot beside them (behind them
+where there is no room beside, as in a doorway), and the pair push each
+other only at contact range.
 
-After its last goal a human either stops there (and keeps holding that spot
-when pushed) or starts over at its first goal ("loop").
+Speed is capped at ``max_speed_factor * v0``. After the force step a hard
+contact constraint separates overlapping bodies and puts back anyone inside
+an obstacle, a parked drone (z below ``parked_below_m``) or outside the
+arena; ``contacts_resolved`` counts the sweeps that had to move someone.
 """
 
 from __future__ import annotations
@@ -34,8 +39,8 @@ from typing import TYPE_CHECKING, Iterable, Sequence
 
 import numpy as np
 
-from scaffold_agents.human_pred.grid import Box2, boxes_array
-from scaffold_agents.human_pred.shortest_path import GoalRoutes, VisibilityGraph
+from scaffold_agents.sim.contacts import resolve_contacts
+from scaffold_agents.sim.navfield import Box2, NavParams, boxes_array, room_grid
 
 if TYPE_CHECKING:
     from scaffold_agents.runtime.config import Fleet
@@ -49,6 +54,8 @@ class SimHuman:
     speed_mps: float = 1.2
     radius_m: float = 0.25
     after_last_goal: str = "stop"  # or "loop"
+    wait_s: tuple[float, ...] = ()  # seconds standing at each goal; empty: none
+    companion: str | None = None  # walks beside this human (their route and pace)
 
 
 @dataclass(frozen=True)
@@ -59,23 +66,77 @@ class SocialForceParams:
     # Weight of humans behind (phi = 180 deg) relative to those ahead.
     anisotropy: float = 0.35
     side_step: float = 0.6
-    robot_strength_mps2: float = 5.0
-    robot_range_m: float = 0.5
+    # Hovering drones: people give them a wide berth (about 1.2-1.5 m centre to centre head on).
+    robot_strength_mps2: float = 8.0
+    robot_range_m: float = 0.8
     robot_radius_m: float = 0.2
+    # A drone lower than this above the floor stands on it: walked around like furniture, never onto.
+    parked_below_m: float = 0.3
+    parked_strength_mps2: float = 4.0
+    parked_range_m: float = 0.3
     wall_strength_mps2: float = 6.0
     wall_range_m: float = 0.15
+    # Pairs walk this far apart, centre to centre, and only push each other at contact range.
+    companion_spacing_m: float = 0.7
+    companion_range_m: float = 0.05
+    companion_gain_per_s: float = 1.5
     noise_mps2: float = 0.1
     max_speed_factor: float = 1.3
     goal_tolerance_m: float = 0.3
-    route_margin_m: float = 0.15
-    reroute_period_s: float = 0.1
+    # Deceleration people are comfortable with when they stop at a goal.
+    stopping_decel_mps2: float = 0.8
+    # Below this speed a person is standing: they keep the way they last faced.
+    facing_speed_mps: float = 0.3
+    contact_sweeps: int = 3
+    nav: NavParams = NavParams()
 
 
 def _as_human(h) -> SimHuman:
     if isinstance(h, SimHuman):
         return h
-    hid, start, goals, speed, radius, after = h
-    return SimHuman(str(hid), tuple(start), tuple(tuple(g) for g in goals), float(speed), float(radius), str(after))
+    hid, start, goals, speed, radius, after, *rest = h
+    wait = tuple(float(w) for w in rest[0]) if rest and rest[0] else ()
+    companion = str(rest[1]) if len(rest) > 1 and rest[1] is not None else None
+    return SimHuman(str(hid), tuple(start), tuple(tuple(g) for g in goals), float(speed), float(radius),
+                    str(after), wait, companion)
+
+
+def _check(humans: Sequence[SimHuman]) -> None:
+    ids = [h.id for h in humans]
+    if len(set(ids)) != len(ids):
+        raise ValueError("human ids must be unique")
+    for h in humans:
+        if h.companion is None and not h.goals:
+            raise ValueError(f"human {h.id!r} has no goals")
+        if h.companion is not None and h.companion not in ids:
+            raise ValueError(f"human {h.id!r}: companion {h.companion!r} is not in the crowd")
+        if h.after_last_goal not in ("stop", "loop"):
+            raise ValueError(f"human {h.id!r}: after_last_goal must be 'stop' or 'loop'")
+        if not (h.speed_mps > 0 and h.radius_m > 0):
+            raise ValueError(f"human {h.id!r}: speed and radius must be positive")
+        if h.wait_s and (len(h.wait_s) != len(h.goals) or min(h.wait_s) < 0):
+            raise ValueError(f"human {h.id!r}: wait_s needs one non-negative value per goal")
+
+
+def _leaders(humans: Sequence[SimHuman]) -> tuple[np.ndarray, np.ndarray]:
+    """(H,) index of each human's companion (itself if none) and of the head of its group."""
+    index = {h.id: i for i, h in enumerate(humans)}
+    beside = np.array([index[h.companion] if h.companion else i for i, h in enumerate(humans)], dtype=int)
+    head = beside.copy()
+    for _ in range(len(humans)):
+        head = beside[head]
+    if np.any(beside[head] != head):
+        raise ValueError("companions form a loop: somebody must lead")
+    return beside, head
+
+
+def _right(e: np.ndarray) -> np.ndarray:
+    return np.column_stack([e[:, 1], -e[:, 0]])
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    norm = np.linalg.norm(v, axis=-1)
+    return v / np.maximum(norm, 1e-9)[..., None], norm
 
 
 class Crowd:
@@ -88,198 +149,222 @@ class Crowd:
         obstacles: Sequence[Box2] = (),
         seed: int | None = 0,
         params: SocialForceParams = SocialForceParams(),
+        *,
+        floor_z: float = 0.0,
     ) -> None:
         self.humans = [_as_human(h) for h in humans]
+        _check(self.humans)
         self.params = params
         self.ids = [h.id for h in self.humans]
         (x0, y0), (x1, y1) = arena
         self.arena_min = np.array([x0, y0], dtype=float)
         self.arena_max = np.array([x1, y1], dtype=float)
-        self.boxes = boxes_array(obstacles)
+        self.boxes = np.ascontiguousarray(boxes_array(obstacles))
+        self.floor_z = float(floor_z)
         n = len(self.humans)
-        for h in self.humans:
-            if not h.goals:
-                raise ValueError(f"human {h.id!r} has no goals")
-            if h.after_last_goal not in ("stop", "loop"):
-                raise ValueError(f"human {h.id!r}: after_last_goal must be 'stop' or 'loop'")
-            if not (h.speed_mps > 0 and h.radius_m > 0):
-                raise ValueError(f"human {h.id!r}: speed and radius must be positive")
         self.radius = np.array([h.radius_m for h in self.humans], dtype=float)
-        self.speed = np.array([h.speed_mps for h in self.humans], dtype=float)
+        self.beside, self.head = _leaders(self.humans)
+        self.follows = self.head != np.arange(n)
+        # A companion keeps its partner's pace (and, through the head of the group, their route).
+        self.speed = np.array([h.speed_mps for h in self.humans], dtype=float)[self.head]
+        self.same_group = (self.head[:, None] == self.head[None, :]) & ~np.eye(n, dtype=bool)
         self.positions = np.array([h.start for h in self.humans], dtype=float).reshape(n, 2)
         self.velocities = np.zeros((n, 2))
         self.goal_index = np.zeros(n, dtype=int)
         self.goals_reached = np.zeros(n, dtype=int)
-        self.at_goal = np.zeros(n, dtype=bool)
+        self.at_goal = np.zeros(n, dtype=bool)  # stopped at the last goal for good
+        self.waiting = np.zeros(n, dtype=bool)  # standing at a goal until wait_until
+        self.wait_until = np.full(n, -np.inf)
         self.time = 0.0
         self.contacts_resolved = 0
         self.rng = np.random.default_rng(seed)
-        clearance = (float(self.radius.max()) if n else 0.0) + params.route_margin_m
-        self.graph = VisibilityGraph(tuple(self.arena_min), tuple(self.arena_max), obstacles, clearance)
-        self._routes: dict[tuple[float, float], GoalRoutes] = {}
-        self._waypoints = self.positions.copy()
-        self._next_reroute = 0.0
+        self._build_routes()
+        self.facing = self._initial_facing()
+        self.side = self._companion_sides()
+
+    def _build_routes(self) -> None:
+        """Goal tables (every human's goals end to end; a companion's are its group head's) and their fields."""
+        n = len(self.humans)
+        own = [h if not f else self.humans[g] for h, f, g in zip(self.humans, self.follows, self.head)]
+        counts = np.array([len(h.goals) for h in own], dtype=int)
+        self.goal_offset = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int) if n else np.zeros(0, int)
+        self.goal_count = counts
+        self.goal_table = np.array([g for h in own for g in h.goals], dtype=float).reshape(-1, 2)
+        self.goal_wait = np.array([w for h in own for w in (h.wait_s or (0.0,) * len(h.goals))], dtype=float)
+        self.loops = np.array([h.after_last_goal == "loop" for h in own], dtype=bool)
+        body = float(self.radius.max()) if n else 0.25
+        self.grid = room_grid(self.arena_min, self.arena_max, self.boxes, body, self.params.nav)
+        self.goal_field = np.array([self.grid.field_index(tuple(g)) for g in self.goal_table], dtype=int)
+
+    def _initial_facing(self) -> np.ndarray:
+        rows = self._goal_rows()
+        e = self.grid.descent(self.positions, self.goal_field[rows]) if len(rows) else np.zeros((0, 2))
+        e[np.linalg.norm(e, axis=1) < 0.5] = (1.0, 0.0)
+        return e
+
+    def _companion_sides(self) -> np.ndarray:
+        """+1: walks on the partner's right; -1: on the left (the side it starts on)."""
+        offset = self.positions - self.positions[self.beside]
+        f = self.facing[self.beside]
+        left_of = f[:, 0] * offset[:, 1] - f[:, 1] * offset[:, 0]
+        return np.where(left_of > 0, -1.0, 1.0)
 
     @classmethod
     def from_fleet(cls, fleet: "Fleet", seed: int | None = None, params: SocialForceParams = SocialForceParams()) -> "Crowd":
-        humans = [SimHuman(h.id, h.start, tuple(h.goals), h.speed_mps, h.radius_m, h.after_last_goal) for h in fleet.humans]
+        humans = [
+            SimHuman(h.id, tuple(h.start), tuple(tuple(g) for g in h.goals), h.speed_mps, h.radius_m,
+                     h.after_last_goal, tuple(h.wait_s or ()), h.companion)
+            for h in fleet.humans
+        ]
         arena = ((fleet.arena.min[0], fleet.arena.min[1]), (fleet.arena.max[0], fleet.arena.max[1]))
         obstacles = [((o.min[0], o.min[1]), (o.max[0], o.max[1])) for o in fleet.obstacles]
-        return cls(humans, arena, obstacles, fleet.sim.seed if seed is None else seed, params)
+        return cls(humans, arena, obstacles, fleet.sim.seed if seed is None else seed, params,
+                   floor_z=fleet.arena.min[2])
+
+    def _goal_rows(self) -> np.ndarray:
+        return self.goal_offset + self.goal_index
 
     @property
     def current_goals(self) -> np.ndarray:
-        """(H, 2) the goal each human is walking to (or holding, once stopped)."""
-        return np.array([h.goals[i] for h, i in zip(self.humans, self.goal_index)], dtype=float).reshape(-1, 2)
+        """(H, 2) the goal each human is walking to (or standing at)."""
+        return self.goal_table[self._goal_rows()].reshape(-1, 2)
 
-    def _routes_to(self, goal: tuple[float, float]) -> GoalRoutes:
-        routes = self._routes.get(goal)
-        if routes is None:
-            routes = self._routes[goal] = self.graph.routes_to(goal)
-        return routes
+    def _is_last(self, rows: np.ndarray) -> np.ndarray:
+        return rows - self.goal_offset == self.goal_count - 1
 
     def _advance_goals(self) -> None:
-        goals = self.current_goals
-        close = np.linalg.norm(self.positions - goals, axis=1) < self.params.goal_tolerance_m
-        for i in np.flatnonzero(close & ~self.at_goal):
-            h = self.humans[i]
+        """Arrive, stand, walk on: the heads of groups do; companions share their head's progress."""
+        rows = self._goal_rows()
+        close = np.linalg.norm(self.positions - self.goal_table[rows], axis=1) < self.params.goal_tolerance_m
+        for i in np.flatnonzero(close & ~self.at_goal & ~self.waiting & ~self.follows):
             self.goals_reached[i] += 1
-            if self.goal_index[i] + 1 < len(h.goals):
-                self.goal_index[i] += 1
-            elif h.after_last_goal == "loop":
-                self.goal_index[i] = 0
-            else:
+            if self._is_last(rows)[i] and not self.loops[i]:
                 self.at_goal[i] = True
+            elif self.goal_wait[rows[i]] > 0:
+                self.waiting[i] = True
+                self.wait_until[i] = self.time + self.goal_wait[rows[i]]
+            else:
+                self.goal_index[i] = (self.goal_index[i] + 1) % self.goal_count[i]
+        done = self.waiting & (self.time >= self.wait_until) & ~self.follows
+        self.waiting[done] = False
+        self.goal_index[done] = (self.goal_index[done] + 1) % self.goal_count[done]
+        for state in (self.goal_index, self.goals_reached, self.at_goal, self.waiting, self.wait_until):
+            state[self.follows] = state[self.head[self.follows]]
 
-    def _reroute(self) -> None:
-        goals = self.current_goals
-        for i in range(len(self.humans)):
-            self._waypoints[i] = self.graph.next_waypoint(self.positions[i : i + 1], self._routes_to(tuple(goals[i])))[0]
+    def _desired_velocity(self) -> np.ndarray:
+        """(H, 2) the velocity each person would walk at alone: route, pace, braking, holding a spot."""
+        p = self.params
+        rows = self._goal_rows()
+        to_goal, dist = _unit(self.goal_table[rows] - self.positions)
+        route = self.grid.descent(self.positions, self.goal_field[rows])
+        # The last two cells: straight at the goal point (the field only resolves it to a cell).
+        near = (dist < 2 * self.grid.h) | (np.linalg.norm(route, axis=1) < 0.5)
+        route[near] = to_goal[near]
+        stands_there = self.at_goal | self.waiting | (self.goal_wait[rows] > 0) | (self._is_last(rows) & ~self.loops)
+        braking = np.minimum(np.sqrt(2 * p.stopping_decel_mps2 * dist), dist / p.relaxation_s)
+        speed = np.where(stands_there, np.minimum(self.speed, braking), self.speed)
+        desired = speed[:, None] * route
+        if self.follows.any():
+            desired[self.follows] = self._companion_velocity(route, speed)
+        return desired
+
+    def _companion_velocity(self, route: np.ndarray, speed: np.ndarray) -> np.ndarray:
+        """Companions: the head's pace along their own route, plus a pull toward their slot by the partner."""
+        p = self.params
+        f = np.flatnonzero(self.follows)
+        partner = self.beside[f]
+        ahead = self.facing[partner]
+        slot = self.positions[partner] + (self.side[f] * p.companion_spacing_m)[:, None] * _right(ahead)
+        # No room beside the partner (a doorway, a narrow passage): fall in behind them.
+        tight = self.grid.clearance_at(slot) < self.radius[f] + 0.05
+        slot[tight] = self.positions[partner][tight] - p.companion_spacing_m * ahead[tight]
+        desired = speed[self.head[f], None] * route[f] + p.companion_gain_per_s * (slot - self.positions[f])
+        direction, magnitude = _unit(desired)
+        return direction * np.minimum(magnitude, p.max_speed_factor * self.speed[f])[:, None]
+
+    def _people_forces(self, e: np.ndarray, walking: np.ndarray) -> np.ndarray:
+        p = self.params
+        unit, dist = _unit(self.positions[:, None, :] - self.positions[None, :, :])  # i minus j
+        np.fill_diagonal(dist, np.inf)
+        reach = self.radius[:, None] + self.radius[None, :]
+        scale = np.where(self.same_group, p.companion_range_m, p.human_range_m)
+        magnitude = p.human_strength_mps2 * np.exp((reach - dist) / scale)
+        # phi: angle between i's heading and the direction to j.
+        cos_phi = -np.einsum("ijk,ik->ij", unit, e)
+        weighted = magnitude * (p.anisotropy + (1 - p.anisotropy) * (1 + cos_phi) / 2)
+        accel = np.einsum("ij,ijk->ik", weighted, unit)
+        # Sidestep whoever is ahead, except one's own companion.
+        ahead = np.where((cos_phi > 0) & ~self.same_group, weighted, 0.0).sum(axis=1)
+        return accel + (p.side_step * ahead * walking)[:, None] * _right(e)
+
+    def _robot_forces(self, robots: np.ndarray, e: np.ndarray, walking: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Push away from drones; returns it and the (P, 2) drones standing on the floor (hard obstacles)."""
+        p = self.params
+        xy = robots[:, :2]
+        # Without an altitude a drone counts as flying: avoided, but not a wall.
+        parked = robots[:, 2] - self.floor_z < p.parked_below_m if robots.shape[1] >= 3 else np.zeros(len(xy), bool)
+        strength = np.where(parked, p.parked_strength_mps2, p.robot_strength_mps2)
+        scale = np.where(parked, p.parked_range_m, p.robot_range_m)
+        unit, dist = _unit(self.positions[:, None, :] - xy[None, :, :])
+        magnitude = strength * np.exp((self.radius[:, None] + p.robot_radius_m - dist) / scale)
+        accel = np.einsum("ij,ijk->ik", magnitude, unit)
+        cos_phi = -np.einsum("ijk,ik->ij", unit, e)
+        ahead = np.where(cos_phi > 0, magnitude, 0.0).sum(axis=1)
+        accel += (p.side_step * ahead * walking)[:, None] * _right(e)
+        return accel, np.ascontiguousarray(xy[parked])
 
     def _wall_forces(self) -> np.ndarray:
         p = self.params
-        force = np.zeros_like(self.positions)
-        for lo, hi in self.boxes:
-            nearest = np.clip(self.positions, lo, hi)
-            away = self.positions - nearest
-            dist = np.linalg.norm(away, axis=1)
-            inside = dist < 1e-9
-            # From inside a box (only after a hard push), head for the nearest face.
-            if inside.any():
-                centre = (lo + hi) / 2
-                away[inside] = self.positions[inside] - centre
-                dist[inside] = 0.0
-            unit = away / np.maximum(np.linalg.norm(away, axis=1), 1e-9)[:, None]
-            force += (p.wall_strength_mps2 * np.exp((self.radius - dist) / p.wall_range_m))[:, None] * unit
-        for axis in range(2):
-            low = self.positions[:, axis] - self.arena_min[axis]
-            high = self.arena_max[axis] - self.positions[:, axis]
-            force[:, axis] += p.wall_strength_mps2 * np.exp((self.radius - low) / p.wall_range_m)
-            force[:, axis] -= p.wall_strength_mps2 * np.exp((self.radius - high) / p.wall_range_m)
-        return force
-
-    def _resolve_contacts(self) -> None:
-        """Hard constraints: no overlapping bodies, nobody inside an obstacle or outside the arena."""
-        n = len(self.humans)
-        for _ in range(3):
-            moved = False
-            for i in range(n):
-                for j in range(i + 1, n):
-                    d = self.positions[i] - self.positions[j]
-                    dist = float(np.hypot(*d))
-                    gap = self.radius[i] + self.radius[j] - dist
-                    if gap > 0:
-                        unit = d / dist if dist > 1e-9 else np.array([1.0, 0.0])
-                        self.positions[i] += 0.5 * gap * unit
-                        self.positions[j] -= 0.5 * gap * unit
-                        moved = True
-            for i in range(n):
-                r = self.radius[i]
-                for lo, hi in self.boxes:
-                    nearest = np.clip(self.positions[i], lo, hi)
-                    d = self.positions[i] - nearest
-                    dist = float(np.hypot(*d))
-                    if dist >= r:
-                        continue
-                    moved = True
-                    if dist > 1e-9:
-                        self.positions[i] = nearest + d / dist * r
-                    else:
-                        # Inside: leave through the nearest face.
-                        to_faces = np.array([self.positions[i] - lo, hi - self.positions[i]])
-                        side, axis = np.unravel_index(np.argmin(to_faces), to_faces.shape)
-                        self.positions[i, axis] = lo[axis] - r if side == 0 else hi[axis] + r
-                clamped = np.clip(self.positions[i], self.arena_min + r, self.arena_max - r)
-                if not np.array_equal(clamped, self.positions[i]):
-                    self.positions[i] = clamped
-                    moved = True
-            if not moved:
-                return
-            self.contacts_resolved += 1
+        pos = self.positions[:, None, :]
+        lo, hi = self.boxes[None, :, 0], self.boxes[None, :, 1]
+        away, dist = _unit(pos - np.clip(pos, lo, hi))
+        # From inside a box (only after a hard push), head away from its centre.
+        inside = dist < 1e-9
+        away = np.where(inside[..., None], _unit(pos - (lo + hi) / 2)[0], away)
+        dist = np.where(inside, 0.0, dist)
+        force = np.einsum("io,iok->ik", p.wall_strength_mps2 * np.exp((self.radius[:, None] - dist) / p.wall_range_m), away)
+        low = self.positions - self.arena_min
+        high = self.arena_max - self.positions
+        r = self.radius[:, None]
+        return force + p.wall_strength_mps2 * (np.exp((r - low) / p.wall_range_m) - np.exp((r - high) / p.wall_range_m))
 
     def step(self, dt: float, robot_positions: np.ndarray | None = None) -> None:
-        """Advance the crowd by ``dt`` seconds; robots (M, 2 or 3) push humans away."""
+        """Advance the crowd by ``dt`` seconds; robots (M, 2 or 3; z decides parked or flying) push humans away."""
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be positive, got {dt}")
-        n = len(self.humans)
-        if n == 0:
+        if not self.humans:
             self.time += dt
             return
         p = self.params
         self._advance_goals()
-        if self.time >= self._next_reroute:
-            self._reroute()
-            self._next_reroute = self.time + p.reroute_period_s
-        goals = self.current_goals
-        to_goal = goals - self.positions
-        goal_dist = np.linalg.norm(to_goal, axis=1)
-        heading = self._waypoints - self.positions
-        heading_norm = np.linalg.norm(heading, axis=1)
-        e = heading / np.maximum(heading_norm, 1e-9)[:, None]
-        # Stopped humans hold their spot: slow down into it instead of circling.
-        desired_speed = np.where(self.at_goal, np.minimum(self.speed, goal_dist / p.relaxation_s), self.speed)
-        desired_speed = np.where(heading_norm < 1e-6, 0.0, desired_speed)
-        accel = (desired_speed[:, None] * e - self.velocities) / p.relaxation_s
-
-        # Other humans.
-        diff = self.positions[:, None, :] - self.positions[None, :, :]  # i minus j
-        dist = np.linalg.norm(diff, axis=2)
-        np.fill_diagonal(dist, np.inf)
-        unit = diff / np.maximum(dist, 1e-9)[:, :, None]
-        reach = self.radius[:, None] + self.radius[None, :]
-        magnitude = p.human_strength_mps2 * np.exp((reach - dist) / p.human_range_m)
-        # phi: angle between i's heading and the direction to j.
-        cos_phi = -np.einsum("ijk,ik->ij", unit, e)
-        weight = p.anisotropy + (1 - p.anisotropy) * (1 + cos_phi) / 2
-        push = (magnitude * weight)[:, :, None] * unit
-        accel += push.sum(axis=1)
-        right = np.column_stack([e[:, 1], -e[:, 0]])
-        ahead = np.where(cos_phi > 0, magnitude * weight, 0.0).sum(axis=1)
-        accel += p.side_step * ahead[:, None] * right
-
-        # Robots (their altitude is ignored: a drone overhead is still avoided).
+        desired = self._desired_velocity()
+        direction, desired_speed = _unit(desired)
+        walking = desired_speed > p.facing_speed_mps
+        e = np.where(walking[:, None], direction, self.facing)
+        accel = (desired - self.velocities) / p.relaxation_s
+        accel += self._people_forces(e, walking)
+        parked = np.zeros((0, 2))
         if robot_positions is not None and len(robot_positions):
-            robots = np.asarray(robot_positions, dtype=float).reshape(len(robot_positions), -1)[:, :2]
-            rdiff = self.positions[:, None, :] - robots[None, :, :]
-            rdist = np.linalg.norm(rdiff, axis=2)
-            runit = rdiff / np.maximum(rdist, 1e-9)[:, :, None]
-            rmag = p.robot_strength_mps2 * np.exp((self.radius[:, None] + p.robot_radius_m - rdist) / p.robot_range_m)
-            accel += (rmag[:, :, None] * runit).sum(axis=1)
-            rcos = -np.einsum("ijk,ik->ij", runit, e)
-            accel += p.side_step * np.where(rcos > 0, rmag, 0.0).sum(axis=1)[:, None] * right
-
+            robots = np.asarray(robot_positions, dtype=float).reshape(len(robot_positions), -1)
+            push, parked = self._robot_forces(robots, e, walking)
+            accel += push
         accel += self._wall_forces()
         if p.noise_mps2 > 0:
             accel += self.rng.normal(0.0, p.noise_mps2, size=accel.shape)
+        self._move(dt, accel, parked)
+        self.time += dt
 
-        self.velocities = self.velocities + dt * accel
-        speed = np.linalg.norm(self.velocities, axis=1)
-        cap = p.max_speed_factor * self.speed
-        too_fast = speed > cap
-        self.velocities[too_fast] *= (cap[too_fast] / speed[too_fast])[:, None]
+    def _move(self, dt: float, accel: np.ndarray, parked: np.ndarray) -> None:
+        p = self.params
+        direction, speed = _unit(self.velocities + dt * accel)
+        velocities = direction * np.minimum(speed, p.max_speed_factor * self.speed)[:, None]
         before = self.positions.copy()
-        self.positions = self.positions + dt * self.velocities
-        self._resolve_contacts()
+        self.positions = np.ascontiguousarray(self.positions + dt * velocities)
+        self.contacts_resolved += resolve_contacts(
+            self.positions, self.radius, parked, np.full(len(parked), p.robot_radius_m), self.boxes,
+            self.arena_min, self.arena_max, p.contact_sweeps)
         # What the constraint took away is not velocity the body keeps.
         self.velocities = (self.positions - before) / dt
-        self.time += dt
+        direction, speed = _unit(self.velocities)
+        moving = speed > p.facing_speed_mps
+        self.facing[moving] = direction[moving]
