@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "planning": "planner: plan time per robot on a snapshot of the paper's scenario",
     "scale": "per-robot cycle time as humans and robots grow",
     "delay": "delay sweep: collision-free rate vs one-way delay, with and without age-aware inflation",
+    "scenes": "generated rooms (open, two rooms, corridor, plaza) at several delays: success, stuck time, timeout causes",
     "mocap": "mocap bridge: pose age and rate from the mock backend through zenoh",
     "record": "flight recorder: messages per second recorded, drops and CPU",
     "sim": "simulated lab: CPU use with the paper's fleet under a cflib load generator",

@@ -22,9 +22,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
+from scaffold_agents.bench.sweep import (compute_charge, compute_label, delay_options, parse_delays, ratio_to_first,
+                                         run_timed, sweep_stats)
 from scaffold_agents.errors import UserError
 
 DEFAULT_DELAYS_MS = (0, 50, 100, 200, 300)
@@ -53,19 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variant", default="scaffold", help="decision logic of the main runs (default scaffold)")
 
 
-def _delays(text: str) -> list[float]:
-    try:
-        delays = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise UserError(f"--delays must be numbers in ms separated by commas, not {text!r}") from None
-    if not delays or any(d < 0 for d in delays):
-        raise UserError("--delays needs at least one delay, none negative")
-    return delays
-
-
 def run(args: argparse.Namespace) -> dict:
-    from scaffold_agents.eval.episode import EpisodeOptions
-    from scaffold_agents.eval.runner import aggregate, job, run_many, stderr_progress
+    from scaffold_agents.eval.runner import aggregate, job
     from scaffold_agents.eval.variants import VARIANTS
     from scaffold_agents.runtime.config import load_fleet
 
@@ -77,25 +67,20 @@ def run(args: argparse.Namespace) -> dict:
         raise UserError("--loss must be a probability in [0, 1)")
     if args.variant not in VARIANTS:
         raise UserError(f"--variant must be one of {', '.join(VARIANTS)}")
-    delays = _delays(args.delays)
+    delays = parse_delays(args.delays)
     fleet = load_fleet(args.fleet)
-    compute = args.compute_ms / 1e3 if args.compute_ms is not None else "cpu"
+    compute = compute_charge(args.compute_ms)
     variants = [args.variant] + ([] if args.no_ablation else ["no_inflation"])
     jobs = []
     # Seed by seed, so that a sweep stopped early (and resumed from --rows) has every cell equally filled.
     for k in range(args.runs):
         for variant in variants:
             for delay in delays:
-                options = EpisodeOptions(variant=variant, delay_s=delay / 1e3,
-                                         jitter_s=delay / 1e3 * args.jitter_fraction, loss=args.loss,
-                                         compute=compute, delay_scope=args.scope)
+                options = delay_options(delay, compute, args.scope, variant, args.jitter_fraction, args.loss)
                 jobs.append(job(fleet, args.seed + k, options, tag=f"{variant}@{delay:g}ms"))
     print(f"bench delay: {len(jobs)} episodes of {Path(args.fleet).name} ({len(fleet.robots)} robots, "
           f"{len(fleet.humans)} humans), delays {delays} ms, variants {variants}", file=sys.stderr, flush=True)
-    started = time.monotonic()
-    rows = run_many(jobs, workers=args.workers, progress=stderr_progress("delay"),
-                    rows_file=Path(args.rows) if args.rows else None)
-    wall = time.monotonic() - started
+    rows, wall = run_timed(jobs, "delay", args.workers, args.rows)
     table: dict[str, list[dict]] = {}
     for variant in variants:
         table[variant] = []
@@ -119,15 +104,14 @@ def run(args: argparse.Namespace) -> dict:
         "scope": args.scope,
         "runs": args.runs,
         "first_seed": args.seed,
-        "compute_charge": "measured CPU time per cycle" if compute == "cpu" else f"{args.compute_ms:g} ms per cycle",
+        "compute_charge": compute_label(args.compute_ms),
         "collision_free_pct": column(main, "collision_free_pct"),
         "collision_free_pct_no_inflation": column(ablated, "collision_free_pct"),
         "success_pct": column(main, "success_pct"),
         "success_pct_no_inflation": column(ablated, "success_pct"),
         "time_to_goal_s": column(main, "time_to_goal_s"),
         "time_to_goal_s_no_inflation": column(ablated, "time_to_goal_s"),
-        "time_to_goal_ratio_vs_0ms": [round(t / main[0]["time_to_goal_s"], 3) if t and main[0]["time_to_goal_s"]
-                                      else None for t in column(main, "time_to_goal_s")],
+        "time_to_goal_ratio_vs_0ms": ratio_to_first(column(main, "time_to_goal_s")),
         "collisions_by_kind": column(main, "episodes_with_collision_by_kind"),
         "collisions_by_kind_no_inflation": column(ablated, "episodes_with_collision_by_kind"),
         "min_sep_robot_robot_m": column(main, "min_sep_robot_robot_m"),
@@ -143,12 +127,6 @@ def run(args: argparse.Namespace) -> dict:
         "teb_violations_no_inflation": column(ablated, "teb_violations"),
         "message_age_ms_p99": column(main, "message_age_ms_p99"),
         "table": table,
-        "episodes": len(rows),
-        "episodes_resumed_from_rows": sum(1 for r in rows if r.get("resumed")),
-        "wall_time_s": round(wall, 1),
-        "episodes_per_minute": round(60.0 * sum(1 for r in rows if not r.get("resumed")) / wall, 2) if wall > 0 else None,
-        "cpu_time_s_per_episode": round(sum(r["cpu_time_s"] for r in rows) / len(rows), 2),
-        "sim_time_s_per_episode": round(sum(r["sim_time_s"] for r in rows) / len(rows), 2),
-        "workers": args.workers or min(len(jobs), __import__("os").cpu_count() or 1),
+        **sweep_stats(rows, wall, args.workers, len(jobs)),
     }
     return result

@@ -44,6 +44,7 @@ import numpy as np
 
 from scaffold_agents.eval.drone_link import SimDroneLink
 from scaffold_agents.eval.network import LinkModel, SimNetwork
+from scaffold_agents.eval.outcomes import episode_outcomes
 from scaffold_agents.eval.variants import planning_for
 from scaffold_agents.record.report import compute_metrics
 from scaffold_agents.record.run_data import PlanRecord, RunData, StatusSeries, Truth
@@ -117,6 +118,12 @@ class EpisodeResult:
         m = self.metrics
         return self.outcome == "completed" and m["robots_at_goal"] == m["robots"] and self.collision_free
 
+    @property
+    def success_home(self) -> bool:
+        """As :attr:`success`, a robot that landed near its goal (its pad blocked) counting as home."""
+        m = self.metrics
+        return self.outcome == "completed" and m["outcomes"]["robots_home"] == m["robots"] and self.collision_free
+
     def summary(self) -> dict:
         m = self.metrics
         ttg = [e["time_to_goal_s"] for e in m["per_robot"].values() if e["time_to_goal_s"] is not None]
@@ -136,6 +143,11 @@ class EpisodeResult:
             "plan_ms_p50": m["plan_ms_p50"], "predict_ms_p50": m["predict_ms_p50"],
             "sim_time_s": round(self.sim_time_s, 3), "wall_time_s": round(self.wall_time_s, 3),
             "cpu_by_part_s": self.cpu_by_part_s, "ticks": self.ticks,
+            # docs/metrics.md, "Scenes": stuck time, landings near the goal, why robots timed out.
+            "success_home": self.success_home, "robots_home": m["outcomes"]["robots_home"],
+            "robots_landed_near_goal": m["outcomes"]["robots_landed_near_goal"],
+            "stuck_s": m["outcomes"]["stuck_s"], "stuck_s_by_robot": m["outcomes"]["stuck_s_by_robot"],
+            "timeout_causes": m["outcomes"]["timeout_causes"],
         }
 
 
@@ -284,15 +296,18 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
     network.taps.append(recorder.tap)
 
     compute_ms: list[float] = []
+    planner_log: dict[str, list[tuple[float, str, str]]] = defaultdict(list)  # (t, status, reason) per search
     nodes: list[RobotNode] = []
     buses = []
     for robot in fleet.robots:
         bus = network.bus(robot.id, clock)
         planning = planning_for(fleet, robot.id, options.variant)
 
-        def timed(inputs, _planning=planning, _bus=bus):
+        def timed(inputs, _planning=planning, _bus=bus, _log=planner_log[robot.id]):
             t_wall, t_cpu = time.perf_counter(), time.thread_time()
             outputs = _planning(inputs)
+            if outputs.status != "none":
+                _log.append((inputs.t_now, outputs.status, outputs.reason))
             spent = {"cpu": time.thread_time() - t_cpu, "wall": time.perf_counter() - t_wall}
             if outputs.plan_ms is not None:
                 compute_ms.append(spent["cpu"] * 1e3)
@@ -385,6 +400,7 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
     metrics, score = compute_metrics(run)
     metrics["outcome"] = outcome
     metrics["reference_conflicts"] = reference_conflicts(run, score.airborne)
+    metrics["outcomes"] = episode_outcomes(run, score, metrics, planner_log, outcome)
     metrics["rejected_messages"] = {n.robot.id: buses[i].rejections.snapshot() for i, n in enumerate(nodes)}
     return EpisodeResult(
         seed=seed, variant=options.variant, outcome=outcome, sim_time_s=clock.t - T0,

@@ -179,3 +179,36 @@ def aggregate(rows: list[dict]) -> dict:
         "cpu_time_s_per_episode": _mean(_values(rows, "cpu_time_s")),
         "sim_time_s_per_episode": _mean(_values(rows, "sim_time_s")),
     }
+
+
+def aggregate_outcomes(rows: list[dict]) -> dict:
+    """A scene table row: safety and success with landings near the goal, stuck time, timeout causes.
+
+    ``success_pct``: episodes that ended with every robot at its goal or landed near it and no
+    contact; ``landed_near_goal_pct`` and ``robots_home_pct``: of the robots;
+    ``timeouts_by_cause``: robots not home at a timeout, by cause (docs/metrics.md).
+    """
+    from scaffold_agents.eval.outcomes import CAUSES
+
+    base = aggregate(rows)
+    robots = max(1, sum(r["robots"] for r in rows))
+    causes = dict.fromkeys(CAUSES, 0)
+    for r in rows:
+        for cause in r["timeout_causes"].values():
+            causes[cause] += 1
+    stuck = _values(rows, "stuck_s")
+    return {
+        "episodes": base["episodes"],
+        "collision_free_pct": base["collision_free_pct"],
+        "success_pct": round(100.0 * sum(r["success_home"] for r in rows) / len(rows), 2) if rows else None,
+        "robots_home_pct": round(100.0 * sum(r["robots_home"] for r in rows) / robots, 2),
+        "landed_near_goal_pct": round(100.0 * sum(r["robots_landed_near_goal"] for r in rows) / robots, 2),
+        "timeouts": base["timeouts"],
+        "timeouts_by_cause": causes,
+        "stuck_s_p99": round(float(np.percentile(stuck, 99)), 2) if stuck else None,
+        "time_to_goal_s": base["time_to_goal_s"],
+        "episodes_with_collision_by_kind": base["episodes_with_collision_by_kind"],
+        "min_sep_robot_robot_m": base["min_sep_robot_robot_m"],
+        "min_sep_robot_human_m": base["min_sep_robot_human_m"],
+        "cpu_time_s_per_episode": base["cpu_time_s_per_episode"],
+    }
