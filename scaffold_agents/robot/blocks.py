@@ -6,15 +6,20 @@ the same controller, predictor and planner.
 
 from __future__ import annotations
 
+import numpy as np
+
 from scaffold_agents.human_pred.fleet import model_from_fleet
 from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.controller import ActuatorMap, TrackingController
 from scaffold_agents.robot.fastrack.latency import blind_drift_m, latency_growth_m
 from scaffold_agents.robot.fastrack.params import FastrackParams
 from scaffold_agents.robot.node import Blocks, PlanningFn
+from scaffold_agents.human_pred.predictor import PredictionModel
+from scaffold_agents.robot.planner.fallback import WaitingMap, people_traffic
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
 from scaffold_agents.robot.planner.problem import PlannerConfig
 from scaffold_agents.robot.planning import OwnPose, PlanningCycle, PlanningInputs, RobotPlanningSpec
+from scaffold_agents.robot.target import TargetSettings
 from scaffold_agents.runtime.config import Fleet
 
 
@@ -60,10 +65,31 @@ def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
         body_radius_m=robot.body_radius_m,
         commit_horizon_s=fleet.timing.commit_horizon_s,
         relevance_radius_m=relevance_radius_m(fleet, robot_id, bound(cap_s, False)),
+        other_pads=tuple((float(p[0]), float(p[1])) for r in fleet.robots if r.id != robot_id
+                         for p in (r.start, r.goal)),
+        target=TargetSettings(stuck_after_s=fleet.planner.stuck_wait_after_s,
+                              land_near_after_s=fleet.planner.pad_blocked_land_after_s,
+                              landing_radius_m=fleet.planner.landing_radius_m),
     )
-    cycle = PlanningCycle(spec, TrajectoryPlanner(config), model_from_fleet(fleet), bound)
+    planner, model = TrajectoryPlanner(config), model_from_fleet(fleet)
+    waiting = waiting_map(planner, model, solution.tracking_error_bound_m + robot.body_radius_m,
+                          spec.target.waiting_detour_m)
+    cycle = PlanningCycle(spec, planner, model, bound, waiting=waiting)
     _exercise(PlanningCycle(spec, cycle.planner, cycle.prediction_model, bound), fleet, robot_id)
     return cycle
+
+
+def waiting_map(planner: TrajectoryPlanner, model: PredictionModel, half_width, detour_m: float) -> WaitingMap:
+    """Every node of the planner's flight level nearest the flight height, with its people traffic."""
+    lattice = planner.lattice
+    level = int(np.argmin(np.abs(lattice.levels - planner.config.flight_height_m)))
+    ids = level * lattice.nx * lattice.ny + np.arange(lattice.nx * lattice.ny)
+    points = lattice.positions(ids)
+    free = np.array([planner.goal_free(p, np.asarray(half_width)) for p in points], dtype=bool)
+    doors = model.goal_points
+    traffic = people_traffic(model.graph.distances(points[:, :2], doors), model.graph.distances(doors, doors),
+                             detour_m)
+    return WaitingMap(points[:, :2].copy(), free, traffic)
 
 
 def _exercise(cycle: PlanningCycle, fleet: Fleet, robot_id: str) -> None:

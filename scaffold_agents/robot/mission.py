@@ -21,6 +21,10 @@ import enum
 from dataclasses import dataclass, field
 
 
+# The landed detail of a robot that landed next to its pad because a person stood on it.
+LANDED_NEAR_GOAL = "landed_near_goal"
+
+
 class Drive(enum.Enum):
     """What the tracking loop does this tick."""
 
@@ -53,6 +57,8 @@ class Mission:
     mode: str = "starting"
     detail: str = ""
     goal_reached: bool = False
+    # Set while the planner aims at a spot next to the pad because a person blocks it.
+    landing_spot: tuple[float, float] | None = None
     _stale_since: float | None = None
     _airborne_seen: bool = False
     _takeoff_requested: bool = False
@@ -93,6 +99,10 @@ class Mission:
         if self.mode in ("grounded", "landed"):
             return self._takeoff_requested or (self.auto_start and self.mode == "grounded" and not self.goal_reached)
         return False
+
+    def land_near(self, spot: tuple[float, float] | None) -> None:
+        """The planner now aims at ``spot`` (x, y) next to the blocked pad, or (None) at the goal again."""
+        self.landing_spot = None if spot is None else (float(spot[0]), float(spot[1]))
 
     def onboard_descent_done(self) -> None:
         self._stale_since = None
@@ -151,16 +161,25 @@ class Mission:
         if self._airborne_seen and position is not None and position[2] < 0.05 \
                 and (inputs.reference_z is not None and inputs.reference_z <= 0.02):
             self._airborne_seen = False
-            self._enter("landed", "on the pad" if self.goal_reached else "on the ground")
+            self._enter("landed", self._where_landed(position))
             return Drive.MOTORS_OFF
         if inputs.reference_z is not None and position is not None:
-            near_goal_xy = max(abs(position[0] - self.goal[0]), abs(position[1] - self.goal[1])) < 0.5
+            aim = self.landing_spot or self.goal[:2]
+            near_goal_xy = max(abs(position[0] - aim[0]), abs(position[1] - aim[1])) < 0.5
             if self.mode == "taking_off" and position[2] >= 0.9 * self.flight_height_m:
                 self._enter("flying", "")
             elif near_goal_xy and self.goal[2] <= 0.05 and inputs.reference_z < 0.9 * self.flight_height_m \
                     and self.mode in ("flying", "holding"):
                 self._enter("landing", "")
         return Drive.TRACK
+
+    def _where_landed(self, position) -> str:
+        if self.goal_reached:
+            return "on the pad"
+        spot = self.landing_spot
+        if spot is not None and max(abs(position[0] - spot[0]), abs(position[1] - spot[1])) <= 2 * self.goal_tolerance_m:
+            return f"{LANDED_NEAR_GOAL} at ({spot[0]:.2f}, {spot[1]:.2f}): a person blocked the pad"
+        return "on the ground"
 
     def _at_goal(self, inputs: MissionInputs) -> bool:
         if inputs.position is None:

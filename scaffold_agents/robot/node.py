@@ -37,6 +37,7 @@ from scaffold_agents.robot.planner.problem import PeerPlan
 from scaffold_agents.robot.planner.problem import Plan as PlannedTrajectory
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.planning import OwnPose, PlanningInputs, PlanningOutputs
+from scaffold_agents.robot.target import LAND_NEAR
 from scaffold_agents.robot.timing import PeriodStats, RateMeter
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.bus import Bus, Clock
@@ -341,6 +342,9 @@ class RobotNode:
                 self._last_plan_outcome = (outputs.status, outputs.reason)
         if outputs.plan is None:
             return
+        if outputs.is_flight:
+            with self._lock:
+                self.mission.land_near(outputs.target[:2] if outputs.target_kind == LAND_NEAR else None)
         self.replan_rate.tick(now)
         self._plan = outputs.plan
         self._plan_is_flight = outputs.is_flight

@@ -9,7 +9,10 @@ directly.
 
 Which plan a cycle makes depends on the mission:
 
-- flying (or about to take off): a search from the previous plan to the goal;
+- flying (or about to take off): a search from the previous plan to the goal,
+  or, when the goal cannot be had now, to a waiting place out of people's way
+  or a landing spot next to a pad a person blocks (:mod:`.target` decides,
+  :mod:`.planner.fallback` finds the places);
 - on the pad (before take-off, after landing): a hover at the pad, a standing
   promise to stay put;
 - holding on the onboard estimator (own mocap stale): a hover where we are,
@@ -21,16 +24,18 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
 from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionError, PredictionModel
 from scaffold_agents.human_pred.risk import CollisionRisk
-from scaffold_agents.robot.planner.planner import TrajectoryPlanner
-from scaffold_agents.robot.planner.problem import Plan, PeerPlan, PlanRequest
+from scaffold_agents.robot.planner.fallback import WaitingMap, landing_candidates, landing_spot, waiting_place
+from scaffold_agents.robot.planner.planner import ASSUMING_MOVE_ON, TrajectoryPlanner
+from scaffold_agents.robot.planner.problem import Plan, PeerPlan, PlanRequest, PlanResult
 from scaffold_agents.robot.planner.trajectory import Trajectory
+from scaffold_agents.robot.target import GOAL, LAND_NEAR, WAIT, TargetKeeper, TargetSettings
 
 log = logging.getLogger("scaffold.robot.planning")
 
@@ -73,6 +78,9 @@ class PlanningOutputs:
     predict_ms: float = 0.0
     human_beta: dict[str, float] = field(default_factory=dict)
     rejected_observations: int = 0
+    # What the plan aims at: "goal", "wait" (a waiting place) or "land_near" (a spot next to the pad).
+    target_kind: str = GOAL
+    target: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -91,6 +99,9 @@ class RobotPlanningSpec:
     body_radius_m: float
     commit_horizon_s: float
     relevance_radius_m: float = float("inf")
+    # The other robots' pads (start and goal, x y): a landing spot keeps clear of them.
+    other_pads: tuple[tuple[float, float], ...] = ()
+    target: TargetSettings = TargetSettings()
 
 
 # (pose age s, blind) -> (3,) TEB half-widths: the tables' bound grown for an old pose, or
@@ -100,9 +111,11 @@ BoundFn = Callable[[float, bool], np.ndarray]
 
 class PlanningCycle:
     def __init__(self, spec: RobotPlanningSpec, planner: TrajectoryPlanner, prediction_model: PredictionModel,
-                 bound: BoundFn, predictor_factory: Callable[[PredictionModel, str], HumanPredictor] = HumanPredictor
-                 ) -> None:
+                 bound: BoundFn, predictor_factory: Callable[[PredictionModel, str], HumanPredictor] = HumanPredictor,
+                 waiting: WaitingMap | None = None) -> None:
         self.spec = spec
+        self.waiting = waiting
+        self.keeper = TargetKeeper(spec.target)
         # Another predictor with HumanPredictor's observe/predict (the evaluation's baselines).
         self.predictor_factory = predictor_factory
         self.bound = bound
@@ -127,12 +140,16 @@ class PlanningCycle:
             return self._standing_plan(inputs, teb, "fallback", common)
         if not inputs.wants_flight:
             return self._standing_plan(inputs, teb, "grounded", common)
+        return self._fly(inputs, teb, predictions, common)
+
+    # -- flight: the goal, or a waiting place, or a spot next to the pad -------------------
+    def _fly(self, inputs: PlanningInputs, teb: tuple, predictions: list, common: dict) -> PlanningOutputs:
         previous = inputs.previous
         risk = CollisionRisk(predictions) if predictions else None
         request = PlanRequest(
             t_now=inputs.t_now,
-            position=np.asarray(pose.position),
-            velocity=np.asarray(pose.velocity) if previous is None else np.zeros(3),
+            position=np.asarray(inputs.pose.position),
+            velocity=np.asarray(inputs.pose.velocity) if previous is None else np.zeros(3),
             goal=np.asarray(inputs.goal, dtype=float),
             speed_mps=self.spec.speed_mps,
             teb_m=np.asarray(teb),
@@ -143,12 +160,79 @@ class PlanningCycle:
             risk_per_human=risk.per_human if risk is not None else None,
             previous=previous,
         )
-        result = self.planner.plan(request)
+        on_pad = request.goal[2] <= GROUND_Z_M
+        pad_blocked = on_pad and bool(self._crowded(request, request.goal[None, :2])[0])
+        self.keeper.observe(inputs.t_now, request.position, request.goal, pad_blocked)
+        result, kind = self._aim(request)
+        target = request.goal if kind == GOAL else self.keeper.point
         return PlanningOutputs(
             result.plan, "fallback" if result.status == "failed" else "nominal", True, teb,
             status=result.status, reason=result.reason, max_risk=float(result.max_risk),
-            plan_ms=float(result.stats.total_ms), **common,
+            plan_ms=float(result.stats.total_ms), target_kind=kind,
+            target=tuple(float(v) for v in target), **common,
         )
+
+    def _aim(self, request: PlanRequest) -> tuple[PlanResult, str]:
+        """Plan to the keeper's target; away from the goal, retry the goal now and then."""
+        keeper, t = self.keeper, request.t_now
+        if keeper.kind == GOAL:
+            result = self.planner.plan(request)
+            if keeper.stuck(t):
+                self._choose_fallback(request)
+            return result, GOAL
+        if keeper.retry_due(t):
+            result = self.planner.plan(request)
+            if _clean(result):
+                keeper.back_to_goal(t)
+                return result, GOAL
+            self._choose_fallback(request)
+        return self.planner.plan(replace(request, goal=keeper.point)), keeper.kind
+
+    def _choose_fallback(self, request: PlanRequest) -> None:
+        """Land next to a pad blocked long enough, else keep (or find) a waiting place nobody crowds."""
+        keeper, t = self.keeper, request.t_now
+        if keeper.kind != LAND_NEAR and keeper.may_land_near(t):
+            spot = self._landing_spot(request)
+            if spot is not None:
+                keeper.go(LAND_NEAR, spot, t)
+                return
+        if keeper.kind != GOAL and not self._crowded(request, keeper.point[None, :2])[0]:
+            return  # the current place is still clear
+        if keeper.kind == LAND_NEAR:
+            spot = self._landing_spot(request)
+            if spot is not None:
+                keeper.go(LAND_NEAR, spot, t)
+                return
+        place = self._waiting_place(request)
+        if place is not None:
+            keeper.go(WAIT, place, t)
+
+    def _crowded(self, request: PlanRequest, xy: np.ndarray) -> np.ndarray:
+        """(N,) whether people are predicted in the robot's footprint at each point at the window's end."""
+        if request.risk is None or len(xy) == 0:
+            return np.zeros(len(xy), dtype=bool)
+        cfg = self.planner.config
+        half = request.half_width[:2] + cfg.human_radius_m + cfg.human_hold_margin_m
+        at = np.full(len(xy), request.t_now + cfg.human_horizon_s)
+        values = np.asarray(request.risk(np.asarray(xy, dtype=float), at, half), dtype=float)
+        return ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
+
+    def _landing_spot(self, request: PlanRequest) -> np.ndarray | None:
+        goal = request.goal
+        candidates = landing_candidates(goal[:2], self.spec.target.landing_radius_m, self.planner.lattice.resolution)
+        free = np.array([self.planner.goal_free(np.array([x, y, goal[2]]), request.half_width) for x, y in candidates],
+                        dtype=bool)
+        clearance = 2.0 * float(np.max(request.half_width[:2])) + 0.1
+        spot = landing_spot(candidates, free, self._crowded(request, candidates), np.asarray(self.spec.other_pads),
+                            clearance)
+        return None if spot is None else np.array([spot[0], spot[1], goal[2]])
+
+    def _waiting_place(self, request: PlanRequest) -> np.ndarray | None:
+        if self.waiting is None:
+            return None
+        crowded = self._crowded(request, self.waiting.points)
+        place = waiting_place(self.waiting, request.position[:2], request.goal[:2], crowded)
+        return None if place is None else np.array([place[0], place[1], self.planner.config.flight_height_m])
 
     def _predict(self, inputs: PlanningInputs) -> tuple[list, int]:
         rejected = 0
@@ -185,3 +269,8 @@ class PlanningCycle:
         t = inputs.t_now
         plan = Plan(Trajectory.hover(t, position), made_at=t, committed_until=t + self.spec.commit_horizon_s)
         return PlanningOutputs(plan, state, False, tuple(float(v) for v in teb), **common)
+
+
+def _clean(result: PlanResult) -> bool:
+    """The plan reaches the goal with every constraint holding and nobody assumed to move on."""
+    return result.status == "ok" and bool(result.reaches_goal) and result.reason != ASSUMING_MOVE_ON

@@ -216,6 +216,11 @@ class Planner(_Strict):
     max_plan_duration_s: Annotated[float, Field(gt=1, le=600)] = 180.0
     # Distance to goal that counts as arrived (m).
     goal_tolerance_m: PositiveFloat = 0.15
+    # No progress toward the goal for this long: wait at a place out of people's way (s).
+    stuck_wait_after_s: Annotated[float, Field(gt=0, le=600)] = 10.0
+    # A person blocks the pad this long: land on the nearest free spot within landing_radius_m.
+    pad_blocked_land_after_s: Annotated[float, Field(gt=0, le=3600)] = 15.0
+    landing_radius_m: NonNegativeFloat = 1.5
 
 
 class Timing(_Strict):

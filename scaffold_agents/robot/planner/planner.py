@@ -47,6 +47,8 @@ from scaffold_agents.robot.planner.search import FOUND, UNREACHABLE, backtrack, 
 from scaffold_agents.robot.planner.trajectory import Trajectory
 
 _TOL = 1e-9
+# The reason of a plan that reaches the goal only if the people held near its way move on.
+ASSUMING_MOVE_ON = "reached goal (assuming the humans near the way move on)"
 # Positions closer than this are the same point: absolute Unix times carry ~2e-7 s of rounding,
 # so interpolated positions wander by ~1e-7 m.
 _SNAP = 1e-6
@@ -371,7 +373,7 @@ class TrajectoryPlanner:
                 lat_block[:] = 0
                 sp_block[:] = 0
                 status, K, R_lat, R_sp = run(strict_frontier)
-                reason = "reached goal (assuming the humans near the way move on)"
+                reason = ASSUMING_MOVE_ON
             if status == FOUND:
                 found = (*assemble(parent, K, R_lat, R_sp), True)
             else:
@@ -535,6 +537,11 @@ class TrajectoryPlanner:
         for pad in pads:
             on_pad |= np.abs(p0[:, :2] - pad).max(axis=1) < 10 * _SNAP
         return vertical & on_pad
+
+    def goal_free(self, goal: np.ndarray, half_width: np.ndarray) -> bool:
+        """Whether ``goal`` with a box of ``half_width`` (plus the clearance) could be planned to."""
+        return self._point_free(np.asarray(goal, dtype=np.float64), np.asarray(half_width) + self.config.clearance_m,
+                                exempt=True)
 
     def _point_free(self, p: np.ndarray, half_width: np.ndarray, exempt: bool) -> bool:
         return not segment_hits_static(p, p, half_width, self._arena_lo, self._arena_hi, self._boxes, exempt)
