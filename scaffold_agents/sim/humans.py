@@ -75,7 +75,7 @@ class SocialForceParams:
     parked_strength_mps2: float = 4.0
     parked_range_m: float = 0.3
     wall_strength_mps2: float = 6.0
-    wall_range_m: float = 0.15
+    wall_range_m: float = 0.1
     # Pairs walk this far apart, centre to centre, and only push each other at contact range.
     companion_spacing_m: float = 0.7
     companion_range_m: float = 0.05
@@ -83,11 +83,22 @@ class SocialForceParams:
     noise_mps2: float = 0.1
     max_speed_factor: float = 1.3
     goal_tolerance_m: float = 0.3
+    # A goal somebody stands at is taken: within this gap of them (body to body) a newcomer stops too.
+    queue_gap_m: float = 0.6
     # Deceleration people are comfortable with when they stop at a goal.
-    stopping_decel_mps2: float = 0.8
+    stopping_decel_mps2: float = 0.5
     # Below this speed a person is standing: they keep the way they last faced.
     facing_speed_mps: float = 0.3
     contact_sweeps: int = 3
+    # Two people meeting head on in a doorway would push against each other for ever: when one
+    # makes less route progress than this fraction of its pace (smoothed over progress_s) with
+    # somebody coming the other way within yield_range_m, the one of lower priority (drawn from
+    # the seed) backs off to its right for yield_s and lets the other through.
+    stuck_fraction: float = 0.2
+    progress_s: float = 1.0
+    yield_range_m: float = 1.5
+    yield_s: float = 2.5
+    yield_speed_fraction: float = 0.6
     nav: NavParams = NavParams()
 
 
@@ -175,12 +186,19 @@ class Crowd:
         self.at_goal = np.zeros(n, dtype=bool)  # stopped at the last goal for good
         self.waiting = np.zeros(n, dtype=bool)  # standing at a goal until wait_until
         self.wait_until = np.full(n, -np.inf)
+        self.spot = self.positions.copy()  # where a standing person stands: the goal, or beside it if taken
         self.time = 0.0
         self.contacts_resolved = 0
         self.rng = np.random.default_rng(seed)
+        self.priority = self.rng.permutation(n)
+        self.yield_until = np.full(n, -np.inf)
         self._build_routes()
+        self.progress = self.speed.copy()  # smoothed rate (m/s) at which the route ahead shrinks
+        self._route_row = self._goal_rows()
+        self._route_left = self.grid.travel_time(self.positions, self.goal_field[self._route_row])
         self.facing = self._initial_facing()
-        self.side = self._companion_sides()
+        self.side = np.ones(n)
+        self._update_companion_sides()
 
     def _build_routes(self) -> None:
         """Goal tables (every human's goals end to end; a companion's are its group head's) and their fields."""
@@ -202,12 +220,16 @@ class Crowd:
         e[np.linalg.norm(e, axis=1) < 0.5] = (1.0, 0.0)
         return e
 
-    def _companion_sides(self) -> np.ndarray:
-        """+1: walks on the partner's right; -1: on the left (the side it starts on)."""
+    def _update_companion_sides(self) -> None:
+        """``side`` +1: a companion walks on its partner's right, -1: on the left; the side it is on.
+
+        Re-read every step, so that when the pair turns round the one on the right becomes the one
+        on the left instead of crossing over; while in single file (behind) it keeps its side."""
         offset = self.positions - self.positions[self.beside]
         f = self.facing[self.beside]
         left_of = f[:, 0] * offset[:, 1] - f[:, 1] * offset[:, 0]
-        return np.where(left_of > 0, -1.0, 1.0)
+        clear = np.abs(left_of) > 0.25 * self.params.companion_spacing_m
+        self.side = np.where(clear, np.where(left_of > 0, -1.0, 1.0), self.side)
 
     @classmethod
     def from_fleet(cls, fleet: "Fleet", seed: int | None = None, params: SocialForceParams = SocialForceParams()) -> "Crowd":
@@ -232,11 +254,34 @@ class Crowd:
     def _is_last(self, rows: np.ndarray) -> np.ndarray:
         return rows - self.goal_offset == self.goal_count - 1
 
+    def _arrivals(self, rows: np.ndarray) -> np.ndarray:
+        """Who reaches their goal now: within the tolerance of it, or next to someone standing there.
+
+        A goal somebody already stands at is taken: a newcomer who comes within ``queue_gap_m``
+        of them (or of the last of a cluster standing there) stops where it is (its ``spot``)
+        instead of pushing in for ever."""
+        p = self.params
+        goals = self.goal_table[rows]
+        dist = np.linalg.norm(self.positions - goals, axis=1)
+        candidates = ~self.at_goal & ~self.waiting & ~self.follows
+        self.spot[candidates] = goals[candidates]
+        arrived = candidates & (dist < p.goal_tolerance_m)
+        standing = np.flatnonzero(self.at_goal | self.waiting)
+        walkers = np.flatnonzero(candidates & ~arrived)
+        if len(standing) and len(walkers):
+            there = self.positions[standing][None, :, :]
+            same_goal = np.all(goals[standing][None, :, :] == goals[walkers][:, None, :], axis=2)
+            reach = self.radius[standing][None, :] + self.radius[walkers][:, None] + p.queue_gap_m
+            close = np.linalg.norm(there - self.positions[walkers][:, None, :], axis=2) < reach
+            blocked = walkers[(same_goal & close).any(axis=1)]
+            arrived[blocked] = True
+            self.spot[blocked] = self.positions[blocked]
+        return np.flatnonzero(arrived)
+
     def _advance_goals(self) -> None:
         """Arrive, stand, walk on: the heads of groups do; companions share their head's progress."""
         rows = self._goal_rows()
-        close = np.linalg.norm(self.positions - self.goal_table[rows], axis=1) < self.params.goal_tolerance_m
-        for i in np.flatnonzero(close & ~self.at_goal & ~self.waiting & ~self.follows):
+        for i in self._arrivals(rows):
             self.goals_reached[i] += 1
             if self._is_last(rows)[i] and not self.loops[i]:
                 self.at_goal[i] = True
@@ -255,21 +300,28 @@ class Crowd:
         """(H, 2) the velocity each person would walk at alone: route, pace, braking, holding a spot."""
         p = self.params
         rows = self._goal_rows()
-        to_goal, dist = _unit(self.goal_table[rows] - self.positions)
+        standing = self.at_goal | self.waiting
+        target = np.where(standing[:, None], self.spot, self.goal_table[rows])
+        to_goal, dist = _unit(target - self.positions)
         route = self.grid.descent(self.positions, self.goal_field[rows])
-        # The last two cells: straight at the goal point (the field only resolves it to a cell).
-        near = (dist < 2 * self.grid.h) | (np.linalg.norm(route, axis=1) < 0.5)
+        # Standing, or the last two cells: straight at the spot (the field only resolves it to a cell).
+        near = standing | (dist < 2 * self.grid.h) | (np.linalg.norm(route, axis=1) < 0.5)
         route[near] = to_goal[near]
-        stands_there = self.at_goal | self.waiting | (self.goal_wait[rows] > 0) | (self._is_last(rows) & ~self.loops)
-        braking = np.minimum(np.sqrt(2 * p.stopping_decel_mps2 * dist), dist / p.relaxation_s)
+        stands_there = standing | (self.goal_wait[rows] > 0) | (self._is_last(rows) & ~self.loops)
+        # Closing in on the spot at dist / (2 tau): the drive then settles damped (ratio 0.7), without circling.
+        braking = np.minimum(np.sqrt(2 * p.stopping_decel_mps2 * dist), dist / (2 * p.relaxation_s))
         speed = np.where(stands_there, np.minimum(self.speed, braking), self.speed)
         desired = speed[:, None] * route
+        yielding = self.time < self.yield_until
+        if yielding.any():
+            back_right = _unit(_right(route[yielding]) - route[yielding])[0]
+            desired[yielding] = (self.params.yield_speed_fraction * speed[yielding])[:, None] * back_right
         if self.follows.any():
             desired[self.follows] = self._companion_velocity(route, speed)
         return desired
 
     def _companion_velocity(self, route: np.ndarray, speed: np.ndarray) -> np.ndarray:
-        """Companions: the head's pace along their own route, plus a pull toward their slot by the partner."""
+        """Companions: the head's pace the partner's way, plus a pull toward their slot by the partner."""
         p = self.params
         f = np.flatnonzero(self.follows)
         partner = self.beside[f]
@@ -278,7 +330,8 @@ class Crowd:
         # No room beside the partner (a doorway, a narrow passage): fall in behind them.
         tight = self.grid.clearance_at(slot) < self.radius[f] + 0.05
         slot[tight] = self.positions[partner][tight] - p.companion_spacing_m * ahead[tight]
-        desired = speed[self.head[f], None] * route[f] + p.companion_gain_per_s * (slot - self.positions[f])
+        # The partner's direction, not the companion's own route: two routes may part round an obstacle.
+        desired = speed[self.head[f], None] * route[partner] + p.companion_gain_per_s * (slot - self.positions[f])
         direction, magnitude = _unit(desired)
         return direction * np.minimum(magnitude, p.max_speed_factor * self.speed[f])[:, None]
 
@@ -343,6 +396,7 @@ class Crowd:
         e = np.where(walking[:, None], direction, self.facing)
         accel = (desired - self.velocities) / p.relaxation_s
         accel += self._people_forces(e, walking)
+        self._start_yielding(e, walking)
         parked = np.zeros((0, 2))
         if robot_positions is not None and len(robot_positions):
             robots = np.asarray(robot_positions, dtype=float).reshape(len(robot_positions), -1)
@@ -352,7 +406,35 @@ class Crowd:
         if p.noise_mps2 > 0:
             accel += self.rng.normal(0.0, p.noise_mps2, size=accel.shape)
         self._move(dt, accel, parked)
+        self._track_progress(dt)
         self.time += dt
+
+    def _track_progress(self, dt: float) -> None:
+        """Smooth the rate at which each person's travel time to the goal shrinks (about their speed when free)."""
+        p = self.params
+        rows = self._goal_rows()
+        left = self.grid.travel_time(self.positions, self.goal_field[rows])
+        with np.errstate(invalid="ignore"):
+            rate = np.clip((self._route_left - left) / dt, -2 * self.speed, 2 * self.speed)
+        # A new goal, an unreachable one, or a yield under way: no verdict yet.
+        fresh = (rows != self._route_row) | ~np.isfinite(rate) | (self.time < self.yield_until)
+        rate = np.where(fresh, self.speed, rate)
+        self.progress = np.where(fresh, self.speed, self.progress + min(1.0, dt / p.progress_s) * (rate - self.progress))
+        self._route_left, self._route_row = left, rows
+
+    def _start_yielding(self, e: np.ndarray, walking: np.ndarray) -> None:
+        p = self.params
+        yielding = self.time < self.yield_until
+        stuck = walking & ~yielding & ~self.follows & (self.progress < p.stuck_fraction * self.speed)
+        if not stuck.any():
+            return
+        to_other, dist = _unit(self.positions[None, :, :] - self.positions[:, None, :])  # i to j
+        in_front = np.einsum("ijk,ik->ij", to_other, e) > 0.5
+        head_on = e @ e.T < -0.5
+        passing = walking & ~yielding & ~self.at_goal & ~self.waiting
+        oncoming = (dist < p.yield_range_m) & in_front & head_on & passing[None, :] & ~self.same_group
+        gives_way = stuck & (oncoming & (self.priority[None, :] > self.priority[:, None])).any(axis=1)
+        self.yield_until[gives_way] = self.time + p.yield_s
 
     def _move(self, dt: float, accel: np.ndarray, parked: np.ndarray) -> None:
         p = self.params
@@ -368,3 +450,4 @@ class Crowd:
         direction, speed = _unit(self.velocities)
         moving = speed > p.facing_speed_mps
         self.facing[moving] = direction[moving]
+        self._update_companion_sides()

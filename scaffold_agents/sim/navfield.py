@@ -177,10 +177,16 @@ class RoomGrid:
 
     def clearance_at(self, points: np.ndarray) -> np.ndarray:
         """(N,) clearance interpolated bilinearly between cell centres."""
+        return self._bilinear(self.clearance[None], points, np.zeros(len(points), dtype=np.int64))
+
+    def travel_time(self, points: np.ndarray, fields: np.ndarray) -> np.ndarray:
+        """(N,) T at each point on field ``fields[n]`` (cost-weighted metres to that goal)."""
+        return self._bilinear(self.stack, points, fields)
+
+    def _bilinear(self, stack: np.ndarray, points: np.ndarray, layers: np.ndarray) -> np.ndarray:
         ix, iy, fx, fy = self._stencil(points)
-        c = self.clearance
-        return ((1 - fx) * (1 - fy) * c[iy, ix] + fx * (1 - fy) * c[iy, ix + 1]
-                + (1 - fx) * fy * c[iy + 1, ix] + fx * fy * c[iy + 1, ix + 1])
+        return ((1 - fx) * (1 - fy) * stack[layers, iy, ix] + fx * (1 - fy) * stack[layers, iy, ix + 1]
+                + (1 - fx) * fy * stack[layers, iy + 1, ix] + fx * fy * stack[layers, iy + 1, ix + 1])
 
 
 @lru_cache(maxsize=16)

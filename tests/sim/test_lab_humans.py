@@ -15,6 +15,7 @@ import pytest
 
 from scaffold_agents.runtime.config import load_fleet, parse_fleet
 from scaffold_agents.sim.core import SimCore
+from scaffold_agents.sim.humans import SocialForceParams
 from scaffold_agents.sim.lab import load_crowd
 from tests.sim.conftest import udp_ports, wait_until
 
@@ -56,9 +57,10 @@ def test_paper_humans_reach_their_goals_without_walking_through_anything():
     final = core.human_positions(core.t)[:, :2]
     distance = np.linalg.norm(final - goals, axis=1)
     assert crossed.all()
-    # Every human at its goal. h6 and h9 share theirs, so each may stand up to a body width aside.
+    # Every human at its goal. h6 and h9 share theirs: the one who comes second stops a body width
+    # and a personal gap (the crowd's queue_gap_m) from the one standing there.
     shared = np.array([sum(g == h.goals[-1] for g in (o.goals[-1] for o in fleet.humans)) > 1 for h in fleet.humans])
-    allowed = np.where(shared, 0.35 + 2 * radii, 0.35)
+    allowed = np.where(shared, 0.35 + 2 * radii + SocialForceParams().queue_gap_m, 0.35)
     assert np.all(distance < allowed), dict(zip(core.human_ids, distance.round(2)))
     speeds = np.linalg.norm(core.human_velocities()[:, :2], axis=1)
     # Arrived and stopped ("after_last_goal = stop"); the two sharing a goal may still jostle.
