@@ -21,9 +21,28 @@ model time step ``dt``:
          k_u(delta) = exp(-|delta - l_v e_u|^2 / (2 sigma^2)).
 
 Both are strictly positive (a covariance floor, an outlier term), so the
-normaliser is never zero, nothing is divided by zero, and a human standing
-still (``delta = 0``) is ordinary evidence: it lowers beta, because a rational
-walker does not stand still away from its goal.
+normaliser is never zero and nothing is divided by zero.
+
+Standing. One speed class may be 0 m/s (the model's ``stand`` class): its
+chains predict no motion, ``N(0, floor^2 I + sway^2 I)`` over the window, so a
+person standing still is explained by them and does not lower beta (their prior
+mass sits at the highest beta: standing where one is is a deliberate, rational
+behaviour; see predictor.py).
+
+Unexplained motion. The evidence above is normalised over chains: on its own it
+says which chain is least bad, never that none fits. So the belief has one more
+state, "unexplained" (mass ``u``), whose window likelihood is what the best
+chain's Gaussian would give a displacement on its own ``fit_threshold``
+contour (Mahalanobis distance squared ``m0``):
+
+    log L_u = -(m0 + log det S_best) / 2,   so   L_u / L_best = exp((m^2_best - m0) / 2).
+
+While the best chain explains the displacement better than its own contour
+``m0`` (5.99: its 95 % set), ``u`` loses; when even the best chain is off by
+more, ``u`` gains, at the rate the excess says. This is an absolute test of fit
+inside the same Bayesian update and HMM mixing (``u`` has its prior share and
+mixes like every chain). The predictor spreads ``u`` over the reach disc at a
+speed at least the observed one, and counts it as the lowest beta.
 """
 
 from __future__ import annotations
@@ -68,12 +87,18 @@ def marginals(belief: np.ndarray, n_speeds: int, n_betas: int, n_goals: int) -> 
 
 
 @njit(cache=True)
-def update_belief(belief, prior, eps, q_cell, betas, speeds, directions, time_step, displacement, sigma, outlier):
-    """One HMM step (mixing, then evidence) for every chain, fused; returns the new belief.
+def update_belief(
+    belief, prior, eps, q_cell, betas, speeds, directions, time_step, displacement, sigma, outlier,
+    unexplained=0.0, prior_unexplained=0.0,
+):
+    """One HMM step (mixing, then evidence) for every chain, fused; returns (belief, unexplained).
 
     Chains are ``c = (i_speed * B + i_beta) * G + i_goal``; a chain's moves are
     ``speeds[v] * time_step * directions``. Same result as
-    ``bayes_update(mix(belief, prior, eps), likelihood(policy, kernel, outlier))``.
+    ``bayes_update(mix(belief, prior, eps), likelihood(policy, kernel, outlier))``
+    over the chains and the unexplained state, whose likelihood is ``outlier``
+    alone (it gains only when no action explains the step). ``belief`` and
+    ``unexplained`` together sum to 1, and so do ``prior`` and ``prior_unexplained``.
     """
     n_goals, n_actions = q_cell.shape
     n_betas = betas.shape[0]
@@ -106,9 +131,11 @@ def update_belief(belief, prior, eps, q_cell, betas, speeds, directions, time_st
                 value = ((1.0 - eps) * belief[c] + eps * prior[c]) * (s / z + outlier)
                 post[c] = value
                 total += value
+    u = ((1.0 - eps) * unexplained + eps * prior_unexplained) * outlier
+    total += u
     for c in range(post.shape[0]):
         post[c] /= total
-    return post
+    return post, u / total
 
 
 @njit(cache=True)
@@ -166,9 +193,10 @@ def heading_moments(q_cell, betas, directions, splat_var):
 
 @njit(cache=True)
 def update_belief_window(
-    belief, prior, eps, moments, spread, n_steps, speeds, time_step, displacement, floor_std, max_log_odds
+    belief, prior, eps, moments, spread, n_steps, speeds, time_step, displacement, floor_std, max_log_odds,
+    unexplained=0.0, prior_unexplained=0.0, fit_threshold=np.inf,
 ):
-    """One HMM step from the displacement over the last ``n_steps`` model steps; returns the new belief.
+    """One HMM step from the displacement over the last ``n_steps`` model steps; returns (belief, unexplained).
 
     ``moments`` (B * G, 5) and ``spread`` (V, B * G, 2) are sums, over the steps of
     the window, of :func:`heading_moments` at the cell the human was in at each
@@ -181,6 +209,11 @@ def update_belief_window(
     once), and no chain falls more than ``max_log_odds`` behind the best one in a
     single step (a tracking glitch cannot wipe out a hypothesis). The covariance is
     at least ``floor_std^2 I``, so its determinant is never 0.
+
+    The unexplained state (mass ``unexplained``, prior ``prior_unexplained``) has
+    the likelihood the best chain's Gaussian gives its own Mahalanobis contour
+    ``fit_threshold`` (module docstring), clipped like the chains' to
+    ``max_log_odds`` either way; with both its masses 0 it stays 0 (off).
     """
     n_pairs = moments.shape[0]
     n_speeds = speeds.shape[0]
@@ -188,6 +221,7 @@ def update_belief_window(
     scale = 1.0 / max(n_steps, 1)
     loglik = np.empty(n_speeds * n_pairs)
     best = -np.inf
+    best_logdet = 0.0
     for v in range(n_speeds):
         step = speeds[v] * time_step
         step2 = step * step
@@ -201,7 +235,10 @@ def update_belief_window(
             maha = (c * rx * rx - 2.0 * bxy * rx * ry + a * ry * ry) / det
             ll = -0.5 * (maha + np.log(det)) * scale
             loglik[v * n_pairs + i] = ll
-            best = max(best, ll)
+            # Only chains the prior allows can be "the best" (prior 0: never held).
+            if ll > best and prior[v * n_pairs + i] > 0.0:
+                best = ll
+                best_logdet = np.log(det)
     post = np.empty_like(belief)
     total = 0.0
     for i in range(belief.shape[0]):
@@ -209,6 +246,12 @@ def update_belief_window(
         value = ((1.0 - eps) * belief[i] + eps * prior[i]) * np.exp(ll)
         post[i] = value
         total += value
+    u = 0.0
+    if prior_unexplained > 0.0 or unexplained > 0.0:
+        ll_u = -0.5 * (fit_threshold + best_logdet) * scale
+        rel = max(min(ll_u - best, max_log_odds), -max_log_odds)
+        u = ((1.0 - eps) * unexplained + eps * prior_unexplained) * np.exp(rel)
+        total += u
     for i in range(post.shape[0]):
         post[i] /= total
-    return post
+    return post, u / total

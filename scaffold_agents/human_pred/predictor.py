@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -60,7 +60,8 @@ from scaffold_agents.human_pred.propagation import (
     edge_cells,
     heading_wander,
     propagate,
-    speed_splits,
+    split_offsets,
+    stencil_slots,
     summed_area_tables,
 )
 from scaffold_agents.human_pred.shortest_path import VisibilityGraph
@@ -112,6 +113,12 @@ class HumanPrediction:
     n_chains_propagated: int
     # Belief mass not propagated by a chain but spread over the reachable disc.
     unpropagated_mass: float
+    # Belief in "the model explains none of this motion" (spread on the reach disc, counted as the lowest beta).
+    unexplained_probability: float = 0.0
+    # Belief that the human stands still (the 0 m/s speed class).
+    standing_probability: float = 0.0
+    # Speed over the evidence window (or the last 0.5 s if faster), m/s.
+    observed_speed_mps: float = 0.0
 
     @property
     def horizon_end(self) -> float:
@@ -135,9 +142,22 @@ class ModelSettings:
     """Numbers the fleet file does not set, with the reasons for their defaults."""
 
     n_headings: int = 8
-    # Walking-speed classes the belief ranges over, as fractions of the model speed:
-    # geometric steps of 1.25 from a slow stroll (0.46 m/s at 1.4) to a jog (2.19 m/s).
-    speed_factors: tuple[float, ...] = tuple(1.25**k for k in range(-5, 3))
+    # Speed classes the belief ranges over, as fractions of the model speed: 0 (standing,
+    # a hypothesis of its own) and geometric steps of 1.25 from a slow stroll (0.46 m/s at
+    # 1.4) through a jog (2.19) to a run (2.73 m/s). Classes faster than one cell per step
+    # need a 5 x 5 stencil; a prediction uses it only when such a class holds mass.
+    speed_factors: tuple[float, ...] = (0.0,) + tuple(1.25**k for k in range(-5, 4))
+    # Prior mass of the "unexplained" state (motion no chain explains; see inference.py).
+    unexplained_prior: float = 0.05
+    # Mahalanobis distance squared of the best chain beyond which the motion counts as
+    # unexplained: chi-square(2) 95 %, the level of the credible sets we are scored on.
+    fit_threshold: float = 5.99
+    # The unexplained mass is spread on a disc growing at this times the observed speed (at
+    # least the fastest class): a constant-speed person stays well inside its 95 % set.
+    unexplained_reach_factor: float = 1.25
+    # A propagated chain ignores speed classes holding less than this share of its mass
+    # (renormalised): the belief's mixing floor would otherwise always ask for the run stencil.
+    min_speed_share: float = 1e-3
     # Paths keep this far from obstacle corners (about a human's radius).
     clearance_m: float = 0.3
     # Evidence: "window" compares the displacement over the last evidence_window_s with
@@ -168,6 +188,17 @@ class ModelSettings:
     max_gap_s: float = 1.0
     # Faster apparent motion between two observations is a tracking jump, not walking.
     teleport_speed_mps: float = 6.0
+
+
+class ChainSelection(NamedTuple):
+    """What one prediction propagates (see :meth:`PredictionModel.select_chains`)."""
+
+    pairs: np.ndarray  # (n,) (beta, theta) pair index b * G + g
+    weights: np.ndarray  # (n,) belief mass of each pair (its moving classes)
+    speed_mix: np.ndarray  # (n, V) each pair's distribution over speed classes
+    stand: float  # belief mass of the standing class (0 if below min_chain_weight)
+    radius: int  # stencil radius the chains' speeds need
+    rest: float  # mass for the reach disc
 
 
 class PredictionModel:
@@ -213,28 +244,56 @@ class PredictionModel:
         self.actions = ActionSet(settings.n_headings)
         self.step_length = self.speed * self.time_step
         self.speeds = self.speed * np.asarray(settings.speed_factors, dtype=np.float64)
-        if self.speeds.ndim != 1 or len(self.speeds) == 0 or not (self.speeds > 0).all():
-            raise ValueError("speed_factors must be positive")
+        if self.speeds.ndim != 1 or not (self.speeds >= 0).all() or not (self.speeds > 0).any():
+            raise ValueError("speed_factors must be >= 0 with at least one positive")
+        if (self.speeds == 0).sum() > 1:
+            raise ValueError("at most one speed factor may be 0 (the standing class)")
+        # The standing class (-1: none): its chains predict no motion.
+        self.stand_class = int(np.flatnonzero(self.speeds == 0)[0]) if (self.speeds == 0).any() else -1
         self.reach_speed = float(self.speeds.max())
         self.action_noise = settings.action_noise_m or 0.2 * self.step_length
         if settings.evidence not in ("window", "step"):
             raise ValueError(f"evidence must be 'window' or 'step', got {settings.evidence!r}")
+        if not (0.0 <= settings.unexplained_prior < 1.0 and settings.unexplained_reach_factor >= 1.0):
+            raise ValueError("unexplained_prior must be in [0, 1) and unexplained_reach_factor >= 1")
         window_s = settings.evidence_window_s if settings.evidence_window_s is not None else horizon_s
         self.evidence_steps = max(1, int(round(window_s / self.time_step)))
         self.shape = (len(self.speeds), len(self.betas), len(self.goals))
+        self.prior, self.prior_unexplained = self._build_prior(prior)
+        self.mixing_step = mixing_fraction(self.mixing_per_s, self.time_step)
+        self._build_policy()
+        self._build_stencils()
+        self.directions = self.actions.directions
+
+    def _build_prior(self, prior: np.ndarray | None) -> tuple[np.ndarray, float]:
+        """The chains' prior (summing to 1 - the unexplained prior) and the unexplained prior.
+
+        Uniform unless given (betas x goals, broadcast over speeds, or the full cube). The
+        standing class's mass sits at the highest beta only: standing is a deliberate
+        behaviour, and with no motion beta could not be learnt from it anyway (a stander
+        spread over all betas would report the prior's mean beta, not confidence).
+        """
         n_chains = int(np.prod(self.shape))
         if prior is None:
-            self.prior = np.full(n_chains, 1.0 / n_chains)
+            cube = np.ones(self.shape)
         else:
             prior = np.asarray(prior, dtype=np.float64)
             if prior.size == len(self.betas) * len(self.goals):
                 prior = np.broadcast_to(prior.reshape(1, -1), (len(self.speeds), prior.size))
             prior = np.ascontiguousarray(prior, dtype=np.float64).reshape(-1)
             if prior.shape != (n_chains,) or not np.isfinite(prior).all() or (prior < 0).any() or prior.sum() <= 0:
-                raise ValueError(f"prior must be betas x goals (or speeds x betas x goals) non-negative numbers")
-            self.prior = prior / prior.sum()
-        self.mixing_step = mixing_fraction(self.mixing_per_s, self.time_step)
+                raise ValueError("prior must be betas x goals (or speeds x betas x goals) non-negative numbers")
+            cube = prior.reshape(self.shape).copy()
+        if self.stand_class >= 0:
+            top = int(np.argmax(self.betas))
+            stand = cube[self.stand_class].sum(axis=0)
+            cube[self.stand_class] = 0.0
+            cube[self.stand_class, top] = stand
+        u = float(self.settings.unexplained_prior)
+        return (1.0 - u) * cube.reshape(-1) / cube.sum(), u
 
+    def _build_policy(self) -> None:
+        """Q-table, every (beta, theta)'s policy, and the rows for switched and standing mass."""
         # Q is in steps at the model speed; the slower and faster classes use the same
         # preferences (to first order Q only depends on the heading).
         # Goals sit at the centre of their cell: Q is evaluated at cell centres, and only
@@ -248,51 +307,90 @@ class PredictionModel:
         policy = boltzmann(self.q, self.betas)  # (B, nx, ny, G, A)
         policy = np.transpose(policy, (0, 3, 4, 1, 2)).reshape((-1, self.actions.size) + self.grid.shape)
         # One more row: the prior's mixture of every (beta, theta), walked by mass whose
-        # hidden state switches during the prediction (see propagate).
+        # hidden state switches during the prediction (see propagate). And one that always
+        # stays: the standing chain.
         prior_cube = self.prior.reshape(self.shape)
         pair_prior = prior_cube.sum(axis=0).reshape(-1)
-        switched = np.tensordot(pair_prior, policy, axes=(0, 0))[None]
-        self.policy = np.ascontiguousarray(np.concatenate([policy, switched]), dtype=np.float32)  # (B*G + 1, A, nx, ny)
+        switched = np.tensordot(pair_prior / pair_prior.sum(), policy, axes=(0, 0))[None]
+        stay = np.zeros_like(switched)
+        stay[0, 0] = 1.0
+        self.policy = np.ascontiguousarray(np.concatenate([policy, switched, stay]), dtype=np.float32)
         self.switch_pair = len(policy)
-        self.switch_speed_mix = prior_cube.sum(axis=(1, 2))
+        self.stand_pair = len(policy) + 1
+        self.switch_speed_mix = prior_cube.sum(axis=(1, 2)) / prior_cube.sum()
+
+    def _build_stencils(self) -> None:
+        """Bilinear splits of every class's moves, stencil slots per radius, the window."""
         moves = self.speeds[:, None, None] * self.time_step * self.actions.directions[None]  # (V, A, 2)
-        self.split_slot, self.split_weight, self.stencil_radius = speed_splits(moves, self.grid.resolution)
+        offsets, self.split_weight = split_offsets(moves, self.grid.resolution)
+        # Cells a class's move can reach (0 for standing): 1 up to one cell per step, else 2+.
+        used = self.split_weight > 1e-12
+        self.class_radius = np.array([np.abs(o[u]).max(initial=0) for o, u in zip(offsets, used)], dtype=np.int64)
+        self.stencil_radius = int(self.class_radius.max())
+        self.split_slots = {r: stencil_slots(offsets, r) for r in range(1, self.stencil_radius + 1)}
+        self.edges = {r: edge_cells(self.grid.free, r) for r in range(1, self.stencil_radius + 1)}
+        # The switched mass walks the prior's speeds; without the run stencil, the slower ones.
+        slow = self.class_radius <= 1
+        self.switch_speed_mix_slow = np.where(slow, self.switch_speed_mix, 0.0) / self.switch_speed_mix[slow].sum()
         # Variance (x, y) the bilinear split adds to one move of each speed class (V, A, 2).
         frac = np.mod(moves / self.grid.resolution, 1.0)
-        self.splat_var = self.grid.resolution**2 * frac * (1.0 - frac) * settings.grid_spread_in_evidence
-        self.edge = edge_cells(self.grid.free, self.stencil_radius)
-        self.window_radius = self.stencil_radius * self.n_steps
+        self.splat_var = self.grid.resolution**2 * frac * (1.0 - frac) * self.settings.grid_spread_in_evidence
+        if self.stand_class >= 0:
+            # A stander's prediction is its point split over the cells around it: the evidence
+            # allows it about half a cell of sway over a full window.
+            self.splat_var[self.stand_class] = (0.5 * self.grid.resolution) ** 2 / self.evidence_steps
+        # The window holds where a person one ladder step (x 1.25) faster than the fastest
+        # class can be at the horizon, so that class's spread and a slightly faster runner's
+        # unexplained disc fit (but never more than the R * steps cells the grid can reach);
+        # mass past it is counted as leaked.
+        far = self.settings.unexplained_reach_factor * self.reach_speed * self.horizon
+        reach_cells = math.ceil(far / self.grid.resolution - 1e-9) + 1
+        self.window_radius = min(self.stencil_radius * self.n_steps, max(self.n_steps, reach_cells))
         self.window_size = 2 * self.window_radius + 1
-        self.directions = self.actions.directions
 
     @property
     def n_chains(self) -> int:
         return int(np.prod(self.shape))
 
-    def select_chains(self, belief: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    def select_chains(self, belief: np.ndarray, unexplained: float = 0.0) -> ChainSelection:
         """(beta, theta) chains to propagate, their weights and speed mixtures, and the mass left over.
 
-        The heaviest pairs, until they hold ``chain_mass`` of the belief, at most
-        ``max_chains``, each with weight >= ``min_chain_weight``.
+        The heaviest pairs, until they (and the standing chain) hold ``chain_mass`` of
+        the belief, at most ``max_chains``, each with weight >= ``min_chain_weight``.
 
         A propagated chain is a (beta, theta) pair walking at the belief's mixture of
-        speed classes for that pair (each step's speed drawn from it): the speed
+        its *moving* speed classes (each step's speed drawn from it): the speed
         spread this loses is far below the grid's own numerical spread, and it keeps
-        the number of chains to propagate at most beta x theta.
+        the number of chains to propagate at most beta x theta. Classes holding less
+        than ``min_speed_share`` of a chain are dropped from its mixture. The standing
+        mass of every pair is one more chain that stays where the human is: mixed into
+        the walkers, standing and walking would blur into a slow walk that is neither.
         """
         s = self.settings
         cube = belief.reshape(len(self.speeds), -1)  # (V, B * G)
-        pair = cube.sum(axis=0)
+        moving = cube.copy()
+        stand = 0.0
+        if self.stand_class >= 0:
+            stand = float(cube[self.stand_class].sum())
+            moving[self.stand_class] = 0.0
+        if stand < s.min_chain_weight:
+            stand = 0.0
+        pair = moving.sum(axis=0)
         order = np.argsort(-pair, kind="stable")[: s.max_chains]
         # Enough chains for chain_mass of the belief (the rest goes to the reach disc).
-        enough = int(np.searchsorted(np.cumsum(pair[order]), s.chain_mass) + 1)
+        target = s.chain_mass * (1.0 - unexplained) - stand
+        enough = int(np.searchsorted(np.cumsum(pair[order]), target) + 1) if target > 0 else 0
         order = order[:enough]
         keep = order[pair[order] >= s.min_chain_weight]
-        if len(keep) == 0:
-            keep = order[:1]
+        if len(keep) == 0 and stand == 0.0:
+            keep = order[:1] if len(order) else np.argsort(-pair, kind="stable")[:1]
         weights = pair[keep]
-        mix = (cube[:, keep] / np.maximum(weights, 1e-300)).T  # (n, V)
-        return keep.astype(np.int64), weights, np.ascontiguousarray(mix), max(0.0, 1.0 - float(weights.sum()))
+        mix = (moving[:, keep] / np.maximum(weights, 1e-300)).T  # (n, V)
+        mix = np.where(mix >= s.min_speed_share, mix, 0.0)
+        mix /= np.maximum(mix.sum(axis=1, keepdims=True), 1e-300)
+        radius = int(self.class_radius[(mix > 0).any(axis=0)].max(initial=1))
+        rest = max(0.0, 1.0 - unexplained - float(weights.sum()) - stand)
+        return ChainSelection(keep.astype(np.int64), weights, np.ascontiguousarray(mix), stand, max(radius, 1), rest)
 
 
 class HumanPredictor:
@@ -302,6 +400,9 @@ class HumanPredictor:
         self.model = model
         self.human_id = human_id
         self.belief = model.prior.copy()
+        # Mass of the "unexplained" state; belief.sum() + unexplained == 1.
+        self.unexplained = model.prior_unexplained
+        self.observed_speed = 0.0
         self._last_t: float | None = None
         self._last_xy = np.zeros(2)
         self._ref_t = 0.0
@@ -365,7 +466,9 @@ class HumanPredictor:
         jump = math.hypot(x - self._last_xy[0], y - self._last_xy[1])
         s = self.model.settings
         if gap > s.max_gap_s or jump > s.teleport_speed_mps * gap + 2.0 * self.model.grid.resolution:
-            self.belief = mix(self.belief, self.model.prior, mixing_fraction(self.model.mixing_per_s, t - self._ref_t))
+            eps = mixing_fraction(self.model.mixing_per_s, t - self._ref_t)
+            self.belief = mix(self.belief, self.model.prior, eps)
+            self.unexplained = float(mix(self.unexplained, self.model.prior_unexplained, eps))
             self.n_track_restarts += 1
             self._restart(t, x, y)
             return
@@ -388,10 +491,22 @@ class HumanPredictor:
         self._ref_xy = np.array([x, y])
         self._ticks[0] = self._ref_xy
         self._n_ticks = 1
+        self.observed_speed = 0.0
         self._moments[:] = 0.0
         self._spread[:] = 0.0
         self._moments_sum = np.zeros(self._moments.shape[1:])
         self._spread_sum = np.zeros(self._spread.shape[1:])
+
+    def _observed_speed(self, steps: int) -> float:
+        """Speed over the evidence window, or over the last 0.5 s when that is faster (a runner speeding up)."""
+        size = len(self._ticks)
+        now = self._ticks[(self._n_ticks - 1) % size]
+        dt = self.model.time_step
+        speed = 0.0
+        for n in (steps, min(steps, max(1, int(round(0.5 / dt))))):
+            then = self._ticks[(self._n_ticks - 1 - n) % size]
+            speed = max(speed, float(np.hypot(*(now - then))) / (n * dt))
+        return speed
 
     def _update(self, from_xy: np.ndarray, to_xy: np.ndarray) -> None:
         """One model step of evidence: the human went from ``from_xy`` to ``to_xy`` in dt."""
@@ -399,8 +514,10 @@ class HumanPredictor:
         size = len(self._ticks)
         self._ticks[self._n_ticks % size] = to_xy
         self._n_ticks += 1
+        steps = min(self._n_ticks - 1, m.evidence_steps)
+        self.observed_speed = self._observed_speed(steps)
+        i, j = m.grid.free_cell_of(from_xy)
         if m.settings.evidence == "window":
-            i, j = m.grid.free_cell_of(from_xy)
             slot = (self._n_ticks - 2) % m.evidence_steps
             moments, spread = heading_moments(m.q[i, j], m.betas, m.directions, m.splat_var)
             # Running window sums: add this step, drop the one it replaces; re-add from
@@ -412,47 +529,24 @@ class HumanPredictor:
             self._spread_sum += spread - self._spread[slot]
             self._moments[slot] = moments
             self._spread[slot] = spread
-            steps = min(self._n_ticks - 1, m.evidence_steps)
             start = self._ticks[(self._n_ticks - 1 - steps) % size]
-            self.belief = update_belief_window(
-                self.belief,
-                m.prior,
-                m.mixing_step,
-                self._moments_sum,
-                self._spread_sum,
-                steps,
-                m.speeds,
-                m.time_step,
-                to_xy - start,
-                m.settings.window_noise_m,
-                m.settings.max_log_odds,
+            self.belief, self.unexplained = update_belief_window(
+                self.belief, m.prior, m.mixing_step, self._moments_sum, self._spread_sum, steps, m.speeds,
+                m.time_step, to_xy - start, m.settings.window_noise_m, m.settings.max_log_odds,
+                self.unexplained, m.prior_unexplained, m.settings.fit_threshold,
             )
-            self.n_updates += 1
-            return
-        displacement = to_xy - from_xy
-        i, j = m.grid.free_cell_of(from_xy)
-        self.belief = update_belief(
-            self.belief,
-            m.prior,
-            m.mixing_step,
-            m.q[i, j],
-            m.betas,
-            m.speeds,
-            m.directions,
-            m.time_step,
-            displacement,
-            m.action_noise,
-            m.settings.outlier,
-        )
+        else:
+            self.belief, self.unexplained = update_belief(
+                self.belief, m.prior, m.mixing_step, m.q[i, j], m.betas, m.speeds, m.directions, m.time_step,
+                to_xy - from_xy, m.action_noise, m.settings.outlier, self.unexplained, m.prior_unexplained,
+            )
         self.n_updates += 1
 
     # -- prediction ---------------------------------------------------------------------
 
-    def _initial_mass(self, centre: tuple[int, int], i0: int, j0: int) -> np.ndarray:
-        """(W, W) starting distribution: the observed point split bilinearly over cell centres."""
-        m = self.model
-        size = m.window_size
-        grid = m.grid
+    def _initial_mass(self, centre: tuple[int, int], i0: int, j0: int, size: int) -> np.ndarray:
+        """(size, size) starting distribution: the observed point split bilinearly over cell centres."""
+        grid = self.model.grid
         mass = np.zeros((size, size), dtype=np.float64)
         f = (self._last_xy - np.asarray(grid.origin)) / grid.resolution - 0.5
         base = np.floor(f).astype(int)
@@ -470,6 +564,52 @@ class HumanPredictor:
                 mass[a, b] += w
         return mass
 
+    def _chains(self, sel: ChainSelection) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Policy rows, weights and speed mixtures to propagate: the pairs, the standing chain, the switched one."""
+        m = self.model
+        chains, weights, speed_mix = sel.pairs, sel.weights, sel.speed_mix
+        if sel.stand > 0.0:
+            chains = np.append(chains, m.stand_pair)
+            weights = np.append(weights, sel.stand)
+            speed_mix = np.vstack([speed_mix, np.eye(len(m.speeds))[m.stand_class][None]])
+        switch = m.mixing_step if m.settings.switch_in_prediction else 0.0
+        if switch > 0.0:
+            # Without the run stencil in use, switched walkers walk the slower classes only.
+            mix = m.switch_speed_mix if sel.radius > 1 else m.switch_speed_mix_slow
+            chains = np.append(chains, m.switch_pair)
+            weights = np.append(weights, 0.0)
+            speed_mix = np.vstack([speed_mix, mix[None, :]])
+        return chains.astype(np.int64), weights, np.ascontiguousarray(speed_mix), switch
+
+    def _propagate(self, sel: ChainSelection, centre: tuple[int, int], n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The chains' grids over the window, (S, W, W) and leaked (S,).
+
+        They run on the smallest square around the human that they cannot leave
+        (R cells a step, at most the window), then sit in the window; the heading
+        wander is applied there too (shares that would leave it stay put).
+        """
+        m = self.model
+        r = min(sel.radius * n_steps + 1, m.window_radius)
+        size = 2 * r + 1
+        i0, j0 = centre[0] - r, centre[1] - r
+        chains, weights, speed_mix, switch = self._chains(sel)
+        start = self._initial_mass(centre, i0, j0, size)
+        initial = (weights[:, None, None] * start[None, :, :]).astype(np.float32)
+        sub, leaked = propagate(
+            m.policy, m.grid.free, m.edges[sel.radius], chains, speed_mix, m.split_slots[sel.radius],
+            m.split_weight, i0, j0, initial, n_steps, sel.radius, switch,
+        )
+        if m.settings.heading_wander_rad_per_sqrt_s > 0.0:
+            at = (self._last_xy - np.asarray(m.grid.origin)) / m.grid.resolution - 0.5 - np.array([i0, j0])
+            heading_wander(sub, m.grid.free, i0, j0, float(at[0]), float(at[1]),
+                           m.settings.heading_wander_rad_per_sqrt_s, m.time_step)
+        if r == m.window_radius:
+            return sub, leaked
+        occupancy = np.zeros((n_steps + 1, m.window_size, m.window_size), dtype=np.float32)
+        off = m.window_radius - r
+        occupancy[:, off : off + size, off : off + size] = sub
+        return occupancy, leaked
+
     def predict(self, t_now: float) -> HumanPrediction:
         """Occupancy grids from the latest observation to at least ``t_now + horizon``."""
         if self._last_t is None:
@@ -481,78 +621,56 @@ class HumanPredictor:
         dt = m.time_step
         lag = max(0, min(m.n_steps, math.ceil((t_now - self._last_t) / dt - 1e-9)))
         n_steps = m.n_steps + lag
-        chains, weights, speed_mix, rest = m.select_chains(self.belief)
-        switch = m.mixing_step if m.settings.switch_in_prediction else 0.0
-        if switch > 0.0:
-            chains = np.append(chains, m.switch_pair)
-            weights = np.append(weights, 0.0)
-            speed_mix = np.vstack([speed_mix, m.switch_speed_mix[None, :]])
+        sel = m.select_chains(self.belief, self.unexplained)
         centre = m.grid.free_cell_of(self._last_xy)
-        i0 = centre[0] - m.window_radius
-        j0 = centre[1] - m.window_radius
+        occupancy, leaked = self._propagate(sel, centre, n_steps)
+        i0, j0 = centre[0] - m.window_radius, centre[1] - m.window_radius
         origin = np.asarray(m.grid.origin) + m.grid.resolution * np.array([i0, j0])
-        start = self._initial_mass(centre, i0, j0)
-        initial = (weights[:, None, None] * start[None, :, :]).astype(np.float32)
-        occupancy, leaked = propagate(
-            m.policy,
-            m.grid.free,
-            m.edge,
-            chains,
-            speed_mix,
-            m.split_slot,
-            m.split_weight,
-            i0,
-            j0,
-            initial,
-            n_steps,
-            m.stencil_radius,
-            switch,
-        )
         at = (self._last_xy - origin) / m.grid.resolution - 0.5
-        if m.settings.heading_wander_rad_per_sqrt_s > 0.0:
-            heading_wander(
-                occupancy,
-                m.grid.free,
-                i0,
-                j0,
-                float(at[0]),
-                float(at[1]),
-                m.settings.heading_wander_rad_per_sqrt_s,
-                dt,
-            )
-        if rest > 0.0:
-            add_reach_disc(
-                occupancy,
-                m.grid.free,
-                i0,
-                j0,
-                float(at[0]),
-                float(at[1]),
-                m.reach_speed * dt / m.grid.resolution,
-                rest,
-                centre[0] - i0,
-                centre[1] - j0,
-            )
+        # The unexplained mass: a disc at least as fast as the human is moving.
+        reach_u = max(m.reach_speed, m.settings.unexplained_reach_factor * self.observed_speed)
+        reach = m.reach_speed
+        discs = [(m.reach_speed, sel.rest), (reach_u, self.unexplained)]
+        if reach_u <= m.reach_speed * (1 + 1e-9):
+            discs = [(m.reach_speed, sel.rest + self.unexplained)]
+        for speed, mass in discs:
+            if mass > 0.0:
+                reach = max(reach, speed)
+                add_reach_disc(occupancy, leaked, m.grid.free, i0, j0, float(at[0]), float(at[1]),
+                               speed * dt / m.grid.resolution, mass, centre[0] - i0, centre[1] - j0)
+        return self._prediction(occupancy, leaked, origin, reach, sel, n_steps)
+
+    def _prediction(self, occupancy, leaked, origin, reach: float, sel: ChainSelection, n_steps: int) -> HumanPrediction:
+        """The prediction record, with the belief's summaries (the unexplained state as the lowest beta)."""
+        m = self.model
+        u = self.unexplained
         speeds, betas, goals = marginals(self.belief, *m.shape)
+        betas = betas.copy()
+        betas[int(np.argmin(m.betas))] += u
+        goals = goals / max(goals.sum(), 1e-300)
         best_goal = int(np.argmax(goals))
+        n_chains = len(sel.pairs) + int(sel.stand > 0.0) + int(m.settings.switch_in_prediction and m.mixing_step > 0)
         return HumanPrediction(
             human_id=self.human_id,
-            times=self._last_t + dt * np.arange(n_steps + 1),
+            times=self._last_t + m.time_step * np.arange(n_steps + 1),
             occupancy=occupancy,
             leaked=leaked,
             summed_area=summed_area_tables(occupancy),
             origin=(float(origin[0]), float(origin[1])),
             resolution=m.grid.resolution,
-            time_step=dt,
-            reach_speed_mps=m.reach_speed,
+            time_step=m.time_step,
+            reach_speed_mps=float(reach),
             position=(float(self._last_xy[0]), float(self._last_xy[1])),
             observed_at=self._last_t,
             expected_beta=float(betas @ m.betas),
-            expected_speed_mps=float(speeds @ m.speeds),
+            expected_speed_mps=float(speeds @ m.speeds + u * self.observed_speed),
             beta_probabilities=betas,
             goal_probabilities=goals,
             most_likely_goal=(float(m.goals[best_goal, 0]), float(m.goals[best_goal, 1])),
             most_likely_goal_index=best_goal,
-            n_chains_propagated=len(chains),
-            unpropagated_mass=rest,
+            n_chains_propagated=n_chains,
+            unpropagated_mass=sel.rest,
+            unexplained_probability=float(u),
+            standing_probability=float(speeds[m.stand_class]) if m.stand_class >= 0 else 0.0,
+            observed_speed_mps=float(self.observed_speed),
         )

@@ -64,20 +64,22 @@ def edge_cells(free: np.ndarray, radius: int) -> np.ndarray:
     return free & blocked_near
 
 
-def speed_splits(moves: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray, int]:
-    """Bilinear splits of every speed class's moves (V, A, 2) as stencil entries.
+def split_offsets(moves: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bilinear splits of every speed class's moves (V, A, 2): offsets (V, A, 4, 2) int, weights (V, A, 4)."""
+    parts = [bilinear_split(m, resolution) for m in np.asarray(moves, dtype=np.float64)]
+    return np.stack([o for o, _ in parts]), np.stack([w for _, w in parts])
 
-    Returns ``slot`` (V, A, 4) int (stencil entry ``s`` of each share), ``weight``
-    (V, A, 4) and the stencil radius R; entry ``s`` is the cell shift
-    ``(s // (2R + 1) - R, s % (2R + 1) - R)``.
+
+def stencil_slots(offsets: np.ndarray, radius: int) -> np.ndarray:
+    """Stencil entry (V, A, 4) of each share in a layout of radius R.
+
+    Entry ``s`` is the cell shift ``(s // (2R + 1) - R, s % (2R + 1) - R)``. Offsets
+    beyond R are clipped: a class that needs a larger radius must not be used with
+    this layout (its share would land in the wrong cell).
     """
-    moves = np.asarray(moves, dtype=np.float64)
-    parts = [bilinear_split(m, resolution) for m in moves]
-    radius = max(stencil_radius(offsets) for offsets, _ in parts)
     side = 2 * radius + 1
-    slot = np.stack([(o[..., 0] + radius) * side + (o[..., 1] + radius) for o, _ in parts]).astype(np.int64)
-    weight = np.stack([w for _, w in parts])
-    return slot, weight, radius
+    o = np.clip(offsets, -radius, radius)
+    return ((o[..., 0] + radius) * side + (o[..., 1] + radius)).astype(np.int64)
 
 
 @njit(cache=True)
@@ -292,40 +294,51 @@ def summed_area_tables(occupancy):
 
 
 @njit(cache=True)
-def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_step, mass, fallback_a, fallback_b):
-    """Add ``mass`` over the free window cells the human can reach by each step.
+def add_reach_disc(occupancy, leaked, free, i0, j0, centre_a, centre_b, reach_cells_per_step, mass, fallback_a, fallback_b):
+    """Add ``mass`` over the free cells the human can reach by each step; the part off the window to ``leaked``.
 
     What a walker we know nothing about can do: any heading, any speed up to the
-    fastest class. At step k the disc has radius ``R_k = reach_cells_per_step * k``
+    reach. At step k the disc has radius ``R_k = reach_cells_per_step * k``
     cells around the observed point (``centre_a``, ``centre_b``, in window
     cell-centre coordinates) plus half a cell diagonal, so the human's own cell
     is always in it. The distance walked is taken uniform on [0, R_k] (speed
-    uniform up to the fastest) and the heading uniform: a cell at distance r gets
-    weight 1 / max(r, 1/2). If every cell in the disc is blocked, the mass goes to
-    the fallback (nearest free) cell.
+    uniform up to the reach) and the heading uniform: a free arena cell at distance
+    r gets weight 1 / max(r, 1/2). The disc may reach past the window (a reach above
+    the fastest class): the share of its free cells there is added to ``leaked[k]``.
+    If every cell in the disc is blocked, the mass goes to the fallback (nearest
+    free) cell.
     """
     steps = occupancy.shape[0]
     size = occupancy.shape[1]
     nx = free.shape[0]
     ny = free.shape[1]
-    # Squared distance and weight of every free window cell (0 for blocked ones), once.
-    dist2 = np.empty((size, size))
-    weight = np.zeros((size, size))
-    for a in range(size):
-        i = i0 + a
-        for b in range(size):
-            j = j0 + b
-            d2 = (a - centre_a) ** 2 + (b - centre_b) ** 2
+    # Weight of every free arena cell in the largest disc's box (0 for blocked ones), once.
+    r_max = reach_cells_per_step * (steps - 1) + 0.7072
+    lo_a = int(np.floor(centre_a - r_max))
+    hi_a = int(np.ceil(centre_a + r_max))
+    lo_b = int(np.floor(centre_b - r_max))
+    hi_b = int(np.ceil(centre_b + r_max))
+    lo_a = max(lo_a, -i0)
+    hi_a = min(hi_a, nx - 1 - i0)
+    lo_b = max(lo_b, -j0)
+    hi_b = min(hi_b, ny - 1 - j0)
+    na = max(hi_a - lo_a + 1, 0)
+    nb = max(hi_b - lo_b + 1, 0)
+    dist2 = np.empty((na, nb))
+    weight = np.zeros((na, nb))
+    for a in range(na):
+        for b in range(nb):
+            d2 = (lo_a + a - centre_a) ** 2 + (lo_b + b - centre_b) ** 2
             dist2[a, b] = d2
-            if 0 <= i < nx and 0 <= j < ny and free[i, j]:
+            if free[i0 + lo_a + a, j0 + lo_b + b]:
                 weight[a, b] = 1.0 / max(np.sqrt(d2), 0.5)
     for k in range(steps):
         r = reach_cells_per_step * k + 0.7072
         r2 = r * r
-        a_lo = max(0, int(np.floor(centre_a - r)))
-        a_hi = min(size - 1, int(np.ceil(centre_a + r)))
-        b_lo = max(0, int(np.floor(centre_b - r)))
-        b_hi = min(size - 1, int(np.ceil(centre_b + r)))
+        a_lo = max(lo_a, int(np.floor(centre_a - r))) - lo_a
+        a_hi = min(hi_a, int(np.ceil(centre_a + r))) - lo_a
+        b_lo = max(lo_b, int(np.floor(centre_b - r))) - lo_b
+        b_hi = min(hi_b, int(np.ceil(centre_b + r))) - lo_b
         total = 0.0
         for a in range(a_lo, a_hi + 1):
             for b in range(b_lo, b_hi + 1):
@@ -335,10 +348,18 @@ def add_reach_disc(occupancy, free, i0, j0, centre_a, centre_b, reach_cells_per_
             occupancy[k, fallback_a, fallback_b] += mass
             continue
         scale = mass / total
+        outside = 0.0
         for a in range(a_lo, a_hi + 1):
+            wa = lo_a + a
             for b in range(b_lo, b_hi + 1):
-                if dist2[a, b] <= r2:
-                    occupancy[k, a, b] += np.float32(scale * weight[a, b])
+                if dist2[a, b] <= r2 and weight[a, b] > 0.0:
+                    wb = lo_b + b
+                    share = scale * weight[a, b]
+                    if 0 <= wa < size and 0 <= wb < size:
+                        occupancy[k, wa, wb] += np.float32(share)
+                    else:
+                        outside += share
+        leaked[k] += outside
 
 
 @njit(cache=True)

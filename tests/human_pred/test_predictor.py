@@ -9,6 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from scaffold_agents.human_pred.calibration import score
 from scaffold_agents.human_pred.predictor import (
     HumanPredictor,
     InvalidObservation,
@@ -100,14 +101,42 @@ def test_belief_recovers_when_the_human_changes_goal(room):
     assert p.predict(t).most_likely_goal == (6.0, 0.5)
 
 
-def test_standing_still_is_valid_evidence(room):
+def test_standing_still_is_a_confident_tight_prediction(room):
+    """A person standing away from every goal is explained by the standing class: high beta, a small set.
+
+    The old model had no standing hypothesis: standing lowered beta (0.76 here) and the
+    1 s / 2 s sets spread to 2.3 / 4.6 m^2.
+    """
     p = HumanPredictor(room)
-    t = feed(p, np.tile([[3.0, 2.0]], (300, 1)))
+    here = np.array([3.0, 2.0])
+    t = feed(p, np.tile(here, (300, 1)))
     pred = p.predict(t)
     check_prediction(pred, room)
     assert p.n_updates > 20
-    # Not at any goal, so standing is not rational: the prediction stays wide.
-    assert pred.expected_beta < 3.0
+    assert pred.standing_probability > 0.8 and pred.expected_speed_mps < 0.2
+    assert pred.expected_beta > 7.0
+    for step, max_area in ((10, 1.5), (20, 3.5)):
+        inside, area = score(pred, step, here)
+        assert inside and area < max_area, (step, area)
+    # Most of the 2 s mass is within half a metre of where they stand.
+    occ = pred.occupancy[20].astype(float)
+    xs = pred.origin[0] + (np.arange(occ.shape[0]) + 0.5) * pred.resolution
+    ys = pred.origin[1] + (np.arange(occ.shape[1]) + 0.5) * pred.resolution
+    near = np.hypot(xs[:, None] - here[0], ys[None, :] - here[1]) < 0.5
+    assert occ[near].sum() > 0.75
+
+
+def test_a_stander_who_walks_off_is_followed(room):
+    p = HumanPredictor(room)
+    t = feed(p, np.tile([[3.0, 6.5]], (300, 1)))
+    assert p.predict(t).standing_probability > 0.8
+    t = feed(p, straight((3.0, 6.5), (11.5, 6.5), 1.4, 1.5), t)
+    # While the evidence window holds both standing and walking, no chain fits it.
+    assert p.predict(t).unexplained_probability > 0.05
+    t = feed(p, straight(p.predict(t).position, (11.5, 6.5), 1.4, 3.5), t)
+    pred = p.predict(t)
+    assert pred.standing_probability < 0.1 and pred.most_likely_goal == (11.5, 6.5)
+    assert pred.expected_beta > 7.0 and pred.unexplained_probability < 0.1
 
 
 def test_repeats_gaps_and_teleports_keep_the_prediction_sane(room):
@@ -128,7 +157,7 @@ def test_repeats_gaps_and_teleports_keep_the_prediction_sane(room):
             pass
     pred = p.predict(t)
     check_prediction(pred, room)
-    assert np.isfinite(p.belief).all() and p.belief.sum() == pytest.approx(1.0)
+    assert np.isfinite(p.belief).all() and p.belief.sum() + p.unexplained == pytest.approx(1.0)
     assert p.n_track_restarts >= 2
 
 
@@ -220,7 +249,9 @@ def test_any_observation_sequence_gives_a_valid_prediction(room, steps):
             pass
     if p.n_observations == 0:
         return
-    assert np.isfinite(p.belief).all() and (p.belief > 0).all() and p.belief.sum() == pytest.approx(1.0)
+    allowed = room.prior > 0  # the standing class below the top beta has no prior mass
+    assert np.isfinite(p.belief).all() and (p.belief[allowed] > 0).all() and 0.0 < p.unexplained < 1.0
+    assert p.belief.sum() + p.unexplained == pytest.approx(1.0)
     check_prediction(p.predict(t + 0.05), room)
 
 
@@ -236,3 +267,49 @@ def test_paper_fleet_human_walks_past_the_fountain_and_no_mass_enters_it(paper, 
     inside = ((xs >= fountain.min[0]) & (xs <= fountain.max[0]))[:, None] & ((ys >= fountain.min[1]) & (ys <= fountain.max[1]))[None, :]
     assert inside.any()
     assert pred.occupancy[:, inside].max() == 0.0
+
+
+@pytest.fixture(scope="module")
+def hall():
+    """A 40 x 12 m open hall with exits at both ends and one side: room to run."""
+    from scaffold_agents.human_pred.predictor import PredictionModel
+
+    return PredictionModel((0.0, 0.0), (40.0, 12.0), [], [(39.5, 6.0), (0.5, 6.0), (20.0, 11.5)],
+                           betas=[0.05, 0.3, 1.0, 3.0, 10.0])
+
+
+def _run_east(model, speed, seconds=3.0):
+    """Observe a person moving east at ``speed`` along y = 6 from x = 1; their prediction and truth function."""
+    p = HumanPredictor(model)
+    t = 0.0
+    for k in range(1, int(seconds * RATE_HZ) + 1):
+        t = k / RATE_HZ
+        p.observe(t, (1.0 + speed * t, 6.0))
+    return p.predict(t), lambda step: np.array([1.0 + speed * (t + step * model.time_step), 6.0])
+
+
+def test_a_runner_faster_than_a_jog_is_covered_and_confident(hall):
+    """3 m/s is past the old fastest class (2.19 m/s): the old model missed it at 1 s and 2 s."""
+    pred, truth = _run_east(hall, 3.0)
+    check_prediction(pred, hall)
+    for step in (10, 20):
+        inside, _ = score(pred, step, truth(step))
+        assert inside, step
+    assert pred.expected_beta > 7.0 and pred.unexplained_probability < 0.05
+    assert pred.expected_speed_mps > 2.5
+
+
+def test_motion_no_hypothesis_explains_lowers_the_confidence_and_grows_the_set(hall):
+    """4 m/s is past every speed class: the unexplained state takes the mass, beta falls, the set grows.
+
+    The old model kept beta at 7.4 and a 5 m^2 set 2.2 m behind the person at 1 s.
+    """
+    runner, _ = _run_east(hall, 3.0)
+    pred, truth = _run_east(hall, 4.0)
+    check_prediction(pred, hall)
+    assert pred.unexplained_probability > 0.5
+    assert pred.expected_beta < 2.0 < 7.0 < runner.expected_beta
+    assert pred.reach_speed_mps >= 4.0 * hall.settings.unexplained_reach_factor - 1e-9
+    inside, area = score(pred, 10, truth(10))
+    _, runner_area = score(runner, 10, truth(10))
+    assert inside and area > 3 * runner_area
