@@ -42,6 +42,7 @@ class _Template:
     planner_config: object
     bound: Callable
     model: object
+    waiting: object = None
 
 
 _templates: dict[tuple, dict[str, _Template]] = {}
@@ -64,7 +65,7 @@ def _robot_templates(fleet: Fleet) -> dict[str, _Template]:
     key = (structure_key(fleet),)
     found = _templates.get(key)
     if found is None:
-        from scaffold_agents.robot.blocks import build_planning_cycle
+        from scaffold_agents.robot.blocks import build_planning_cycle, other_pads
 
         found = {}
         by_type: dict[str, object] = {}
@@ -75,8 +76,8 @@ def _robot_templates(fleet: Fleet) -> dict[str, _Template]:
                 cycle = by_type[robot.type] = build_planning_cycle(fleet, robot.id)
             model = model or cycle.prediction_model
             spec = replace(cycle.spec, priority=robot.priority, speed_mps=fleet.robot_type(robot.id).planner_speed_mps,
-                           body_radius_m=robot.body_radius_m)
-            found[robot.id] = _Template(spec, cycle.planner.config, cycle.bound, model)
+                           body_radius_m=robot.body_radius_m, other_pads=other_pads(fleet, robot.id))
+            found[robot.id] = _Template(spec, cycle.planner.config, cycle.bound, model, cycle.waiting)
         _templates[key] = found
     return found
 
@@ -122,4 +123,4 @@ def planning_for(fleet: Fleet, robot_id: str, variant: str):
     elif variant == "no_priorities":
         spec = replace(spec, priority=TOP_PRIORITY)
     kwargs = {"predictor_factory": factory} if factory is not None else {}
-    return PlanningCycle(spec, TrajectoryPlanner(config), model, bound, **kwargs).run
+    return PlanningCycle(spec, TrajectoryPlanner(config), model, bound, waiting=template.waiting, **kwargs).run

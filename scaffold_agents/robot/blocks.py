@@ -45,6 +45,11 @@ def relevance_radius_m(fleet: Fleet, robot_id: str, teb_m) -> float:
     return (v_h + 2 ** 0.5 * v_p) * horizon + 2 * footprint + 2 * fleet.prediction.grid_resolution_m
 
 
+def other_pads(fleet: Fleet, robot_id: str) -> tuple[tuple[float, float], ...]:
+    """The other robots' start and goal pads (x, y): a landing spot keeps clear of them."""
+    return tuple((float(p[0]), float(p[1])) for r in fleet.robots if r.id != robot_id for p in (r.start, r.goal))
+
+
 def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
     robot = fleet.robot(robot_id)
     solution = _solution(fleet, robot_id)
@@ -65,8 +70,7 @@ def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
         body_radius_m=robot.body_radius_m,
         commit_horizon_s=fleet.timing.commit_horizon_s,
         relevance_radius_m=relevance_radius_m(fleet, robot_id, bound(cap_s, False)),
-        other_pads=tuple((float(p[0]), float(p[1])) for r in fleet.robots if r.id != robot_id
-                         for p in (r.start, r.goal)),
+        other_pads=other_pads(fleet, robot_id),
         target=TargetSettings(stuck_after_s=fleet.planner.stuck_wait_after_s,
                               land_near_after_s=fleet.planner.pad_blocked_land_after_s,
                               landing_radius_m=fleet.planner.landing_radius_m),
