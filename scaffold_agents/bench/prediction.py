@@ -162,7 +162,9 @@ def simulate_model_walkers(model: PredictionModel, n_humans: int, duration_s: fl
         i, j = free_cells[rng.integers(len(free_cells))]
         starts.append([grid.cell_centres_x[i], grid.cell_centres_y[j]])
     pos = np.array(starts)
-    hidden = rng.choice(model.n_chains, size=n_humans, p=model.prior)
+    # The chains' prior (the model's unexplained state has no motion model to simulate).
+    prior = model.prior / model.prior.sum()
+    hidden = rng.choice(model.n_chains, size=n_humans, p=prior)
     dt = model.time_step
     n_steps = int(round(duration_s / dt))
     sub = 10  # 100 Hz truth
@@ -171,7 +173,7 @@ def simulate_model_walkers(model: PredictionModel, n_humans: int, duration_s: fl
     n_speeds, n_betas, n_goals = model.shape
     for k in range(n_steps):
         redraw = rng.random(n_humans) < model.mixing_step
-        hidden[redraw] = rng.choice(model.n_chains, size=int(redraw.sum()), p=model.prior)
+        hidden[redraw] = rng.choice(model.n_chains, size=int(redraw.sum()), p=prior)
         v, b, g = np.unravel_index(hidden, model.shape)
         q = q_at_points(grid, model.graph, model.goal_points, model.actions, model.step_length, pos)  # (H, G, A)
         nxt = pos.copy()
@@ -208,7 +210,7 @@ def run_sim_population(
         tally = CoverageTally(LOOKAHEADS)
         cursor = [0] * n_h
         cycle_ms, cpu_ms, predict_ms, observe_us = [], [], [], []
-        betas, chains = [], []
+        betas, chains, unexplained = [], [], []
         last_predictions = []
         n_cycles = int((truth_t[-1] - 2.0) / model.time_step)
         for c in range(1, n_cycles):
@@ -237,6 +239,7 @@ def run_sim_population(
                     observe_us.append((mid - start) * 1e6 / n_obs)
                 last_predictions.append(prediction)
                 betas.append(prediction.expected_beta)
+                unexplained.append(prediction.unexplained_probability)
                 chains.append(prediction.n_chains_propagated)
                 for lookahead in LOOKAHEADS:
                     k = int(round(lookahead / model.time_step))
@@ -245,6 +248,7 @@ def run_sim_population(
                         tally.add(prediction, lookahead, truth)
         summary = tally.summary()
         summary["mean_expected_beta"] = round(float(np.mean(betas)), 3)
+        summary["mean_unexplained_probability"] = round(float(np.mean(unexplained)), 4)
         summary["mean_chains_propagated"] = round(float(np.mean(chains)), 2)
         result[name] = summary
         if timing is not None and name == "adaptive":
@@ -336,7 +340,7 @@ def run_pedestrians(path: Path, fleet, fixed_beta: float, time_scale: float = 1.
     for name, model in models.items():
         predictors: dict = {}
         tally = CoverageTally(LOOKAHEADS)
-        betas = []
+        betas, unexplained = [], []
         for r in order:
             frame, pid, x, y = rows[r, :4]
             t = frame * frame_s
@@ -344,6 +348,7 @@ def run_pedestrians(path: Path, fleet, fixed_beta: float, time_scale: float = 1.
             predictor.observe(t, (x, y))
             prediction = predictor.predict(t)
             betas.append(prediction.expected_beta)
+            unexplained.append(prediction.unexplained_probability)
             times, xy = tracks[pid]
             for lookahead in LOOKAHEADS:
                 k = int(round(lookahead / model.time_step))
@@ -353,6 +358,7 @@ def run_pedestrians(path: Path, fleet, fixed_beta: float, time_scale: float = 1.
                     tally.add(prediction, lookahead, truth)
         summary = tally.summary()
         summary["mean_expected_beta"] = round(float(np.mean(betas)), 3)
+        summary["mean_unexplained_probability"] = round(float(np.mean(unexplained)), 4)
         out[name] = summary
     return out
 

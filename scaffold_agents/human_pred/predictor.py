@@ -30,6 +30,15 @@ step (a disc growing at the fastest speed class). Right after the first
 observation, when the belief is still the prior, that disc carries most of
 the mass: the honest answer to "where can a person we know nothing about be?".
 
+Standing and the unexplained. One speed class is 0 m/s: a person standing
+still is explained by it (its prior mass is at the highest beta, so a stander
+keeps a confident beta), and all of its mass is one more chain that stays
+where the human is (with the HMM switching, so some of it walks off). The
+belief also has an "unexplained" state (``unexplained``; inference.py: the
+best chain's fit against its own 95 % contour): motion no chain explains moves
+mass there, the prediction spreads it over a reach disc at 1.25 times the
+observed speed (at least the fastest class), and it counts as the lowest beta.
+
 Two more sources of spread, both measured to be needed on real pedestrians
 (docs/prediction.md): the hidden state may switch during the prediction as in
 the belief's own hidden-Markov model (``switch_in_prediction``), and every

@@ -7,7 +7,8 @@ number of cells, so it is split bilinearly over the four cells around the
 exact landing point; this keeps the mean displacement exact and the mass
 non-negative (the price is some numerical spread, which only widens the
 prediction). Summed over actions and speeds this gives, per source cell, a
-stencil of ``(2R + 1)^2`` neighbour weights, ``R = ceil(l_max / h)`` (here 1):
+stencil of ``(2R + 1)^2`` neighbour weights, ``R = ceil(l_max / h)`` over the
+speed classes the chains use (1 up to one cell per step, 2 when a run is in use):
 
     p_{k+1}[x + o] += p_k[x] T_c[x, o],   sum_o T_c[x, o] = 1.
 
@@ -18,7 +19,8 @@ chains are propagated together (:func:`propagate`), each with its initial mass
 already multiplied by its posterior weight, so the mixture is a plain sum.
 Mass that would cross the window's edge is counted in ``leaked`` instead of
 being dropped silently (with a window of ``R * steps`` cells it is 0 up to the
-initial split). :func:`add_reach_disc` and :func:`heading_wander` add the
+initial split; the predictor runs walkers on such a square inside its window,
+and only a run's 5 x 5 stencil can reach the window's edge). :func:`add_reach_disc` and :func:`heading_wander` add the
 two non-chain parts of a prediction; :func:`summed_area_tables` prepares the
 grids for O(1) box queries.
 """

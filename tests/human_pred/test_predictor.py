@@ -113,11 +113,11 @@ def test_standing_still_is_a_confident_tight_prediction(room):
     pred = p.predict(t)
     check_prediction(pred, room)
     assert p.n_updates > 20
-    assert pred.standing_probability > 0.8 and pred.expected_speed_mps < 0.2
     assert pred.expected_beta > 7.0
     for step, max_area in ((10, 1.5), (20, 3.5)):
         inside, area = score(pred, step, here)
         assert inside and area < max_area, (step, area)
+    assert pred.standing_probability > 0.8 and pred.expected_speed_mps < 0.2
     # Most of the 2 s mass is within half a metre of where they stand.
     occ = pred.occupancy[20].astype(float)
     xs = pred.origin[0] + (np.arange(occ.shape[0]) + 0.5) * pred.resolution
@@ -307,9 +307,9 @@ def test_motion_no_hypothesis_explains_lowers_the_confidence_and_grows_the_set(h
     runner, _ = _run_east(hall, 3.0)
     pred, truth = _run_east(hall, 4.0)
     check_prediction(pred, hall)
-    assert pred.unexplained_probability > 0.5
     assert pred.expected_beta < 2.0 < 7.0 < runner.expected_beta
-    assert pred.reach_speed_mps >= 4.0 * hall.settings.unexplained_reach_factor - 1e-9
     inside, area = score(pred, 10, truth(10))
     _, runner_area = score(runner, 10, truth(10))
     assert inside and area > 3 * runner_area
+    assert pred.reach_speed_mps >= 4.0 * 1.25 - 1e-9
+    assert pred.unexplained_probability > 0.5
