@@ -85,6 +85,8 @@ class SocialForceParams:
     goal_tolerance_m: float = 0.3
     # A goal somebody stands at is taken: within this gap of them (body to body) a newcomer stops too.
     queue_gap_m: float = 0.6
+    # Held up this near their goal (see stuck_fraction), people stop where they are.
+    blocked_goal_m: float = 1.0
     # Deceleration people are comfortable with when they stop at a goal.
     stopping_decel_mps2: float = 0.5
     # Below this speed a person is standing: they keep the way they last faced.
@@ -255,17 +257,21 @@ class Crowd:
         return rows - self.goal_offset == self.goal_count - 1
 
     def _arrivals(self, rows: np.ndarray) -> np.ndarray:
-        """Who reaches their goal now: within the tolerance of it, or next to someone standing there.
+        """Who reaches their goal now: within the tolerance of it, or as near as they can get.
 
         A goal somebody already stands at is taken: a newcomer who comes within ``queue_gap_m``
         of them (or of the last of a cluster standing there) stops where it is (its ``spot``)
-        instead of pushing in for ever."""
+        instead of pushing in for ever. So does anyone held up within ``blocked_goal_m`` of
+        their goal (by a drone parked on it, say): their route progress has stalled."""
         p = self.params
         goals = self.goal_table[rows]
         dist = np.linalg.norm(self.positions - goals, axis=1)
         candidates = ~self.at_goal & ~self.waiting & ~self.follows
         self.spot[candidates] = goals[candidates]
         arrived = candidates & (dist < p.goal_tolerance_m)
+        stalled = candidates & ~arrived & (dist < p.blocked_goal_m) & (self.progress < p.stuck_fraction * self.speed)
+        arrived |= stalled
+        self.spot[stalled] = self.positions[stalled]
         standing = np.flatnonzero(self.at_goal | self.waiting)
         walkers = np.flatnonzero(candidates & ~arrived)
         if len(standing) and len(walkers):
@@ -428,12 +434,13 @@ class Crowd:
         stuck = walking & ~yielding & ~self.follows & (self.progress < p.stuck_fraction * self.speed)
         if not stuck.any():
             return
-        to_other, dist = _unit(self.positions[None, :, :] - self.positions[:, None, :])  # i to j
-        in_front = np.einsum("ijk,ik->ij", to_other, e) > 0.5
-        head_on = e @ e.T < -0.5
+        i = np.flatnonzero(stuck)
+        to_other, dist = _unit(self.positions[None, :, :] - self.positions[i, None, :])  # i to j
+        in_front = np.einsum("ijk,ik->ij", to_other, e[i]) > 0.5
+        head_on = e[i] @ e.T < -0.5
         passing = walking & ~yielding & ~self.at_goal & ~self.waiting
-        oncoming = (dist < p.yield_range_m) & in_front & head_on & passing[None, :] & ~self.same_group
-        gives_way = stuck & (oncoming & (self.priority[None, :] > self.priority[:, None])).any(axis=1)
+        oncoming = (dist < p.yield_range_m) & in_front & head_on & passing[None, :] & ~self.same_group[i]
+        gives_way = i[(oncoming & (self.priority[None, :] > self.priority[i, None])).any(axis=1)]
         self.yield_until[gives_way] = self.time + p.yield_s
 
     def _move(self, dt: float, accel: np.ndarray, parked: np.ndarray) -> None:

@@ -1,0 +1,225 @@
+"""The crowd's behaviours: waiting, stopping, running, pairs, drones on the floor and in the air, doorways.
+
+Each test runs a small room at the lab's human rate (50 Hz) and checks what
+an observer of the people would: how long someone stood, how fast they went,
+how far apart a pair walked, how close anyone came to a drone or a wall.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from scaffold_agents.runtime.config import parse_fleet
+from scaffold_agents.sim.humans import Crowd, SimHuman, SocialForceParams
+
+DT = 0.02
+ROOM = ((0.0, 0.0), (20.0, 10.0))
+# A wall across the room at x = 6 with a 1 m doorway, y in [4.5, 5.5].
+DOOR_ROOM = ((0.0, 0.0), (12.0, 10.0))
+DOOR_WALL = [((5.9, 0.0), (6.1, 4.5)), ((5.9, 5.5), (6.1, 10.0))]
+
+
+def _run(crowd: Crowd, seconds: float, robots=None) -> np.ndarray:
+    """(T, H, 2) positions after each step."""
+    trail = []
+    for _ in range(round(seconds / DT)):
+        crowd.step(DT, robots)
+        trail.append(crowd.positions.copy())
+    return np.array(trail)
+
+
+def _box_gap(points: np.ndarray, lo, hi) -> np.ndarray:
+    return np.linalg.norm(points - np.clip(points, lo, hi), axis=-1)
+
+
+def test_a_person_stands_at_a_goal_for_its_wait_then_walks_on():
+    wait = 4.0
+    crowd = Crowd([SimHuman("a", (1.0, 5.0), ((8.0, 5.0), (15.0, 5.0)), 1.2, wait_s=(wait, 0.0))], ROOM, seed=3)
+    trail = _run(crowd, 20.0)[:, 0]
+    near = np.flatnonzero(np.linalg.norm(trail - (8.0, 5.0), axis=1) < SocialForceParams().goal_tolerance_m)
+    arrived, left = near[0] * DT, near[-1] * DT
+    # Entering and leaving the tolerance circle take a few tenths of a second on top of the wait.
+    assert wait <= left - arrived <= wait + 1.0
+    speed = np.linalg.norm(np.diff(trail, axis=0), axis=1) / DT
+    standing = speed[near[0] + round(1.5 / DT): near[0] + round((wait - 0.5) / DT)]
+    assert standing.max() < 0.15
+    assert crowd.at_goal[0] and np.linalg.norm(trail[-1] - (15.0, 5.0)) < 0.35
+
+
+def test_stop_after_the_last_goal_keeps_them_there_and_a_push_does_not_move_them_off():
+    # "a" arrives and stands at (6, 5); "b" then walks along the same line straight through that spot.
+    crowd = Crowd([SimHuman("a", (2.0, 5.0), ((6.0, 5.0),), 1.2),
+                   SimHuman("b", (0.5, 5.05), ((11.5, 5.0),), 1.2)], ((0.0, 0.0), (12.0, 10.0)), seed=1)
+    trail = _run(crowd, 30.0)
+    off_spot = np.linalg.norm(trail[:, 0] - (6.0, 5.0), axis=1)
+    arrived = np.argmax(off_spot < 0.3)
+    assert crowd.at_goal.all()
+    assert off_spot[arrived:].max() > 0.15  # stepped aside for b...
+    assert off_spot[-1] < 0.2 and off_spot[-round(5.0 / DT):].max() < 0.25  # ...and went back, to stay
+    gap = np.linalg.norm(trail[:, 0] - trail[:, 1], axis=1)
+    assert gap.min() > 0.5 - 0.01
+
+
+@pytest.mark.parametrize("speed", [2.0, 3.0])
+def test_a_runner_covers_ground_at_its_speed(speed):
+    crowd = Crowd([SimHuman("r", (1.0, 5.0), ((19.0, 5.0),), speed)], ROOM, seed=0)
+    trail = _run(crowd, 15.0)[:, 0]
+    x = trail[:, 0]
+    start, end = np.argmax(x > 4.0), np.argmax(x > 15.0)
+    assert 0.9 * speed <= 11.0 / ((end - start) * DT) <= 1.1 * speed
+    assert np.abs(trail[start:end, 1] - 5.0).max() < 0.2  # straight, down the open room
+    assert crowd.at_goal[0]
+
+
+def test_a_pair_walks_side_by_side_along_the_leaders_route():
+    # Round a block and back: the companion keeps its own pace out of it (0.9) and takes the leader's (1.3).
+    block = ((8.0, 3.0), (12.0, 7.0))
+    crowd = Crowd([SimHuman("a", (1.0, 2.0), ((19.0, 8.0), (1.0, 8.0)), 1.3),
+                   SimHuman("b", (1.0, 1.3), (), 0.9, companion="a")], ROOM, [block], seed=2)
+    trail = _run(crowd, 40.0)
+    offset = trail[:, 1] - trail[:, 0]
+    apart = np.linalg.norm(offset, axis=1)
+    walking = slice(round(2.0 / DT), round(30.0 / DT))
+    assert apart.min() > 0.5 - 0.01  # never overlapping
+    assert np.mean((apart[walking] > 0.6) & (apart[walking] < 0.8)) > 0.9
+    # Beside, not behind: the offset is across the leader's direction of travel.
+    heading = np.diff(trail[:, 0], axis=0)
+    heading /= np.maximum(np.linalg.norm(heading, axis=1), 1e-9)[:, None]
+    along = np.abs(np.einsum("tk,tk->t", offset[1:], heading))[walking]
+    assert np.mean(along < 0.3) > 0.9
+    assert crowd.at_goal.all() and np.linalg.norm(trail[-1, 1] - (1.0, 8.0)) < 1.0
+    assert _box_gap(trail.reshape(-1, 2), *block).min() >= 0.25 - 1e-9
+
+
+# With the push-away of drones on the floor switched off, only the contact constraint keeps people out.
+CONTACT_ONLY = SocialForceParams(parked_strength_mps2=0.0)
+FOOTPRINT_M = 0.25 + SocialForceParams().robot_radius_m
+
+
+@pytest.mark.parametrize("params", [SocialForceParams(), CONTACT_ONLY], ids=["default", "contact-only"])
+def test_a_route_across_a_pad_goes_round_the_drone_on_it(params):
+    for seed in range(3):
+        crowd = Crowd([SimHuman("a", (1.0, 5.0), ((11.0, 5.0),), 1.2)], DOOR_ROOM, seed=seed, params=params)
+        trail = _run(crowd, 15.0, np.array([[6.0, 5.0, 0.0]]))[:, 0]
+        assert np.linalg.norm(trail - (6.0, 5.0), axis=1).min() >= FOOTPRINT_M - 1e-9
+        assert crowd.at_goal[0]
+
+
+@pytest.mark.parametrize("params", [SocialForceParams(), CONTACT_ONLY], ids=["default", "contact-only"])
+def test_nobody_steps_onto_a_parked_drone_even_with_the_pad_as_their_goal(params):
+    # Three people head for the pad from three sides: they stop beside the drone, never on it.
+    pad = np.array([6.0, 5.0])
+    starts = [pad + 4.0 * np.array([np.cos(a), np.sin(a)]) for a in (0.3, 2.4, 4.4)]
+    crowd = Crowd([SimHuman(f"h{k}", tuple(s), (tuple(pad),), 1.3) for k, s in enumerate(starts)],
+                  DOOR_ROOM, seed=4, params=params)
+    trail = _run(crowd, 20.0, np.array([[*pad, 0.05]]))
+    assert np.linalg.norm(trail - pad, axis=2).min() >= FOOTPRINT_M - 1e-9
+    assert crowd.at_goal.all() and np.linalg.norm(trail[-1] - pad, axis=1).max() < 1.5
+
+
+def test_people_keep_well_clear_of_a_hovering_drone_in_their_way():
+    closest = []
+    for seed in range(3):
+        crowd = Crowd([SimHuman("a", (1.0, 5.0), ((11.0, 5.0),), 1.2)], ((0.0, 0.0), (12.0, 10.0)), seed=seed)
+        trail = _run(crowd, 15.0, np.array([[6.0, 5.0, 1.2]]))[:, 0]
+        closest.append(np.linalg.norm(trail - (6.0, 5.0), axis=1).min())
+        assert crowd.at_goal[0]
+    # A person would come within 0.45 m (bodies touching); people give a drone about a metre more.
+    assert min(closest) > 1.1
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_two_people_each_way_cross_a_wall_through_a_1m_doorway(seed):
+    humans = [SimHuman("l1", (1.0, 2.0), ((11.0, 8.0),), 1.2), SimHuman("l2", (1.5, 8.0), ((11.0, 3.0),), 1.0),
+              SimHuman("r1", (11.0, 2.0), ((1.0, 8.0),), 1.3), SimHuman("r2", (10.5, 7.0), ((1.0, 3.0),), 1.1)]
+    crowd = Crowd(humans, DOOR_ROOM, DOOR_WALL, seed=seed)
+    trail = _run(crowd, 60.0)
+    assert crowd.at_goal.all(), f"stuck: {np.array(crowd.ids)[~crowd.at_goal]}"
+    for wall in DOOR_WALL:
+        assert _box_gap(trail, *wall).min() >= 0.25 - 1e-9
+    crossed = np.argmax(trail[:, :, 0] > 6.0, axis=0)
+    assert np.all(np.abs(trail[crossed[:2], [0, 1], 1] - 5.0) < 0.5)  # through the doorway, not round it
+
+
+def test_people_keep_off_a_corner_they_walk_round():
+    # The shortest path grazes the block's corner at (8, 6); people swing wide of it.
+    block = ((6.0, 0.0), (8.0, 6.0))
+    crowd = Crowd([SimHuman("a", (3.0, 2.0), ((13.0, 2.0),), 1.2)], ((0.0, 0.0), (16.0, 10.0)), [block], seed=0)
+    trail = _run(crowd, 25.0)[:, 0]
+    assert crowd.at_goal[0]
+    assert _box_gap(trail, *block).min() > 0.35  # body to corner: the predictor's route would keep 0.15
+
+
+def test_the_fleet_file_s_waits_runners_and_pairs_reach_the_crowd():
+    fleet = parse_fleet("""
+name = "crowd"
+[arena]
+min = [0.0, 0.0, 0.0]
+max = [20.0, 10.0, 3.0]
+[[robots]]
+id = "cf1"
+priority = 0
+uri = "udp://127.0.0.1:19999"
+start = [15.0, 1.0, 0.0]
+goal = [15.0, 2.0, 0.0]
+[[humans]]
+id = "a"
+start = [1.0, 5.0]
+goals = [[10.0, 5.0], [18.0, 5.0]]
+wait_s = [3.0, 0.0]
+after_last_goal = "loop"
+[[humans]]
+id = "b"
+start = [1.0, 4.3]
+goals = [[1.0, 1.0]]
+companion = "a"
+[[humans]]
+id = "r"
+start = [1.0, 8.0]
+goals = [[19.0, 8.0]]
+speed_mps = 3.0
+""")
+    crowd = Crowd.from_fleet(fleet)
+    assert list(crowd.follows) == [False, True, False]
+    np.testing.assert_allclose(crowd.speed, [1.2, 1.2, 3.0])
+    while not crowd.waiting[0] and crowd.time < 15.0:
+        crowd.step(DT)
+    assert crowd.waiting[1] and np.linalg.norm(crowd.positions[0] - (10.0, 5.0)) < 0.3  # the pair stands...
+    _run(crowd, 2.8)
+    assert crowd.waiting.sum() == 2 and np.linalg.norm(crowd.positions[1] - crowd.positions[0]) < 1.0  # together
+    _run(crowd, 0.4)
+    assert not crowd.waiting.any()  # ...for its 3 s
+    assert crowd.at_goal[2]  # the runner: 18 m in well under 10 s
+
+
+def test_companions_must_be_in_the_crowd_and_not_a_loop():
+    with pytest.raises(ValueError):
+        Crowd([SimHuman("a", (1.0, 1.0), ((2.0, 2.0),), companion="z")], ((0.0, 0.0), (5.0, 5.0)))
+    with pytest.raises(ValueError):
+        Crowd([SimHuman("a", (1.0, 1.0), (), companion="b"), SimHuman("b", (1.5, 1.0), (), companion="a")],
+              ((0.0, 0.0), (5.0, 5.0)))
+    with pytest.raises(ValueError):
+        Crowd([SimHuman("a", (1.0, 1.0), ((2.0, 2.0),), wait_s=(1.0, 2.0))], ((0.0, 0.0), (5.0, 5.0)))
+
+
+def test_same_seed_same_crowd_with_every_behaviour():
+    def run(seed):
+        crowd = Crowd([SimHuman("a", (1.0, 2.0), ((11.0, 8.0), (1.0, 2.0)), after_last_goal="loop", wait_s=(1.0, 2.0)),
+                       SimHuman("b", (1.0, 1.3), (), companion="a"),
+                       SimHuman("r", (11.0, 2.0), ((1.0, 8.0),), 2.5)], DOOR_ROOM, DOOR_WALL, seed=seed)
+        _run(crowd, 20.0, np.array([[3.0, 5.0, 0.0], [9.0, 5.0, 1.0]]))
+        return crowd.positions
+
+    assert np.array_equal(run(7), run(7))
+    assert not np.array_equal(run(7), run(8))
+
+
+def test_the_crowd_does_not_import_the_predictor():
+    code = ("import sys, scaffold_agents.sim.humans, scaffold_agents.sim.navfield; "
+            "print(sorted(m for m in sys.modules if m.startswith('scaffold_agents.human_pred')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
