@@ -369,11 +369,13 @@ def _roles(rng: random.Random, s: PeopleSettings) -> list[str]:
 
 
 def _crosser(rng: random.Random, layout: Layout, s: PeopleSettings, start: tuple[Point, int],
-             speed: tuple[float, float], extra: int = 0) -> dict:
+             runner: bool = False) -> dict:
+    """Door to door and back a few times; a runner once more, and never for the whole episode."""
     other = _other_door(rng, layout, start)
-    route = [other if k % 2 == 0 else start[0] for k in range(rng.randint(*s.crossings) + extra)]
-    after = "loop" if rng.random() < s.loop_probability else "stop"
-    return {"start": start[0], "goals": route, "speed_mps": _u(rng, speed), "after_last_goal": after}
+    route = [other if k % 2 == 0 else start[0] for k in range(rng.randint(*s.crossings) + int(runner))]
+    after = "loop" if not runner and rng.random() < s.loop_probability else "stop"
+    return {"start": start[0], "goals": route, "speed_mps": _u(rng, s.run_mps if runner else s.walk_mps),
+            "after_last_goal": after}
 
 
 def _stander(rng: random.Random, layout: Layout, s: PeopleSettings, start: tuple[Point, int],
@@ -414,10 +416,10 @@ def _people(rng: random.Random, layout: Layout, s: PeopleSettings, goal_pads: li
         if role == "stander":
             person = _stander(rng, layout, s, start, goal_pads)
         elif role == "runner":
-            person = _crosser(rng, layout, s, start, s.run_mps, extra=1)
+            person = _crosser(rng, layout, s, start, runner=True)
         else:
             person = (_stander(rng, layout, s, start, goal_pads) if role == "pair" and rng.random() < 0.5
-                      else _crosser(rng, layout, s, start, s.walk_mps))
+                      else _crosser(rng, layout, s, start))
         person = {"id": f"h{len(people) + 1}", "role": role, **person}
         people.append(person)
         if role == "pair":  # the companion: the leader's route and pace, from beside the leader

@@ -91,6 +91,7 @@ def test_people_stand_run_and_walk_in_pairs_in_every_kind():
             fleet = generate(kind, s)
             roles = _roles(fleet)
             assert roles["stander"] and roles["runner"] and roles["pair"], (kind, s)
+            assert all(h.after_last_goal == "stop" for h in roles["runner"])  # a run, not laps all episode
             for mate in (h for h in fleet.humans if h.companion):
                 leader = next(h for h in fleet.humans if h.id == mate.companion)
                 assert mate.goals == leader.goals and mate.speed_mps == leader.speed_mps
