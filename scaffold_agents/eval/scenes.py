@@ -86,7 +86,7 @@ class SceneSettings:
     p_th: float = 0.05
     people: PeopleSettings = PeopleSettings()
     # mission_timeout_s = factor x the longest straight flight + extra (at least the minimum).
-    timeout_factor: float = 2.5
+    timeout_factor: float = 2.0
     timeout_extra_s: float = 15.0
     timeout_min_s: float = 75.0
 
