@@ -1,8 +1,9 @@
 """A crowd of simulated pedestrians: people who walk, stop, stand, run and walk in pairs.
 
 Pure numpy (no clock, no network): time advances only through :meth:`Crowd.step`.
-Compiled helpers: the navigation field (:mod:`scaffold_agents.sim.navfield`)
-and the contact constraint (:mod:`scaffold_agents.sim.contacts`).
+Compiled helpers: the navigation field (:mod:`scaffold_agents.sim.navfield`),
+the social forces (:mod:`scaffold_agents.sim.social`) and the contact
+constraint (:mod:`scaffold_agents.sim.contacts`).
 
 The crowd shares none of the predictor's assumptions (and imports nothing
 from ``human_pred``): people route on their own travel-time field, which keeps
@@ -41,6 +42,7 @@ import numpy as np
 
 from scaffold_agents.sim.contacts import resolve_contacts
 from scaffold_agents.sim.navfield import Box2, NavParams, boxes_array, room_grid
+from scaffold_agents.sim.social import social_accel
 
 if TYPE_CHECKING:
     from scaffold_agents.runtime.config import Fleet
@@ -197,7 +199,8 @@ class Crowd:
         self._build_routes()
         self.progress = self.speed.copy()  # smoothed rate (m/s) at which the route ahead shrinks
         self._route_row = self._goal_rows()
-        self._route_left = self.grid.travel_time(self.positions, self.goal_field[self._route_row])
+        self._route_left = self.grid.sample(self.positions, self.goal_field[self._route_row])[0]
+        self._last_dt = 0.0
         self.facing = self._initial_facing()
         self.side = np.ones(n)
         self._update_companion_sides()
@@ -218,7 +221,7 @@ class Crowd:
 
     def _initial_facing(self) -> np.ndarray:
         rows = self._goal_rows()
-        e = self.grid.descent(self.positions, self.goal_field[rows]) if len(rows) else np.zeros((0, 2))
+        e = self.grid.sample(self.positions, self.goal_field[rows])[1]
         e[np.linalg.norm(e, axis=1) < 0.5] = (1.0, 0.0)
         return e
 
@@ -302,14 +305,13 @@ class Crowd:
         for state in (self.goal_index, self.goals_reached, self.at_goal, self.waiting, self.wait_until):
             state[self.follows] = state[self.head[self.follows]]
 
-    def _desired_velocity(self) -> np.ndarray:
-        """(H, 2) the velocity each person would walk at alone: route, pace, braking, holding a spot."""
+    def _desired_velocity(self, rows: np.ndarray, route: np.ndarray) -> np.ndarray:
+        """(H, 2) the velocity each person would walk at alone: route (unit, from the field), pace,
+        braking, holding a spot."""
         p = self.params
-        rows = self._goal_rows()
         standing = self.at_goal | self.waiting
         target = np.where(standing[:, None], self.spot, self.goal_table[rows])
         to_goal, dist = _unit(target - self.positions)
-        route = self.grid.descent(self.positions, self.goal_field[rows])
         # Standing, or the last two cells: straight at the spot (the field only resolves it to a cell).
         near = standing | (dist < 2 * self.grid.h) | (np.linalg.norm(route, axis=1) < 0.5)
         route[near] = to_goal[near]
@@ -341,51 +343,23 @@ class Crowd:
         direction, magnitude = _unit(desired)
         return direction * np.minimum(magnitude, p.max_speed_factor * self.speed[f])[:, None]
 
-    def _people_forces(self, e: np.ndarray, walking: np.ndarray) -> np.ndarray:
+    def _forces(self, e: np.ndarray, walking: np.ndarray, robot_positions) -> tuple[np.ndarray, np.ndarray]:
+        """Social forces (people, drones, walls; ``sim.social``) and the (P, 2) drones standing on the floor."""
         p = self.params
-        unit, dist = _unit(self.positions[:, None, :] - self.positions[None, :, :])  # i minus j
-        np.fill_diagonal(dist, np.inf)
-        reach = self.radius[:, None] + self.radius[None, :]
-        scale = np.where(self.same_group, p.companion_range_m, p.human_range_m)
-        magnitude = p.human_strength_mps2 * np.exp((reach - dist) / scale)
-        # phi: angle between i's heading and the direction to j.
-        cos_phi = -np.einsum("ijk,ik->ij", unit, e)
-        weighted = magnitude * (p.anisotropy + (1 - p.anisotropy) * (1 + cos_phi) / 2)
-        accel = np.einsum("ij,ijk->ik", weighted, unit)
-        # Sidestep whoever is ahead, except one's own companion.
-        ahead = np.where((cos_phi > 0) & ~self.same_group, weighted, 0.0).sum(axis=1)
-        return accel + (p.side_step * ahead * walking)[:, None] * _right(e)
-
-    def _robot_forces(self, robots: np.ndarray, e: np.ndarray, walking: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Push away from drones; returns it and the (P, 2) drones standing on the floor (hard obstacles)."""
-        p = self.params
-        xy = robots[:, :2]
+        robots = np.zeros((0, 3))
+        if robot_positions is not None and len(robot_positions):
+            robots = np.asarray(robot_positions, dtype=float).reshape(len(robot_positions), -1)
         # Without an altitude a drone counts as flying: avoided, but not a wall.
-        parked = robots[:, 2] - self.floor_z < p.parked_below_m if robots.shape[1] >= 3 else np.zeros(len(xy), bool)
-        strength = np.where(parked, p.parked_strength_mps2, p.robot_strength_mps2)
-        scale = np.where(parked, p.parked_range_m, p.robot_range_m)
-        unit, dist = _unit(self.positions[:, None, :] - xy[None, :, :])
-        magnitude = strength * np.exp((self.radius[:, None] + p.robot_radius_m - dist) / scale)
-        accel = np.einsum("ij,ijk->ik", magnitude, unit)
-        cos_phi = -np.einsum("ijk,ik->ij", unit, e)
-        ahead = np.where(cos_phi > 0, magnitude, 0.0).sum(axis=1)
-        accel += (p.side_step * ahead * walking)[:, None] * _right(e)
-        return accel, np.ascontiguousarray(xy[parked])
-
-    def _wall_forces(self) -> np.ndarray:
-        p = self.params
-        pos = self.positions[:, None, :]
-        lo, hi = self.boxes[None, :, 0], self.boxes[None, :, 1]
-        away, dist = _unit(pos - np.clip(pos, lo, hi))
-        # From inside a box (only after a hard push), head away from its centre.
-        inside = dist < 1e-9
-        away = np.where(inside[..., None], _unit(pos - (lo + hi) / 2)[0], away)
-        dist = np.where(inside, 0.0, dist)
-        force = np.einsum("io,iok->ik", p.wall_strength_mps2 * np.exp((self.radius[:, None] - dist) / p.wall_range_m), away)
-        low = self.positions - self.arena_min
-        high = self.arena_max - self.positions
-        r = self.radius[:, None]
-        return force + p.wall_strength_mps2 * (np.exp((r - low) / p.wall_range_m) - np.exp((r - high) / p.wall_range_m))
+        parked = robots[:, 2] - self.floor_z < p.parked_below_m if robots.shape[1] >= 3 else np.zeros(len(robots), bool)
+        accel = social_accel(
+            self.positions, self.radius, np.ascontiguousarray(e), walking, self.same_group,
+            np.ascontiguousarray(robots[:, :2]),
+            np.where(parked, p.parked_strength_mps2, p.robot_strength_mps2),
+            np.where(parked, p.parked_range_m, p.robot_range_m), p.robot_radius_m,
+            self.boxes, self.arena_min, self.arena_max,
+            p.human_strength_mps2, p.human_range_m, p.companion_range_m, p.anisotropy, p.side_step,
+            p.wall_strength_mps2, p.wall_range_m)
+        return accel, np.ascontiguousarray(robots[parked, :2])
 
     def step(self, dt: float, robot_positions: np.ndarray | None = None) -> None:
         """Advance the crowd by ``dt`` seconds; robots (M, 2 or 3; z decides parked or flying) push humans away."""
@@ -396,34 +370,31 @@ class Crowd:
             return
         p = self.params
         self._advance_goals()
-        desired = self._desired_velocity()
+        rows = self._goal_rows()
+        left, route = self.grid.sample(self.positions, self.goal_field[rows])
+        self._track_progress(rows, left)
+        desired = self._desired_velocity(rows, route)
         direction, desired_speed = _unit(desired)
         walking = desired_speed > p.facing_speed_mps
         e = np.where(walking[:, None], direction, self.facing)
-        accel = (desired - self.velocities) / p.relaxation_s
-        accel += self._people_forces(e, walking)
+        push, parked = self._forces(e, walking, robot_positions)
+        accel = (desired - self.velocities) / p.relaxation_s + push
         self._start_yielding(e, walking)
-        parked = np.zeros((0, 2))
-        if robot_positions is not None and len(robot_positions):
-            robots = np.asarray(robot_positions, dtype=float).reshape(len(robot_positions), -1)
-            push, parked = self._robot_forces(robots, e, walking)
-            accel += push
-        accel += self._wall_forces()
         if p.noise_mps2 > 0:
             accel += self.rng.normal(0.0, p.noise_mps2, size=accel.shape)
         self._move(dt, accel, parked)
-        self._track_progress(dt)
+        self._last_dt = dt
         self.time += dt
 
-    def _track_progress(self, dt: float) -> None:
-        """Smooth the rate at which each person's travel time to the goal shrinks (about their speed when free)."""
+    def _track_progress(self, rows: np.ndarray, left: np.ndarray) -> None:
+        """Smooth the rate at which each person's travel time ``left`` to the goal shrinks over the last step
+        (about their speed when free)."""
         p = self.params
-        rows = self._goal_rows()
-        left = self.grid.travel_time(self.positions, self.goal_field[rows])
+        dt = max(self._last_dt, 1e-9)
         with np.errstate(invalid="ignore"):
             rate = np.clip((self._route_left - left) / dt, -2 * self.speed, 2 * self.speed)
         # A new goal, an unreachable one, or a yield under way: no verdict yet.
-        fresh = (rows != self._route_row) | ~np.isfinite(rate) | (self.time < self.yield_until)
+        fresh = (rows != self._route_row) | ~np.isfinite(rate) | (self.time < self.yield_until) | (self._last_dt == 0)
         rate = np.where(fresh, self.speed, rate)
         self.progress = np.where(fresh, self.speed, self.progress + min(1.0, dt / p.progress_s) * (rate - self.progress))
         self._route_left, self._route_row = left, rows

@@ -116,6 +116,35 @@ def _fast_march(cost, h, seed_iy, seed_ix, seed_t):
     return T
 
 
+@njit(cache=True)
+def _sample(stack, origin, h, points, fields):
+    """Bilinear T between the four surrounding cell centres, and -grad of that bilinear patch, normalized."""
+    ny, nx = stack.shape[1], stack.shape[2]
+    n = points.shape[0]
+    value = np.empty(n)
+    direction = np.zeros((n, 2))
+    for k in range(n):
+        ux = (points[k, 0] - origin[0]) / h - 0.5
+        uy = (points[k, 1] - origin[1]) / h - 0.5
+        ix = min(max(int(math.floor(ux)), 0), nx - 2)
+        iy = min(max(int(math.floor(uy)), 0), ny - 2)
+        fx = min(max(ux - ix, 0.0), 1.0)
+        fy = min(max(uy - iy, 0.0), 1.0)
+        f = fields[k]
+        t00, t10 = stack[f, iy, ix], stack[f, iy, ix + 1]
+        t01, t11 = stack[f, iy + 1, ix], stack[f, iy + 1, ix + 1]
+        value[k] = (1 - fx) * (1 - fy) * t00 + fx * (1 - fy) * t10 + (1 - fx) * fy * t01 + fx * fy * t11
+        if not (np.isfinite(t00) and np.isfinite(t10) and np.isfinite(t01) and np.isfinite(t11)):
+            continue  # next to a part of the room the goal cannot be reached from
+        gx = -((1 - fy) * (t10 - t00) + fy * (t11 - t01))
+        gy = -((1 - fx) * (t01 - t00) + fx * (t11 - t10))
+        norm = math.sqrt(gx * gx + gy * gy)
+        if norm > 1e-12:
+            direction[k, 0] = gx / norm
+            direction[k, 1] = gy / norm
+    return value, direction
+
+
 class RoomGrid:
     """Cell centres, clearance and cost of one room for bodies of radius ``body_radius_m``; fields per goal."""
 
@@ -161,27 +190,14 @@ class RoomGrid:
         f = np.clip(u - i0, 0.0, 1.0)
         return i0[:, 0], i0[:, 1], f[:, 0], f[:, 1]
 
-    def descent(self, points: np.ndarray, fields: np.ndarray) -> np.ndarray:
-        """(N, 2) unit direction of -grad T at each point, on field ``fields[n]``; 0 where undefined."""
-        ix, iy, fx, fy = self._stencil(points)
-        s = self.stack
-        t00, t10 = s[fields, iy, ix], s[fields, iy, ix + 1]
-        t01, t11 = s[fields, iy + 1, ix], s[fields, iy + 1, ix + 1]
-        with np.errstate(invalid="ignore"):
-            gx = (1 - fy) * (t10 - t00) + fy * (t11 - t01)
-            gy = (1 - fx) * (t01 - t00) + fx * (t11 - t10)
-        g = -np.column_stack([gx, gy])
-        norm = np.linalg.norm(g, axis=1)
-        ok = np.isfinite(norm) & (norm > 1e-12)
-        return np.where(ok[:, None], g / np.where(ok, norm, 1.0)[:, None], 0.0)
+    def sample(self, points: np.ndarray, fields: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """T at each point on field ``fields[n]`` (N,), and the unit direction of -grad T (N, 2; 0 where undefined)."""
+        return _sample(self.stack, self.origin, self.h, np.ascontiguousarray(points, dtype=np.float64),
+                       np.ascontiguousarray(fields, dtype=np.int64))
 
     def clearance_at(self, points: np.ndarray) -> np.ndarray:
         """(N,) clearance interpolated bilinearly between cell centres."""
         return self._bilinear(self.clearance[None], points, np.zeros(len(points), dtype=np.int64))
-
-    def travel_time(self, points: np.ndarray, fields: np.ndarray) -> np.ndarray:
-        """(N,) T at each point on field ``fields[n]`` (cost-weighted metres to that goal)."""
-        return self._bilinear(self.stack, points, fields)
 
     def _bilinear(self, stack: np.ndarray, points: np.ndarray, layers: np.ndarray) -> np.ndarray:
         ix, iy, fx, fy = self._stencil(points)
