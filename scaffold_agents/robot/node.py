@@ -33,7 +33,7 @@ from typing import Callable
 
 from scaffold_agents.robot.mission import Drive, Mission, MissionInputs
 from scaffold_agents.robot.peers import PeerState, PeerTable
-from scaffold_agents.robot.planner.problem import PeerPlan
+from scaffold_agents.robot.planner.problem import PeerPlan, rank
 from scaffold_agents.robot.planner.problem import Plan as PlannedTrajectory
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.planning import OwnPose, PlanningInputs, PlanningOutputs
@@ -349,7 +349,8 @@ class RobotNode:
         self._plan = outputs.plan
         self._plan_is_flight = outputs.is_flight
         self._plan_teb = np.asarray(outputs.teb_m)
-        self._publish_plan(outputs.plan, np.asarray(outputs.teb_m), outputs.state, np.asarray(goal, dtype=float))
+        self._publish_plan(outputs.plan, np.asarray(outputs.teb_m), outputs.state, np.asarray(goal, dtype=float),
+                           outputs.urgent)
 
     def _peer_plans(self, now: float) -> list[PeerPlan]:
         out = []
@@ -382,7 +383,8 @@ class RobotNode:
             if cached is None or cached[0] != plan.made_at:
                 cached = (plan.made_at, Trajectory(plan.times, plan.positions, plan.velocities))
                 self._peer_trajectories[peer.robot_id] = cached
-            return PeerPlan(peer.robot_id, plan.priority, cached[1], np.asarray(plan.teb_m), plan.body_radius_m,
+            return PeerPlan(peer.robot_id, rank(plan.priority, plan.urgent), cached[1], np.asarray(plan.teb_m),
+                            plan.body_radius_m,
                             plan.speed_limit_mps, plan.made_at, plan.committed_until, alive=True)
         pose = peer.pose
         if pose is not None and (plan is None or pose.t > plan.made_at):
@@ -405,7 +407,8 @@ class RobotNode:
                 and float(np.linalg.norm(pose.velocity)) <= RESTING_SPEED_MPS)
 
     # -- publishing ---------------------------------------------------------------------------
-    def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: str, goal: np.ndarray) -> None:
+    def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: str, goal: np.ndarray,
+                      urgent: bool = False) -> None:
         self._plan_seq += 1
         trajectory = plan.trajectory
         message = wire.Plan(
@@ -413,7 +416,7 @@ class RobotNode:
             committed_until=plan.committed_until, times=trajectory.times, positions=trajectory.positions,
             velocities=trajectory.velocities, teb_m=tuple(float(v) for v in teb),
             body_radius_m=self.robot.body_radius_m, speed_limit_mps=self.robot_type.planner_speed_mps,
-            goal=tuple(float(v) for v in goal), state=state,
+            goal=tuple(float(v) for v in goal), state=state, urgent=urgent,
         )
         self.bus.publish(keys.plan(self.fleet.name, self.robot.id), message)
         self.counters.plans_published += 1

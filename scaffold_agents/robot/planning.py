@@ -33,7 +33,7 @@ from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionError
 from scaffold_agents.human_pred.risk import CollisionRisk
 from scaffold_agents.robot.planner.fallback import WaitingMap, landing_candidates, landing_spot, waiting_place
 from scaffold_agents.robot.planner.planner import ASSUMING_MOVE_ON, TrajectoryPlanner
-from scaffold_agents.robot.planner.problem import Plan, PeerPlan, PlanRequest, PlanResult
+from scaffold_agents.robot.planner.problem import Plan, PeerPlan, PlanRequest, PlanResult, rank
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.target import GOAL, LAND_NEAR, WAIT, TargetKeeper, TargetSettings
 
@@ -81,6 +81,8 @@ class PlanningOutputs:
     # What the plan aims at: "goal", "wait" (a waiting place) or "land_near" (a spot next to the pad).
     target_kind: str = GOAL
     target: tuple[float, float, float] | None = None
+    # Boxed in by higher-priority tubes: this robot's plans rank above every non-urgent robot's.
+    urgent: bool = False
 
 
 @dataclass
@@ -116,6 +118,8 @@ class PlanningCycle:
         self.spec = spec
         self.waiting = waiting
         self.keeper = TargetKeeper(spec.target)
+        self._urgent_since: float | None = None
+        self._urgent_again_at = -float("inf")  # urgency that did not help is not raised again before this
         # Another predictor with HumanPredictor's observe/predict (the evaluation's baselines).
         self.predictor_factory = predictor_factory
         self.bound = bound
@@ -154,7 +158,7 @@ class PlanningCycle:
             speed_mps=self.spec.speed_mps,
             teb_m=np.asarray(teb),
             body_radius_m=self.spec.body_radius_m,
-            priority=self.spec.priority,
+            priority=rank(self.spec.priority, self._urgent_since is not None),
             peers=inputs.peers,
             risk=risk.probability if risk is not None else None,
             risk_per_human=risk.per_human if risk is not None else None,
@@ -163,13 +167,14 @@ class PlanningCycle:
         on_pad = request.goal[2] <= GROUND_Z_M
         pad_blocked = on_pad and bool(self._crowded(request, request.goal[None, :2])[0])
         self.keeper.observe(inputs.t_now, request.position, request.goal, pad_blocked)
+        self._release_urgency(inputs.t_now)
         result, kind = self._aim(request)
         target = request.goal if kind == GOAL else self.keeper.point
         return PlanningOutputs(
             result.plan, "fallback" if result.status == "failed" else "nominal", True, teb,
             status=result.status, reason=result.reason, max_risk=float(result.max_risk),
             plan_ms=float(result.stats.total_ms), target_kind=kind,
-            target=tuple(float(v) for v in target), **common,
+            target=tuple(float(v) for v in target), urgent=self._urgent_since is not None, **common,
         )
 
     def _aim(self, request: PlanRequest) -> tuple[PlanResult, str]:
@@ -178,6 +183,9 @@ class PlanningCycle:
         if keeper.kind == GOAL:
             result = self.planner.plan(request)
             if keeper.stuck(t):
+                urgent = self._become_urgent(request)
+                if urgent is not None:
+                    return urgent, GOAL
                 self._choose_fallback(request)
             return result, GOAL
         if keeper.retry_due(t):
@@ -185,8 +193,36 @@ class PlanningCycle:
             if _clean(result):
                 keeper.back_to_goal(t)
                 return result, GOAL
+            urgent = self._become_urgent(request)
+            if urgent is not None:
+                return urgent, GOAL
             self._choose_fallback(request)
         return self.planner.plan(replace(request, goal=keeper.point)), keeper.kind
+
+    def _become_urgent(self, request: PlanRequest) -> PlanResult | None:
+        """Boxed in by priorities? If ranking above every non-urgent robot lets a plan reach the goal
+        cleanly, take that rank (and that plan) and give it ``urgent_max_s`` to make progress."""
+        if self._urgent_since is not None or not request.peers or request.t_now < self._urgent_again_at:
+            return None
+        ranked = replace(request, priority=rank(self.spec.priority, True))
+        result = self.planner.plan(ranked)
+        if not _clean(result):
+            return None
+        self._urgent_since = request.t_now
+        self.keeper.back_to_goal(request.t_now)
+        return result
+
+    def _release_urgency(self, t: float) -> None:
+        """Urgency ends with progress toward the goal, or after ``urgent_max_s`` without any (then rests as long)."""
+        since = self._urgent_since
+        if since is None:
+            return
+        if self.keeper.progressed_since(since):
+            self._urgent_since = None
+        elif t - since > self.spec.target.urgent_max_s:
+            # It did not help (the robots ahead may be stuck themselves): wait as long before trying again.
+            self._urgent_since = None
+            self._urgent_again_at = t + self.spec.target.urgent_max_s
 
     def _choose_fallback(self, request: PlanRequest) -> None:
         """Land next to a pad blocked long enough, else keep (or find) a waiting place nobody crowds."""

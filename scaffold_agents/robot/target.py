@@ -44,6 +44,8 @@ class TargetSettings:
     retry_period_s: float = 1.0
     # People pass a place on their way when it costs them less than this detour (see fallback).
     waiting_detour_m: float = 1.0
+    # An urgent robot (boxed in by higher-priority tubes) that makes no progress gives it up after this.
+    urgent_max_s: float = 20.0
 
 
 class TargetKeeper:
@@ -58,6 +60,7 @@ class TargetKeeper:
         self._progress_t = 0.0
         self._pad_blocked_since: float | None = None
         self._last_retry = -math.inf
+        self._gain_t = -math.inf  # the last real progress (not a fresh start)
 
     def observe(self, t: float, position: np.ndarray, goal: np.ndarray, pad_blocked: bool) -> None:
         """Advance the clocks for this cycle: progress toward the goal, and how long the pad has been blocked."""
@@ -68,6 +71,8 @@ class TargetKeeper:
             self._pad_blocked_since = None
         d = float(np.hypot(position[0] - goal[0], position[1] - goal[1]) + abs(position[2] - goal[2]))
         if d < self._best - self.settings.progress_m or self._best == math.inf:
+            if self._best != math.inf:
+                self._gain_t = t
             self._best = d
             self._progress_t = t
         if not pad_blocked:
@@ -78,6 +83,10 @@ class TargetKeeper:
     def stuck(self, t: float) -> bool:
         """Aiming at the goal but no progress for ``stuck_after_s``."""
         return self.kind == GOAL and t - self._progress_t >= self.settings.stuck_after_s
+
+    def progressed_since(self, t0: float) -> bool:
+        """Whether the robot got ``progress_m`` closer to its goal after ``t0``."""
+        return self._gain_t > t0
 
     def may_land_near(self, t: float) -> bool:
         """The pad has been blocked by a person for ``land_near_after_s``."""

@@ -162,6 +162,8 @@ class Plan(Message):
     # "nominal": freshly planned; "fallback": the last valid plan kept after a planning failure;
     # "grounded": on the floor, motors off; "estopped": motors cut.
     state: Literal["nominal", "fallback", "grounded", "estopped"] = "nominal"
+    # Boxed in by higher-priority tubes: ranks above every robot that is not urgent (docs/safety.md, rule 4).
+    urgent: bool = False
 
     @model_validator(mode="after")
     def _consistent(self) -> "Plan":

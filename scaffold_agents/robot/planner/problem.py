@@ -5,7 +5,9 @@ except inside a :class:`PeerPlan`, whose times are the sender's clock (the
 clock-skew bound covers the difference). Nothing here reads a clock.
 
 Priorities follow the fleet file: a *smaller* number is a *higher* priority
-(robot 0 plans first and ignores everyone's uncommitted remainder).
+(robot 0 plans first and ignores everyone's uncommitted remainder). A robot
+boxed in by higher-priority tubes may declare itself *urgent*: it then ranks
+above every robot that is not (:func:`rank`; docs/safety.md, rule 4).
 """
 
 from __future__ import annotations
@@ -23,6 +25,18 @@ if TYPE_CHECKING:
 # risk(xy (N, 2), t (N,), half_width (2,) or (N, 2)) -> (N,) probability that some human's
 # centre lies in the box [x - hw_x, x + hw_x] x [y - hw_y, y + hw_y] at time t.
 RiskFn = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+# Larger than any fleet's priorities: an urgent robot's rank is below (ahead of) all of them.
+URGENT_RANK_SHIFT = 1 << 32
+
+
+def rank(priority: int, urgent: bool) -> int:
+    """The number plans are ordered by: the fleet's priority, moved ahead of every non-urgent robot when urgent.
+
+    Two urgent robots keep the fleet's order between them, so the order stays total.
+    """
+    return int(priority) - URGENT_RANK_SHIFT if urgent else int(priority)
 
 
 def _vec3(value) -> np.ndarray:
