@@ -93,7 +93,7 @@ class SocialForceParams:
     stopping_decel_mps2: float = 0.5
     # Below this speed a person is standing: they keep the way they last faced.
     facing_speed_mps: float = 0.3
-    contact_sweeps: int = 3
+    contact_sweeps: int = 10
     # Two people meeting head on in a doorway would push against each other for ever: when one
     # makes less route progress than this fraction of its pace (smoothed over progress_s) with
     # somebody coming the other way within yield_range_m, the one of lower priority (drawn from

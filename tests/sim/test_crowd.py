@@ -151,7 +151,8 @@ def test_people_keep_off_a_corner_they_walk_round():
     crowd = Crowd([SimHuman("a", (3.0, 2.0), ((13.0, 2.0),), 1.2)], ((0.0, 0.0), (16.0, 10.0)), [block], seed=0)
     trail = _run(crowd, 25.0)[:, 0]
     assert crowd.at_goal[0]
-    assert _box_gap(trail, *block).min() > 0.35  # body to corner: the predictor's route would keep 0.15
+    # Body to block (measured ~0.54 m); an exact shortest path with the predictor's margin keeps 0.15 m.
+    assert _box_gap(trail, *block).min() - 0.25 > 0.4
 
 
 def test_the_fleet_file_s_waits_runners_and_pairs_reach_the_crowd():
