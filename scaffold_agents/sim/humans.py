@@ -94,7 +94,7 @@ class SocialForceParams:
     # Below this speed a person is standing: they keep the way they last faced.
     facing_speed_mps: float = 0.3
     contact_sweeps: int = 10
-    # Two people meeting head on in a doorway would push against each other for ever: when one
+    # People meeting head on in a doorway can push against each other for ever (counterflows jam): when one
     # makes less route progress than this fraction of its pace (smoothed over progress_s) with
     # somebody coming the other way within yield_range_m, the one of lower priority (drawn from
     # the seed) backs off to its right for yield_s and lets the other through.

@@ -145,6 +145,19 @@ def test_two_people_each_way_cross_a_wall_through_a_1m_doorway(seed):
     assert np.all(np.abs(trail[crossed[:2], [0, 1], 1] - 5.0) < 0.5)  # through the doorway, not round it
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_counterflows_through_a_doorway_do_not_jam(seed):
+    # Four each way through the 1 m doorway. Pure social forces jam here (measured: 6 of 8 through
+    # in 120 s, every seed, with yield_s = 0); someone giving way gets all through in about 30 s.
+    humans = [SimHuman(f"l{k}", (1.0 + k % 2, 1.5 + 2 * k), ((11.0, 1.5 + 2 * k),), 1.1 + 0.05 * k) for k in range(4)]
+    humans += [SimHuman(f"r{k}", (11.0 - k % 2, 2.5 + 2 * k), ((1.0, 2.5 + 2 * k),), 1.2 + 0.05 * k) for k in range(4)]
+    crowd = Crowd(humans, DOOR_ROOM, DOOR_WALL, seed=seed)
+    trail = _run(crowd, 60.0)
+    assert crowd.at_goal.all(), f"jammed: {np.array(crowd.ids)[~crowd.at_goal]}"
+    for wall in DOOR_WALL:
+        assert _box_gap(trail, *wall).min() >= 0.25 - 1e-9
+
+
 def test_people_keep_off_a_corner_they_walk_round():
     # The shortest path grazes the block's corner at (8, 6); people swing wide of it.
     block = ((6.0, 0.0), (8.0, 6.0))
