@@ -95,6 +95,19 @@ def test_a_pair_walks_side_by_side_along_the_leaders_route():
     assert _box_gap(trail.reshape(-1, 2), *block).min() >= 0.25 - 1e-9
 
 
+def test_a_pair_goes_through_a_doorway_one_behind_the_other():
+    crowd = Crowd([SimHuman("a", (1.0, 5.0), ((11.0, 5.0),), 1.2), SimHuman("b", (1.0, 4.3), (), companion="a")],
+                  DOOR_ROOM, DOOR_WALL, seed=0)
+    trail = _run(crowd, 20.0)
+    assert crowd.at_goal.all() and np.linalg.norm(trail[-1, 1] - trail[-1, 0]) < 1.0  # side by side again
+    for wall in DOOR_WALL:
+        assert _box_gap(trail, *wall).min() >= 0.25 - 1e-9
+    in_door = np.abs(trail[:, 0, 0] - 6.0) < 0.1
+    offset = (trail[:, 1] - trail[:, 0])[in_door]
+    assert np.all(offset[:, 0] < -0.3)  # while the leader is in the doorway, the companion is behind...
+    assert np.linalg.norm(trail[:, 1] - trail[:, 0], axis=1).max() < 1.6  # ...close behind
+
+
 # With the push-away of drones on the floor switched off, only the contact constraint keeps people out.
 CONTACT_ONLY = SocialForceParams(parked_strength_mps2=0.0)
 FOOTPRINT_M = 0.25 + SocialForceParams().robot_radius_m
