@@ -25,7 +25,10 @@ they step back), then walk on; after the last goal they stand there for good
 ("stop") or start over ("loop"). A companion has no route of its own: it
 takes its partner's route and pace and keeps a slot beside them (behind them
 where there is no room beside, as in a doorway), and the pair push each
-other only at contact range.
+other only at contact range. A goal somebody stands at is taken: newcomers
+stop beside them (and anyone held up near their goal stops where they are).
+People stalled head on with someone coming the other way (a doorway
+counterflow) give way by a priority drawn from the seed.
 
 Speed is capped at ``max_speed_factor * v0``. After the force step a hard
 contact constraint separates overlapping bodies and puts back anyone inside
