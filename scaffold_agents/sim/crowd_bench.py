@@ -64,23 +64,33 @@ def measure(fleet, count: int, steps: int, repeats: int, seed: int) -> dict:
             "percent_of_one_core_at_50hz": round(100 * best / HUMAN_DT_S, 2)}
 
 
-def main(argv: list[str] | None = None) -> int:
-    from scaffold_agents.runtime.config import load_fleet
-
-    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.sim.crowd_bench", description=__doc__.splitlines()[0])
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fleet", default=str(Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"))
     parser.add_argument("--humans", default="10,50", help="crowd sizes, comma separated")
     parser.add_argument("--steps", type=int, default=500)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--json", action="store_true")
-    args = parser.parse_args(argv)
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Bench module API (``add_arguments``, ``run -> dict``), so that ``scaffold bench`` can expose it."""
+    from scaffold_agents.runtime.config import load_fleet
+
     fleet = load_fleet(args.fleet)
     rows = [measure(fleet, int(n), args.steps, args.repeats, args.seed) for n in args.humans.split(",")]
+    return {"fleet": Path(args.fleet).name, "robots": len(fleet.robots), "crowds": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.sim.crowd_bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    result = run(args)
     if args.json:
-        print(json.dumps(rows, separators=(",", ":")))
+        print(json.dumps(result, separators=(",", ":")))
     else:
-        for row in rows:
+        for row in result["crowds"]:
             print("  ".join(f"{k}={v}" for k, v in row.items()))
     return 0
 

@@ -250,3 +250,14 @@ def test_the_crowd_does_not_import_the_predictor():
             "print(sorted(m for m in sys.modules if m.startswith('scaffold_agents.human_pred')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_the_crowd_bench_measures_a_step():
+    from argparse import Namespace
+
+    from scaffold_agents.sim.crowd_bench import run
+    from tests.fleets import ROOT
+
+    result = run(Namespace(fleet=str(ROOT / "deploy" / "paper.toml"), humans="4,12", steps=20, repeats=1, seed=0))
+    assert [row["humans"] for row in result["crowds"]] == [4, 12]
+    assert all(row["step_us"] > 0 and row["build_ms"] >= 0 for row in result["crowds"])
