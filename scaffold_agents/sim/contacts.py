@@ -32,7 +32,10 @@ def _separate_people(pos, radius):
             if dist > 1e-9:
                 ux, uy = dx / dist, dy / dist
             else:
-                ux, uy = 1.0, 0.0
+                # Coincident (people given the same start): a direction per pair, golden-angle apart,
+                # so that a cluster spreads round the point instead of along one line.
+                angle = 2.399963 * (i + j)
+                ux, uy = np.cos(angle), np.sin(angle)
             pos[i, 0] += 0.5 * gap * ux
             pos[i, 1] += 0.5 * gap * uy
             pos[j, 0] -= 0.5 * gap * ux

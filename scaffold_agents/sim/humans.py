@@ -187,6 +187,10 @@ class Crowd:
         self.speed = np.array([h.speed_mps for h in self.humans], dtype=float)[self.head]
         self.same_group = (self.head[:, None] == self.head[None, :]) & ~np.eye(n, dtype=bool)
         self.positions = np.array([h.start for h in self.humans], dtype=float).reshape(n, 2)
+        # People given the same start (a door several come in by) stand side by side from the first
+        # step: separated now, their first step does not carry the separation as a jump in velocity.
+        resolve_contacts(self.positions, self.radius, np.zeros((0, 2)), np.zeros(0), self.boxes,
+                         self.arena_min, self.arena_max, 100)
         self.velocities = np.zeros((n, 2))
         self.goal_index = np.zeros(n, dtype=int)
         self.goals_reached = np.zeros(n, dtype=int)
@@ -426,9 +430,10 @@ class Crowd:
         self.contacts_resolved += resolve_contacts(
             self.positions, self.radius, parked, np.full(len(parked), p.robot_radius_m), self.boxes,
             self.arena_min, self.arena_max, p.contact_sweeps)
-        # What the constraint took away is not velocity the body keeps.
-        self.velocities = (self.positions - before) / dt
-        direction, speed = _unit(self.velocities)
+        # What the constraint took away is not velocity the body keeps; what it added (a shove) is,
+        # up to the speed cap (a body separated from a drone landing on it does not fly off).
+        direction, speed = _unit((self.positions - before) / dt)
+        self.velocities = direction * np.minimum(speed, p.max_speed_factor * self.speed)[:, None]
         moving = speed > p.facing_speed_mps
         self.facing[moving] = direction[moving]
         self._update_companion_sides()

@@ -223,6 +223,17 @@ speed_mps = 3.0
     assert crowd.at_goal[2]  # the runner: 18 m in well under 10 s
 
 
+def test_people_given_one_start_stand_side_by_side_from_the_first_step():
+    # Five come in by the same door next to the wall: apart at once, and no shove faster than a walk.
+    crowd = Crowd([SimHuman(f"h{k}", (0.5, 5.0), ((11.0, 5.0),), 1.2) for k in range(5)], DOOR_ROOM, seed=0)
+    p = crowd.positions
+    gaps = np.linalg.norm(p[:, None] - p[None], axis=2) + np.eye(5)
+    assert gaps.min() >= 0.5 - 1e-6 and np.all(p[:, 0] >= 0.25 - 1e-9)
+    for _ in range(50):
+        crowd.step(DT)
+        assert np.linalg.norm(crowd.velocities, axis=1).max() <= SocialForceParams().max_speed_factor * 1.2 + 1e-9
+
+
 def test_companions_must_be_in_the_crowd_and_not_a_loop():
     with pytest.raises(ValueError):
         Crowd([SimHuman("a", (1.0, 1.0), ((2.0, 2.0),), companion="z")], ((0.0, 0.0), (5.0, 5.0)))
