@@ -69,6 +69,7 @@ from scaffold_agents.human_pred.propagation import (
     edge_cells,
     heading_wander,
     propagate,
+    speed_stretch,
     split_offsets,
     stencil_slots,
     summed_area_tables,
@@ -176,6 +177,8 @@ class ModelSettings:
     evidence_window_s: float | None = None
     # Tracking and body-sway noise added to the window displacement's spread (m).
     window_noise_m: float = 0.05
+    # Spread the grids along the path by the speed the belief is unsure of (see speed_stretch).
+    speed_stretch: bool = True
     # Persistent heading drift added to every prediction (rad per sqrt(s)); 0.106 is
     # 0.15 rad (8.6 deg) of heading error after 2 s.
     heading_wander_rad_per_sqrt_s: float = 0.106
@@ -208,6 +211,7 @@ class ChainSelection(NamedTuple):
     stand: float  # belief mass of the standing class (0 if below min_chain_weight)
     radius: int  # stencil radius the chains' speeds need
     rest: float  # mass for the reach disc
+    rest_reach_mps: float  # the disc's speed: 99 % of the rest's mass walks no faster
 
 
 class PredictionModel:
@@ -399,7 +403,19 @@ class PredictionModel:
         mix /= np.maximum(mix.sum(axis=1, keepdims=True), 1e-300)
         radius = int(self.class_radius[(mix > 0).any(axis=0)].max(initial=1))
         rest = max(0.0, 1.0 - unexplained - float(weights.sum()) - stand)
-        return ChainSelection(keep.astype(np.int64), weights, np.ascontiguousarray(mix), stand, max(radius, 1), rest)
+        # The disc walks as fast as 99 % of the mass it stands for (as the chains hold 99 %
+        # of the belief): mostly mixing-floor mass, whose run share alone would set the reach.
+        left = cube.sum(axis=1) - moving[:, keep].sum(axis=1)
+        if stand > 0.0:
+            left[self.stand_class] = 0.0
+        left = np.maximum(left, 0.0)
+        reach = self.reach_speed
+        if left.sum() > 0.0:
+            order_v = np.argsort(self.speeds, kind="stable")
+            share = np.cumsum(left[order_v]) / left.sum()
+            reach = float(self.speeds[order_v[min(int(np.searchsorted(share, s.chain_mass)), len(share) - 1)]])
+        reach = max(reach, float(self.speeds[self.speeds > 0].min()))
+        return ChainSelection(keep.astype(np.int64), weights, np.ascontiguousarray(mix), stand, max(radius, 1), rest, reach)
 
 
 class HumanPredictor:
@@ -636,18 +652,38 @@ class HumanPredictor:
         i0, j0 = centre[0] - m.window_radius, centre[1] - m.window_radius
         origin = np.asarray(m.grid.origin) + m.grid.resolution * np.array([i0, j0])
         at = (self._last_xy - origin) / m.grid.resolution - 0.5
+        if m.settings.speed_stretch:
+            speed_stretch(occupancy, m.grid.free, i0, j0, float(at[0]), float(at[1]), self._speed_error())
         # The unexplained mass: a disc at least as fast as the human is moving.
         reach_u = max(m.reach_speed, m.settings.unexplained_reach_factor * self.observed_speed)
+        # Queries are time-dilated at no less than the fastest class, whatever the discs.
         reach = m.reach_speed
-        discs = [(m.reach_speed, sel.rest), (reach_u, self.unexplained)]
-        if reach_u <= m.reach_speed * (1 + 1e-9):
-            discs = [(m.reach_speed, sel.rest + self.unexplained)]
+        discs = [(sel.rest_reach_mps, sel.rest), (reach_u, self.unexplained)]
         for speed, mass in discs:
             if mass > 0.0:
                 reach = max(reach, speed)
                 add_reach_disc(occupancy, leaked, m.grid.free, i0, j0, float(at[0]), float(at[1]),
                                speed * dt / m.grid.resolution, mass, centre[0] - i0, centre[1] - j0)
         return self._prediction(occupancy, leaked, origin, reach, sel, n_steps)
+
+    def _speed_error(self) -> float:
+        """Relative speed error of the walking mass: the posterior's spread and any excess of the observed speed.
+
+        ``sigma^2 = Var[v] / E[v]^2 + (max(v_obs - E[v], 0) / E[v])^2`` over the moving
+        classes, at most 1/sqrt(3) (see :func:`~scaffold_agents.human_pred.propagation.speed_stretch`).
+        """
+        m = self.model
+        p = self.belief.reshape(len(m.speeds), -1).sum(axis=1)
+        if m.stand_class >= 0:
+            p = p.copy()
+            p[m.stand_class] = 0.0
+        if p.sum() <= 0.0:
+            return 0.0
+        p = p / p.sum()
+        mean = float(p @ m.speeds)
+        var = float(p @ (m.speeds - mean) ** 2)
+        excess = max(self.observed_speed - mean, 0.0)
+        return min(math.sqrt((var + excess * excess) / (mean * mean)), 1.0 / math.sqrt(3.0))
 
     def _prediction(self, occupancy, leaked, origin, reach: float, sel: ChainSelection, n_steps: int) -> HumanPrediction:
         """The prediction record, with the belief's summaries (the unexplained state as the lowest beta)."""

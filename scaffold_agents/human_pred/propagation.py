@@ -445,3 +445,83 @@ def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sq
                         kept = np.float32(1.0)
                     out[a, b] += share * kept
         grid[:, :] = out
+
+
+@njit(cache=True)
+def speed_stretch(occupancy, free, i0, j0, centre_a, centre_b, sigma):
+    """Stretch each step's grid radially about the observed point by a random speed error, in place.
+
+    The along-track twin of :func:`heading_wander`: a chain walks at its speed mixture
+    drawn afresh every step, which averages the speed out, so a person who keeps one
+    speed the mixture is unsure of (or a faster one than it holds) is spread too
+    little along their path. Each grid (k >= 1) is averaged over ``x -> c + (1 + e)(x - c)``,
+    ``e ~ N(0, sigma^2)`` (the same relative error at every step: a persistent
+    speed error), three-point Gauss-Hermite: 2/3 of each cell's mass stays, 1/6 goes
+    to each of the stretches by ``1 +- sqrt(3) sigma`` (``sigma`` at most 1/sqrt(3)),
+    split bilinearly; shares that would land on a blocked cell, off the arena or off
+    the window stay where they are. Mass is conserved.
+    """
+    steps = occupancy.shape[0]
+    size = occupancy.shape[1]
+    nx = free.shape[0]
+    ny = free.shape[1]
+    f = min(np.sqrt(3.0) * sigma, 1.0)
+    if f <= 0.0:
+        return
+    open_ = np.zeros((size + 2, size + 2), dtype=np.bool_)
+    for a in range(size):
+        gi = i0 + a
+        if 0 <= gi < nx:
+            for b in range(size):
+                gj = j0 + b
+                if 0 <= gj < ny:
+                    open_[a + 1, b + 1] = free[gi, gj]
+    out = np.empty((size, size), dtype=np.float32)
+    third = np.float32(2.0 / 3.0)
+    sixth = np.float32(1.0 / 6.0)
+    for k in range(1, steps):
+        grid = occupancy[k]
+        out[:, :] = grid
+        for a in range(size):
+            for b in range(size):
+                mass = grid[a, b]
+                if mass < 1e-10:
+                    continue
+                share = mass * sixth
+                out[a, b] -= mass - mass * third
+                da = a - centre_a
+                db = b - centre_b
+                for side in range(2):
+                    scale = 1.0 + f if side == 0 else 1.0 - f
+                    fa = centre_a + scale * da
+                    fb = centre_b + scale * db
+                    ia = int(np.floor(fa))
+                    ib = int(np.floor(fb))
+                    ta = np.float32(fa - ia)
+                    tb = np.float32(fb - ib)
+                    kept = np.float32(0.0)
+                    if -1 <= ia < size and -1 <= ib < size:
+                        w00 = (1 - ta) * (1 - tb)
+                        w10 = ta * (1 - tb)
+                        w01 = (1 - ta) * tb
+                        w11 = ta * tb
+                        if open_[ia + 1, ib + 1]:
+                            out[ia, ib] += share * w00
+                        else:
+                            kept += w00
+                        if open_[ia + 2, ib + 1]:
+                            out[ia + 1, ib] += share * w10
+                        else:
+                            kept += w10
+                        if open_[ia + 1, ib + 2]:
+                            out[ia, ib + 1] += share * w01
+                        else:
+                            kept += w01
+                        if open_[ia + 2, ib + 2]:
+                            out[ia + 1, ib + 1] += share * w11
+                        else:
+                            kept += w11
+                    else:
+                        kept = np.float32(1.0)
+                    out[a, b] += share * kept
+        grid[:, :] = out
