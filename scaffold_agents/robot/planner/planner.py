@@ -5,20 +5,27 @@
                                       peers=..., risk=..., previous=last_plan))
     fly(result.plan)          # always flyable, also when result.status == "failed"
 
-What a cycle does (see the modules for the math):
+What a cycle does (see the modules for the math), one ``TrajectoryPlanner`` method
+per stage, called in this order by ``_plan``:
 
-1. :func:`.commitment.splice`: keep the previous plan's committed part; the
-   search starts where it ends, on the previous plan's grid rhythm.
-2. The obstacle map: static boxes grown by TEB + radius (cached per TEB),
+1. ``_splice_and_map``: :func:`.commitment.splice` keeps the previous plan's
+   committed part; the search starts where it ends, on the previous plan's grid
+   rhythm. ``_check_goal_and_start`` refuses a goal or a start inside a box.
+2. ``_obstacle_map``: static boxes grown by TEB + radius (cached per TEB),
    every peer as moving boxes (:mod:`.peer_model`), packed for the kernels.
-3. Special nodes off the lattice: the start, the take-off column, the
-   landing column down to the pad, so a plan covers the whole flight.
+3. ``_special_nodes``: nodes off the lattice: the start, the take-off column,
+   the landing column down to the pad, so a plan covers the whole flight.
+   ``_layer_times``: the first layer on the previous plan's rhythm, then one
+   per lattice step; the layers starting inside the human window are phase 1's.
 4. Phase 1, the human window (:mod:`.human_window`, :func:`.search.window_dp`):
-   risk sampled densely on every usable edge, one predictor call.
+   ``_window_graph``, then ``_human_tables``: risk sampled densely on every
+   usable edge, one predictor call.
 5. Phase 2, the bit-parallel wavefront (:func:`.search.wavefront`) to the
    first layer where the goal is reached and holding it is free forever,
-   then the parent walk back.
-6. Output: absolute times, straight runs merged, the hover tail implied.
+   then the parent walk back (``_wavefront``, ``_assemble``). ``_search`` runs
+   ``_strict_search`` (every constraint), else ``_yield_search`` (the priority
+   order gives way), else ``_escape_search`` (human risk gives way).
+6. ``_output``: absolute times, straight runs merged, the hover tail implied.
 
 If no path keeps human risk <= P_th inside the window (a human walked onto the
 robot), the least-exposure escape is returned instead of nothing (every person
@@ -30,8 +37,7 @@ the rule-5 hold. ``plan`` never raises on a bad scene.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
@@ -42,7 +48,7 @@ from scaffold_agents.robot.planner.human_window import RiskTables, segment_sampl
 from scaffold_agents.robot.planner.lattice import DIRECTIONS, Lattice, StaticMap, build_lattice, build_static_map
 from scaffold_agents.robot.planner.obstacle_map import MovingObstacles, pack_obstacles
 from scaffold_agents.robot.planner.peer_model import peer_obstacles
-from scaffold_agents.robot.planner.problem import Plan, PlannerConfig, PlanRequest, PlanResult, PlanStats
+from scaffold_agents.robot.planner.problem import Plan, PlannerConfig, PlanRequest, PlanResult, PlanStats, Status
 from scaffold_agents.robot.planner.search import FOUND, UNREACHABLE, backtrack, hover_free, wavefront, window_dp
 from scaffold_agents.robot.planner.trajectory import Trajectory
 
@@ -127,6 +133,168 @@ class _Nodes:
         return np.asarray(self.special, dtype=np.float64).reshape(-1, 3)
 
 
+# -- what the stages pass on ----------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _Start:
+    """Stage 1: the cycle's clock and speed, where the search starts, and the static map it uses."""
+
+    t_now: float
+    v_p: float  # per-axis speed bound
+    dt: float  # one lattice step at v_p
+    sp: commitment.Splice
+    own_h: np.ndarray  # own box half-widths: TEB + body radius
+    static: StaticMap  # arena and boxes grown by own_h + the clearance
+    goal: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _ObstacleMap:
+    """Stage 2: every peer as moving boxes, and their hard part alone (no priority tubes)."""
+
+    obstacles: MovingObstacles
+    hard: MovingObstacles  # possible positions and gone peers; ``obstacles`` itself when there are no tubes
+
+    @property
+    def has_tubes(self) -> bool:
+        """Whether there is a priority order to give way (higher-priority plans' tubes)."""
+        return self.hard is not self.obstacles
+
+
+@dataclass(frozen=True, eq=False)
+class _Special:
+    """Stage 3: the nodes off the lattice, and the pads where the floor is no obstacle."""
+
+    nodes: _Nodes
+    start_id: int
+    goal_id: int
+    pads: tuple[np.ndarray, ...]  # (2,) each: the start, the take-off base, the goal
+    positions: np.ndarray  # (M, 3): special node j is id lattice.size + j
+
+
+@dataclass(frozen=True, eq=False)
+class _Layers:
+    """Layer times relative to t_now: layer 0 at the search start, k1 window layers, phase 2 up to k_max."""
+
+    first: float  # the first layer's duration (<= dt: the previous plan's rhythm)
+    window_end: float  # human risk is a hard constraint up to here
+    k1: int
+    k_max: int
+    t_layers: np.ndarray  # (k1 + 1,)
+    tg0: float  # phase 2's layer k is at tg0 + k dt
+
+
+@dataclass(frozen=True, eq=False)
+class _WindowGraph:
+    """Phase 1's layered graph around the start: the window's nodes and edges."""
+
+    ids: np.ndarray  # (V,) node ids
+    pos: np.ndarray  # (V, 3)
+    e_src: np.ndarray  # (E,) waits first
+    e_dst: np.ndarray
+    e_reach: np.ndarray  # (k1, E) short enough for layer k's duration
+    e_static: np.ndarray  # (E,) statically free
+    source_layer: np.ndarray  # (V,) the first layer a node can be reached at all
+    start_v: int
+
+
+@dataclass(frozen=True, eq=False)
+class _Held:
+    """Humans held at one instant's predicted distribution: the nodes that distribution makes unsafe."""
+
+    lat_block: np.ndarray  # (nz, ny, words) lattice bits phase 2 may not hold
+    sp_block: np.ndarray  # (max(1, M),) the same for the special nodes
+    unsafe: np.ndarray  # (V,) bool per window node
+
+    def any(self) -> bool:
+        """Whether phase 2 has any node blocked."""
+        return bool(self.lat_block.any() or self.sp_block.any())
+
+    def released(self) -> _Held:
+        """Nothing blocked in phase 2 (the humans assumed to move on); ``unsafe`` kept."""
+        return _Held(np.zeros_like(self.lat_block), np.zeros_like(self.sp_block), self.unsafe)
+
+
+@dataclass(frozen=True, eq=False)
+class _HumanTables:
+    """Stage 4's predictor call: risk per window edge and layer, the humans held past the window."""
+
+    tables: RiskTables
+    held: _Held  # at the window's end, grown by the hold margin
+    committed_max_risk: float  # of the kept committed prefix, for the stats
+
+
+@dataclass(frozen=True, eq=False)
+class _Search:
+    """Everything the searches read, fixed once the human tables exist."""
+
+    request: PlanRequest
+    start: _Start
+    moving: _ObstacleMap
+    special: _Special
+    layers: _Layers
+    graph: _WindowGraph
+    humans: _HumanTables
+    e_kept: np.ndarray  # (k1, E) window edges continuing the previous plan
+    e2_src: np.ndarray  # phase-2 edges touching a special node
+    e2_dst: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _WindowLabels:
+    """window_dp's answer: the strict frontier at layer k1, and every node's least exposure."""
+
+    frontier: np.ndarray  # window nodes reached at layer k1 with risk <= P_th all the way
+    parent: np.ndarray  # (k1 + 1, V) strict parent edges
+    best: np.ndarray  # (k1 + 1, V) least exposure (inf: unreachable)
+    best_parent: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Wave:
+    """Phase 2's answer: the status, the layer it ended at, and the reach bitsets backtrack walks."""
+
+    status: int
+    K: int
+    R_lat: np.ndarray
+    R_sp: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class _Found:
+    """A path: window nodes for layers 0..k1, then phase 2's positions (none when holding in the window)."""
+
+    path_win: np.ndarray
+    tail: np.ndarray
+    reaches_goal: bool
+
+
+@dataclass(frozen=True, eq=False)
+class _Outcome:
+    """The search's answer: what it found and what it gave up for it, or why it found nothing."""
+
+    mode: Status
+    reason: str
+    relaxed: tuple[str, ...] = ()
+    found: _Found | None = None
+    fail: str | None = None  # the failed result's reason, exactly when found is None
+
+
+class _Refused(Exception):
+    """Ends the cycle early in the plain rule-5 hold; the message is the result's reason."""
+
+
+def _ending(found: _Found) -> str:
+    """How an escape or a yield ends, for its reason."""
+    return "then the goal" if found.reaches_goal else "holding there"
+
+
+def _risk_error(exc: Exception) -> str:
+    """A predictor that raises fails the cycle (rule-5 hold); plan() itself never raises."""
+    return f"risk_error: {type(exc).__name__}: {exc}"
+
+
 class TrajectoryPlanner:
     """Plans for one robot; keeps the lattice and the static maps between cycles."""
 
@@ -161,67 +329,100 @@ class TrajectoryPlanner:
             return self._failed(request, None, f"internal_error: {type(exc).__name__}: {exc}", started)
 
     def _plan(self, request: PlanRequest, started: float) -> PlanResult:
-        cfg = self.config
-        lattice = self.lattice
+        """The stages of the module docstring in order; a refusal on the way ends in the plain rule-5 hold."""
+        start = self._splice_and_map(request)
+        try:
+            self._check_goal_and_start(start)
+            moving = self._obstacle_map(request, start)
+            special = self._special_nodes(start)
+            layers = self._layer_times(request, start)
+            graph = self._window_graph(start, special, layers)
+            extra = self._prefix_samples(request, start, layers)
+            map_done = time.perf_counter()
+            humans = self._human_tables(request, start, special, layers, graph, extra)
+            risk_done = time.perf_counter()
+            e_kept = self._kept_edges(request, start, layers, graph)
+            e2_src, e2_dst = self._special_edges(special.nodes, special.positions, special.pads,
+                                                 start.static.half_width)
+            search = _Search(request, start, moving, special, layers, graph, humans, e_kept, e2_src, e2_dst)
+            outcome = self._search(search)
+        except _Refused as refused:
+            return self._failed(request, start.sp, str(refused), started)
+        search_done = time.perf_counter()
+        if outcome.found is None:
+            return self._failed(request, start.sp, outcome.fail, started, moving.hard, map_done, risk_done, search_done,
+                                humans.committed_max_risk)
+        return self._output(search, outcome, started, map_done, risk_done, search_done)
+
+    # -- 1-3: splice, obstacle map, special nodes, layer times ----------------------------------
+
+    def _splice_and_map(self, request: PlanRequest) -> _Start:
+        """Stage 1: keep the previous plan's committed part; pick the static map grown for this robot."""
         v_p = float(request.speed_mps)
-        res = lattice.resolution
-        dt = res / v_p
+        dt = self.lattice.resolution / v_p
         t_now = float(request.t_now)
         sp = commitment.splice(request.previous, t_now, request.position, dt)
         own_h = request.half_width
-        static = self.static_map(own_h + cfg.clearance_m)
-        h_static = static.half_width
-        goal = request.goal.astype(np.float64)
+        static = self.static_map(own_h + self.config.clearance_m)
+        return _Start(t_now, v_p, dt, sp, own_h, static, request.goal.astype(np.float64))
 
-        # -- static sanity of goal and start
+    def _check_goal_and_start(self, start: _Start) -> None:
+        """Static sanity: no path can end in a box or outside the arena, nor start in a box."""
+        goal, h_static = start.goal, start.static.half_width
         if not self._point_free(goal, h_static, exempt=True):
             inside = np.all(goal[:2] - h_static[:2] >= self._arena_lo[:2] - _TOL) and np.all(
                 goal[:2] + h_static[:2] <= self._arena_hi[:2] + _TOL
             )
-            reason = "goal_in_static_obstacle" if inside else "goal_outside_arena"
-            return self._failed(request, sp, reason, started)
-        if not self._point_free(sp.p0, h_static, exempt=True):
-            return self._failed(request, sp, "start_in_static_obstacle", started)
+            raise _Refused("goal_in_static_obstacle" if inside else "goal_outside_arena")
+        if not self._point_free(start.sp.p0, h_static, exempt=True):
+            raise _Refused("start_in_static_obstacle")
 
-        # -- moving obstacles
+    def _obstacle_map(self, request: PlanRequest, start: _Start) -> _ObstacleMap:
+        """Stage 2: every peer as moving boxes (peer_model); the hard part apart, for yields and holds."""
+        cfg, t_now = self.config, start.t_now
         commit_end = t_now + cfg.commit_horizon_s
-        horizon_end = sp.t0 + cfg.max_plan_duration_s + 2 * dt
+        horizon_end = start.sp.t0 + cfg.max_plan_duration_s + 2 * start.dt
         boxes = []
         for peer in request.peers:
             try:
-                boxes.extend(peer_obstacles(peer, request.priority, own_h, cfg, t_now, commit_end, horizon_end))
+                boxes.extend(peer_obstacles(peer, request.priority, start.own_h, cfg, t_now, commit_end, horizon_end))
             except ValueError as exc:
-                return self._failed(request, sp, f"bad_peer_plan: {exc}", started)
+                raise _Refused(f"bad_peer_plan: {exc}") from exc
         obstacles = pack_obstacles(boxes, t_now)
         # the hard part: every peer's possible positions and the gone peers, without the STP tubes
         hard = obstacles
         if any(b.kind == "tube" for b in boxes):
             hard = pack_obstacles([b for b in boxes if b.kind != "tube"], t_now)
-        ob = obstacles.kernel_args()
+        return _ObstacleMap(obstacles, hard)
 
-        # -- nodes: start, take-off column, landing column
-        nodes = _Nodes(lattice)
+    def _special_nodes(self, start: _Start) -> _Special:
+        """Stage 3: the start, the take-off column and the landing column, so a plan covers the whole flight."""
+        res = self.lattice.resolution
+        sp, goal, h_static = start.sp, start.goal, start.static.half_width
+        nodes = _Nodes(self.lattice)
         start_id = nodes.add(sp.p0)
         base = sp.p0 if sp.p_first is None else sp.p_first
         nodes.add(base)
-        pads = [sp.p0[:2], base[:2], goal[:2]]
+        pads = (sp.p0[:2], base[:2], goal[:2])
         level = self._nearest_level(base[2], h_static)
         if abs(level - base[2]) > _SNAP:  # on the pad, or between levels: a vertical column first
             for p in _column(base, level, res)[1:]:
                 nodes.add(p)
         goal_level = self._nearest_level(goal[2], h_static)
-        goal_column = _column(np.array([goal[0], goal[1], goal_level]), float(goal[2]), res)
-        for p in goal_column:
+        for p in _column(np.array([goal[0], goal[1], goal_level]), float(goal[2]), res):
             nodes.add(p)
         goal_id = nodes.add(goal)
-        sp_pos = nodes.special_array
+        return _Special(nodes, start_id, goal_id, pads, nodes.special_array)
 
-        # -- layer times (relative to t_now)
+    def _layer_times(self, request: PlanRequest, start: _Start) -> _Layers:
+        """The layers' times: the first one on the previous plan's rhythm, every layer starting in the window."""
+        cfg, sp, dt, t_now = self.config, start.sp, start.dt, start.t_now
         first = sp.first_step
         if sp.p_first is None:
-            first = self._first_step(sp.p0, v_p, dt, h_static)
+            first = self._first_step(sp.p0, start.v_p, dt, start.static.half_width)
         t_first = sp.t0 - t_now
-        window_end = (request.human_window_end if request.human_window_end is not None else t_now + cfg.human_horizon_s) - t_now
+        window_end = (request.human_window_end if request.human_window_end is not None
+                      else t_now + cfg.human_horizon_s) - t_now
         k_h = 0
         if request.risk is not None:
             # layers whose start lies inside the window (capped: a far window end is a caller's mistake)
@@ -230,15 +431,22 @@ class TrajectoryPlanner:
         k1 = max(1, k_h)
         t_layers = np.concatenate(([t_first], t_first + first + dt * np.arange(k1)))
         k_max = k1 + max(0, int(np.floor((cfg.max_plan_duration_s - (t_layers[k1] - t_first)) / dt)))
+        return _Layers(first, window_end, k1, k_max, t_layers, t_layers[1] - dt)
 
-        # -- phase 1 graph around the start
+    # -- 4: phase 1, the human window -------------------------------------------------------
+
+    def _window_graph(self, start: _Start, special: _Special, layers: _Layers) -> _WindowGraph:
+        """Phase 1's graph: every node reachable within the window, every edge one layer can take."""
+        res, sp, v_p = self.lattice.resolution, start.sp, start.v_p
+        first, k1 = layers.first, layers.k1
         reach = first * v_p + (k1 - 1) * res
-        win_lat = lattice.nodes_within(sp.p0, reach)
-        win_sp = [lattice.size + j for j, q in enumerate(nodes.special) if _chebyshev(q, sp.p0) <= reach + _SNAP]
+        win_lat = self.lattice.nodes_within(sp.p0, reach)
+        win_sp = [self.lattice.size + j for j, q in enumerate(special.nodes.special)
+                  if _chebyshev(q, sp.p0) <= reach + _SNAP]
         win_ids = np.concatenate([win_lat, np.asarray(win_sp, dtype=np.int64)])
-        if start_id not in set(win_ids.tolist()):
-            win_ids = np.concatenate([win_ids, [start_id]])
-        win_pos = nodes.positions(win_ids)
+        if special.start_id not in set(win_ids.tolist()):
+            win_ids = np.concatenate([win_ids, [special.start_id]])
+        win_pos = special.nodes.positions(win_ids)
         cheb = _chebyshev(win_pos[:, None, :], win_pos[None, :, :])
         e_src, e_dst = np.nonzero(cheb <= res + _SNAP)
         # waits first: the first edge to reach a node is its parent, so a node reached early waits
@@ -246,223 +454,264 @@ class TrajectoryPlanner:
         order = np.argsort(e_src != e_dst, kind="stable")
         e_src, e_dst = e_src[order], e_dst[order]
         e_len = cheb[e_src, e_dst]
-        e_reach = np.stack([e_len <= v_p * (first if k == 0 else dt) + _SNAP for k in range(k1)]).astype(np.uint8)
+        e_reach = np.stack([e_len <= v_p * (first if k == 0 else start.dt) + _SNAP for k in range(k1)]).astype(np.uint8)
         d0 = _chebyshev(win_pos, sp.p0)
         source_layer = np.where(
             d0 <= _SNAP, 0, np.where(d0 <= first * v_p + _SNAP, 1, 1 + np.ceil((d0 - first * v_p - _SNAP) / res))
         ).astype(np.int64)
         e_static = _edges_static_free(
-            win_pos[e_src], win_pos[e_dst], self._exempt(win_pos[e_src], win_pos[e_dst], pads), h_static,
-            self._arena_lo, self._arena_hi, self._boxes,
+            win_pos[e_src], win_pos[e_dst], self._exempt(win_pos[e_src], win_pos[e_dst], special.pads),
+            start.static.half_width, self._arena_lo, self._arena_hi, self._boxes,
         )
-        start_v = int(np.nonzero(win_ids == start_id)[0][0])
+        start_v = int(np.nonzero(win_ids == special.start_id)[0][0])
+        return _WindowGraph(win_ids, win_pos, e_src, e_dst, e_reach, e_static, source_layer, start_v)
 
-        # committed prefix samples, for reporting its risk in the same predictor call
-        prefix = sp.prefix
-        extra = None
-        if request.risk is not None and len(prefix) > 1:
-            p_rel = prefix.times - t_now
-            seg, pos, times, slice_s = segment_samples(
-                prefix.positions[:-1], prefix.positions[1:], p_rel[:-1], p_rel[1:], cfg.human_check_step_s
-            )
-            keep = times - slice_s / 2 < window_end
-            seg_v = (prefix.positions[1:] - prefix.positions[:-1]) / np.diff(p_rel)[:, None]
-            extra = (pos[keep], times[keep], slice_s[keep], seg_v[seg[keep]])
-        map_done = time.perf_counter()
+    def _prefix_samples(self, request: PlanRequest, start: _Start, layers: _Layers) -> tuple | None:
+        """The kept committed prefix's risk samples, so its risk is reported from the same predictor call."""
+        prefix = start.sp.prefix
+        if request.risk is None or len(prefix) <= 1:
+            return None
+        p_rel = prefix.times - start.t_now
+        seg, pos, times, slice_s = segment_samples(
+            prefix.positions[:-1], prefix.positions[1:], p_rel[:-1], p_rel[1:], self.config.human_check_step_s
+        )
+        keep = times - slice_s / 2 < layers.window_end
+        seg_v = (prefix.positions[1:] - prefix.positions[:-1]) / np.diff(p_rel)[:, None]
+        return pos[keep], times[keep], slice_s[keep], seg_v[seg[keep]]
 
-        def risk_failed(exc: Exception) -> PlanResult:
-            """A predictor that raises fails the cycle (rule-5 hold); plan() itself never raises."""
-            return self._failed(request, sp, f"risk_error: {type(exc).__name__}: {exc}", started)
-
+    def _human_tables(self, request: PlanRequest, start: _Start, special: _Special, layers: _Layers,
+                      graph: _WindowGraph, extra: tuple | None) -> _HumanTables:
+        """Stage 4's one predictor call: risk on every usable window edge, the humans held past the window."""
+        cfg = self.config
         try:
             tables, prefix_risk = window_risk_tables(
-                request.risk, win_pos, e_src, e_dst, e_reach, source_layer, t_layers, window_end, t_now,
-                own_h, v_p, cfg, extra, request.risk_per_human,
+                request.risk, graph.pos, graph.e_src, graph.e_dst, graph.e_reach, graph.source_layer, layers.t_layers,
+                layers.window_end, start.t_now, start.own_h, start.v_p, cfg, extra, request.risk_per_human,
             )
-            lat_block, sp_block, frozen_unsafe = self._frozen_humans(
-                request, nodes, win_ids, t_now + window_end, own_h, cfg, cfg.human_hold_margin_m
-            )
+            held = self._frozen_humans(request, special, graph.ids, start.t_now + layers.window_end, start.own_h,
+                                       cfg.human_hold_margin_m)
         except Exception as exc:
-            return risk_failed(exc)
-        risk_done = time.perf_counter()
+            raise _Refused(_risk_error(exc)) from exc
         committed_max_risk = float(prefix_risk.max()) if prefix_risk is not None and prefix_risk.size else 0.0
+        return _HumanTables(tables, held, committed_max_risk)
 
-        # Constraint hierarchy when not everything can hold: the hard rules (arena, boxes, every
-        # peer's possible positions on the new piece, gone peers) always; then human risk <= P_th;
-        # then the priority order (higher-priority tubes). A robot is never pushed into a human to
-        # make room for a higher-priority plan: rule 3 already keeps both robots apart.
-
-        e_kept = np.zeros((k1, e_src.shape[0]), dtype=np.uint8)
+    def _kept_edges(self, request: PlanRequest, start: _Start, layers: _Layers, graph: _WindowGraph) -> np.ndarray:
+        """Per layer, the window edges that continue the previous plan: window_dp tries them first (no dithering)."""
+        e_kept = np.zeros((layers.k1, graph.e_src.shape[0]), dtype=np.uint8)
         if request.previous is not None:
-            on_previous = request.previous.trajectory.position_at(t_now + t_layers)  # (k1 + 1, 3)
-            for k in range(k1):
-                e_kept[k] = (np.abs(win_pos[e_src] - on_previous[k]).max(axis=1) < _SNAP) & (
-                    np.abs(win_pos[e_dst] - on_previous[k + 1]).max(axis=1) < _SNAP
+            on_previous = request.previous.trajectory.position_at(start.t_now + layers.t_layers)  # (k1 + 1, 3)
+            for k in range(layers.k1):
+                e_kept[k] = (np.abs(graph.pos[graph.e_src] - on_previous[k]).max(axis=1) < _SNAP) & (
+                    np.abs(graph.pos[graph.e_dst] - on_previous[k + 1]).max(axis=1) < _SNAP
                 )
+        return e_kept
 
-        def window(obs: MovingObstacles, costs: RiskTables = tables):
-            reach_strict, parent, best, best_parent = window_dp(
-                win_pos, e_src, e_dst, e_static, e_reach, costs.risk, costs.exposure, cfg.p_th, start_v, t_layers,
-                *obs.kernel_args(), e_kept,
-            )
-            return np.nonzero(reach_strict[k1])[0], parent, best, best_parent
+    def _window(self, s: _Search, obs: MovingObstacles, costs: RiskTables) -> _WindowLabels:
+        """Phase 1 (window_dp) against these obstacles and these risk tables."""
+        g = s.graph
+        reach_strict, parent, best, best_parent = window_dp(
+            g.pos, g.e_src, g.e_dst, g.e_static, g.e_reach, costs.risk, costs.exposure, self.config.p_th, g.start_v,
+            s.layers.t_layers, *obs.kernel_args(), s.e_kept,
+        )
+        return _WindowLabels(np.nonzero(reach_strict[s.layers.k1])[0], parent, best, best_parent)
 
-        # -- phase 2
-        nx, ny, nz, W = lattice.nx, lattice.ny, lattice.nz, lattice.words
-        tg0 = t_layers[1] - dt
-        e2_src, e2_dst = self._special_edges(nodes, sp_pos, pads, h_static)
+    # -- 5: the search, in the constraint hierarchy's order ---------------------------------
 
-        def run(frontier: np.ndarray):
-            R_lat = np.zeros((k_max + 1, nz, ny, W), dtype=np.uint64)
-            R_sp = np.zeros((k_max + 1, max(1, sp_pos.shape[0])), dtype=np.uint8)
-            for v in frontier:
-                node = int(win_ids[v])
-                if node < lattice.size:
-                    level, rest = divmod(node, nx * ny)
-                    iy, ix = divmod(rest, nx)
-                    R_lat[k1, level, iy, ix // 64] |= np.uint64(1) << np.uint64(ix % 64)
-                else:
-                    R_sp[k1, node - lattice.size] = 1
-            status, K = wavefront(
-                nx, ny, lattice.x0, lattice.y0, lattice.levels, res, dt, tg0, k1, k_max, static.bits, static.ok,
-                DIRECTIONS, sp_pos, e2_src, e2_dst, *ob, obstacles.t_static, goal_id, R_lat, R_sp,
-                lat_block, sp_block,
-            )
-            return status, K, R_lat, R_sp
+    def _search(self, s: _Search) -> _Outcome:
+        """Stage 5: every constraint, else give way in order: the priority order first, human risk last.
 
-        def previous_at(K: int) -> np.ndarray:
-            out = np.full((K + 1, 3), np.nan)
-            if request.previous is not None and K >= k1:
-                layer_times = t_now + tg0 + dt * np.arange(K + 1)
-                out[k1:] = request.previous.trajectory.position_at(layer_times[k1:])
-            return out
+        The hard rules (arena, boxes, every peer's possible positions on the new piece, gone
+        peers) always hold; then human risk <= P_th; then the priority order (higher-priority
+        tubes). A robot is never pushed into a human to make room for a higher-priority plan:
+        rule 3 already keeps both robots apart (docs/safety.md, rules 3-4).
+        """
+        strict = self._window(s, s.moving.obstacles, s.humans.tables)
+        if strict.frontier.size:
+            return self._strict_search(s, strict)
+        yielded = self._yield_search(s)
+        return yielded if yielded is not None else self._escape_search(s)
 
-        def assemble(frontier_parent: np.ndarray, K: int, R_lat, R_sp) -> tuple[np.ndarray, np.ndarray]:
-            ids = backtrack(
-                nx, ny, lattice.x0, lattice.y0, lattice.levels, res, dt, tg0, k1, K, static.ok, DIRECTIONS,
-                sp_pos, e2_src, e2_dst, *ob, goal_id, sp.p0, R_lat, R_sp, previous_at(K),
-            )
-            if ids[0] < 0:
-                raise RuntimeError("backtrack found no predecessor (forward and backward checks disagree)")
-            v = int(np.nonzero(win_ids == ids[0])[0][0])
-            return self._window_path(v, frontier_parent, e_src, k1), nodes.positions(ids)
-
-        def goal_or_hold(frontier: np.ndarray, parents: np.ndarray, hold_obs: MovingObstacles, order: np.ndarray,
-                         unsafe: Callable[[np.ndarray], np.ndarray]):
-            """To the goal from the frontier if possible, else hover at the first frontier node free forever."""
-            status, K, R_lat, R_sp = run(frontier)
-            if status == FOUND:
-                return (*assemble(parents, K, R_lat, R_sp), True)
-            for v in order[np.argsort(unsafe(order), kind="stable")]:
-                if _hover_free(win_pos[v], t_layers[k1], *hold_obs.kernel_args()):
-                    return self._window_path(int(v), parents, e_src, k1), np.zeros((0, 3)), False
-            return None
-
-        strict_frontier, parent, _, _ = window(obstacles)
-        mode, relaxed, search_fail, found = "ok", (), None, None
+    def _strict_search(self, s: _Search, strict: _WindowLabels) -> _Outcome:
+        """Every constraint holds in the window; past it the held humans give way step by step (liveness)."""
+        cfg = self.config
+        held = s.humans.held
         reason = "reached goal"
-        if strict_frontier.size:
-            status, K, R_lat, R_sp = run(strict_frontier)
-            if status != FOUND and cfg.human_hold_margin_m > 0 and (lat_block.any() or sp_block.any()):
-                # the margin closes the way (a human standing near the goal): hold them tighter
-                lat_block[:], sp_block[:], _ = self._frozen_humans(request, nodes, win_ids, t_now + window_end, own_h, cfg, 0.0)
-                status, K, R_lat, R_sp = run(strict_frontier)
-            if status != FOUND and (lat_block.any() or sp_block.any()):
-                # the held human distribution closes the way (someone walking past the goal):
-                # plan as if they move on; the window check still applies every cycle
-                lat_block[:] = 0
-                sp_block[:] = 0
-                status, K, R_lat, R_sp = run(strict_frontier)
-                reason = ASSUMING_MOVE_ON
-            if status == FOUND:
-                found = (*assemble(parent, K, R_lat, R_sp), True)
+        wave = self._wavefront(s, strict.frontier, held)
+        if wave.status != FOUND and cfg.human_hold_margin_m > 0 and held.any():
+            # the margin closes the way (a human standing near the goal): hold them tighter
+            held = self._frozen_humans(s.request, s.special, s.graph.ids, s.start.t_now + s.layers.window_end,
+                                       s.start.own_h, 0.0)
+            wave = self._wavefront(s, strict.frontier, held)
+        if wave.status != FOUND and held.any():
+            # the held human distribution closes the way (someone walking past the goal):
+            # plan as if they move on; the window check still applies every cycle
+            wave = self._wavefront(s, strict.frontier, held.released())
+            reason = ASSUMING_MOVE_ON
+        if wave.status == FOUND:
+            return _Outcome("ok", reason, found=self._assemble(s, strict.parent, wave))
+        return _Outcome("ok", reason, fail="goal_unreachable" if wave.status == UNREACHABLE else "timeout")
+
+    def _yield_search(self, s: _Search) -> _Outcome | None:
+        """Human risk <= P_th by crossing higher-priority tubes inside the window (never their commitments)."""
+        if not s.moving.has_tubes:
+            return None
+        hard = s.moving.hard
+        labels = self._window(s, hard, s.humans.tables)
+        if not labels.frontier.size:
+            return None
+        frontier = labels.frontier
+        to_goal = _chebyshev(s.graph.pos[frontier], s.start.goal)
+        found = self._goal_or_hold(s, frontier, labels.parent, hard, frontier[np.argsort(to_goal, kind="stable")],
+                                   s.humans.held.unsafe)
+        if found is None:
+            return None
+        reason = ("yield: keeping clear of a higher-priority plan would mean human risk above P_th; "
+                  "crosses it inside the prediction window (its commitment is still avoided), ")
+        return _Outcome("escape", reason + _ending(found), ("priority",), found)
+
+    def _escape_search(self, s: _Search) -> _Outcome:
+        """No path keeps risk <= P_th: the least exposure, each person walking on as predicted or standing."""
+        # The escape runs when the prediction is failing: each person may also stay where
+        # they are now (see human_window), for the exposure and for where it ends.
+        request, start, cfg, g = s.request, s.start, self.config, s.graph
+        try:
+            standing, _ = window_risk_tables(
+                request.risk, g.pos, g.e_src, g.e_dst, g.e_reach, g.source_layer, s.layers.t_layers,
+                s.layers.window_end, start.t_now, start.own_h, start.v_p, cfg, None, request.risk_per_human,
+                standing=True,
+            )
+            now = self._frozen_humans(request, s.special, g.ids, start.t_now, start.own_h, cfg.human_hold_margin_m)
+        except Exception as exc:
+            raise _Refused(_risk_error(exc)) from exc
+        obs, relaxed = s.moving.obstacles, ("humans",)
+        labels = self._window(s, obs, standing)
+        frontier = np.nonzero(np.isfinite(labels.best[s.layers.k1]))[0]
+        if not frontier.size and s.moving.has_tubes:
+            obs, relaxed = s.moving.hard, ("humans", "priority")
+            labels = self._window(s, obs, standing)
+            frontier = np.nonzero(np.isfinite(labels.best[s.layers.k1]))[0]
+        if not frontier.size:
+            return _Outcome("escape", "", relaxed, fail="start_blocked_by_peer")
+        # Where the humans are headed (or stand) counts first: an escape that ends in
+        # their held distribution is caught again next cycle (a walker is faster than us).
+        found = self._least_exposure(s, labels, frontier, obs, s.humans.held.unsafe | now.unsafe)
+        if found is None:
+            return _Outcome("escape", "", relaxed, fail="escape_blocked")
+        reason = "escape: human risk above P_th on every reachable path; least exposure, "
+        return _Outcome("escape", reason + _ending(found), relaxed, found)
+
+    def _least_exposure(self, s: _Search, labels: _WindowLabels, frontier: np.ndarray, hold_obs: MovingObstacles,
+                        unsafe: np.ndarray) -> _Found | None:
+        """The escape's end: least exposure among the ends clear of the held humans (any end if none is)."""
+        exposure = labels.best[s.layers.k1, frontier]
+        clear = ~unsafe[frontier]
+        pool = frontier[clear] if clear.any() else frontier
+        pool_exposure = exposure[clear] if clear.any() else exposure
+        cutoff = pool_exposure.min() * (1 + 1e-9) + 1e-12
+        order = frontier[np.lexsort((exposure, ~clear))]
+        return self._goal_or_hold(s, pool[pool_exposure <= cutoff], labels.best_parent, hold_obs, order, unsafe)
+
+    def _goal_or_hold(self, s: _Search, frontier: np.ndarray, parents: np.ndarray, hold_obs: MovingObstacles,
+                      order: np.ndarray, unsafe: np.ndarray) -> _Found | None:
+        """To the goal from the frontier if possible, else hover at the first frontier node free forever."""
+        wave = self._wavefront(s, frontier, s.humans.held)
+        if wave.status == FOUND:
+            return self._assemble(s, parents, wave)
+        k1 = s.layers.k1
+        for v in order[np.argsort(unsafe[order], kind="stable")]:
+            if _hover_free(s.graph.pos[v], s.layers.t_layers[k1], *hold_obs.kernel_args()):
+                return _Found(self._window_path(int(v), parents, s.graph.e_src, k1), np.zeros((0, 3)), False)
+        return None
+
+    # -- phase 2: the wavefront and the walk back -------------------------------------------
+
+    def _wavefront(self, s: _Search, frontier: np.ndarray, held: _Held) -> _Wave:
+        """Phase 2 from these window nodes at layer k1 to the goal, the held humans' nodes blocked."""
+        lattice, layers, special = self.lattice, s.layers, s.special
+        k1, k_max = layers.k1, layers.k_max
+        nx, ny = lattice.nx, lattice.ny
+        R_lat = np.zeros((k_max + 1, lattice.nz, ny, lattice.words), dtype=np.uint64)
+        R_sp = np.zeros((k_max + 1, max(1, special.positions.shape[0])), dtype=np.uint8)
+        for v in frontier:
+            node = int(s.graph.ids[v])
+            if node < lattice.size:
+                level, rest = divmod(node, nx * ny)
+                iy, ix = divmod(rest, nx)
+                R_lat[k1, level, iy, ix // 64] |= np.uint64(1) << np.uint64(ix % 64)
             else:
-                search_fail = "goal_unreachable" if status == UNREACHABLE else "timeout"
-        else:
-            mode = "escape"
-            if hard is not obstacles:
-                yield_frontier, y_parent, _, _ = window(hard)
-                if yield_frontier.size:
-                    to_goal = _chebyshev(win_pos[yield_frontier], goal)
-                    found = goal_or_hold(yield_frontier, y_parent, hard, yield_frontier[np.argsort(to_goal, kind="stable")],
-                                         frozen_unsafe)
-                    relaxed = ("priority",)
-                    reason = ("yield: keeping clear of a higher-priority plan would mean human risk above P_th; "
-                              "crosses it inside the prediction window (its commitment is still avoided), ")
-            if found is None:
-                # The escape runs when the prediction is failing: each person may also stay where
-                # they are now (see human_window), for the exposure and for where it ends.
-                try:
-                    standing, _ = window_risk_tables(
-                        request.risk, win_pos, e_src, e_dst, e_reach, source_layer, t_layers, window_end, t_now,
-                        own_h, v_p, cfg, None, request.risk_per_human, standing=True,
-                    )
-                    _, _, unsafe_now = self._frozen_humans(request, nodes, win_ids, t_now, own_h, cfg,
-                                                           cfg.human_hold_margin_m)
-                except Exception as exc:
-                    return risk_failed(exc)
-                _, _, escape_best, escape_parent = window(obstacles, standing)
-                det_frontier = np.nonzero(np.isfinite(escape_best[k1]))[0]
-                escape_obs = obstacles
-                relaxed = ("humans",)
-                if not det_frontier.size and hard is not obstacles:
-                    _, _, escape_best, escape_parent = window(hard, standing)
-                    det_frontier = np.nonzero(np.isfinite(escape_best[k1]))[0]
-                    escape_obs, relaxed = hard, ("humans", "priority")
-                if det_frontier.size:
-                    # Where the humans are headed (or stand) counts first: an escape that ends in
-                    # their held distribution is caught again next cycle (a walker is faster than us).
-                    def escape_unsafe(v: np.ndarray) -> np.ndarray:
-                        return frozen_unsafe(v) | unsafe_now(v)
+                R_sp[k1, node - lattice.size] = 1
+        obstacles, static = s.moving.obstacles, s.start.static
+        status, K = wavefront(
+            nx, ny, lattice.x0, lattice.y0, lattice.levels, lattice.resolution, s.start.dt, layers.tg0, k1, k_max,
+            static.bits, static.ok, DIRECTIONS, special.positions, s.e2_src, s.e2_dst, *obstacles.kernel_args(),
+            obstacles.t_static, special.goal_id, R_lat, R_sp, held.lat_block, held.sp_block,
+        )
+        return _Wave(status, K, R_lat, R_sp)
 
-                    exposure = escape_best[k1, det_frontier]
-                    clear = ~escape_unsafe(det_frontier)
-                    pool = det_frontier[clear] if clear.any() else det_frontier
-                    pool_exposure = exposure[clear] if clear.any() else exposure
-                    cutoff = pool_exposure.min() * (1 + 1e-9) + 1e-12
-                    order = det_frontier[np.lexsort((exposure, ~clear))]
-                    found = goal_or_hold(pool[pool_exposure <= cutoff], escape_parent, escape_obs, order, escape_unsafe)
-                    reason = "escape: human risk above P_th on every reachable path; least exposure, "
-                    if found is None:
-                        search_fail = "escape_blocked"
-                else:
-                    search_fail = "start_blocked_by_peer"
-            if found is not None:
-                reason += "then the goal" if found[2] else "holding there"
-        search_done = time.perf_counter()
-        if search_fail is not None or found is None:
-            return self._failed(request, sp, search_fail or "escape_blocked", started, hard, map_done, risk_done,
-                                search_done, committed_max_risk)
-        path_win, tail, reaches_goal = found
+    def _assemble(self, s: _Search, frontier_parent: np.ndarray, wave: _Wave) -> _Found:
+        """The path to the goal: phase 2's parent walk back, then the window path to its first node."""
+        lattice, layers, special = self.lattice, s.layers, s.special
+        ids = backtrack(
+            lattice.nx, lattice.ny, lattice.x0, lattice.y0, lattice.levels, lattice.resolution, s.start.dt, layers.tg0,
+            layers.k1, wave.K, s.start.static.ok, DIRECTIONS, special.positions, s.e2_src, s.e2_dst,
+            *s.moving.obstacles.kernel_args(), special.goal_id, s.start.sp.p0, wave.R_lat, wave.R_sp,
+            self._previous_at(s, wave.K),
+        )
+        if ids[0] < 0:
+            raise RuntimeError("backtrack found no predecessor (forward and backward checks disagree)")
+        v = int(np.nonzero(s.graph.ids == ids[0])[0][0])
+        path_win = self._window_path(v, frontier_parent, s.graph.e_src, layers.k1)
+        return _Found(path_win, special.nodes.positions(ids), True)
 
-        # -- output
-        window_positions = win_pos[path_win]
+    @staticmethod
+    def _previous_at(s: _Search, K: int) -> np.ndarray:
+        """The previous plan at phase 2's layers (NaN in the window): backtrack keeps to it when it can."""
+        k1 = s.layers.k1
+        out = np.full((K + 1, 3), np.nan)
+        if s.request.previous is not None and K >= k1:
+            layer_times = s.start.t_now + s.layers.tg0 + s.start.dt * np.arange(K + 1)
+            out[k1:] = s.request.previous.trajectory.position_at(layer_times[k1:])
+        return out
+
+    # -- 6: output ----------------------------------------------------------------------------
+
+    def _output(self, s: _Search, outcome: _Outcome, started: float, map_done: float, risk_done: float,
+                search_done: float) -> PlanResult:
+        """Stage 6: absolute times, straight runs merged, the hover tail implied; the path's risk and exposure."""
+        found, layers, start, tables = outcome.found, s.layers, s.start, s.humans.tables
+        k1, dt, t_now = layers.k1, start.dt, start.t_now
+        window_positions = s.graph.pos[found.path_win]
+        tail = found.tail
         positions = window_positions if tail.shape[0] == 0 else np.concatenate([window_positions, tail[1:]])
         n_layers = positions.shape[0]
-        times = np.concatenate([t_layers[: k1 + 1], tg0 + dt * np.arange(k1 + 1, n_layers)])[:n_layers] + t_now
+        phase2_times = layers.tg0 + dt * np.arange(k1 + 1, n_layers)
+        times = np.concatenate([layers.t_layers[: k1 + 1], phase2_times])[:n_layers] + t_now
         while n_layers > 1 and np.array_equal(positions[n_layers - 1], positions[n_layers - 2]):
             n_layers -= 1  # waiting at the end is the hover tail itself
         positions, times = positions[:n_layers], times[:n_layers]
-        trajectory = _tidy(sp.prefix.then(Trajectory.from_waypoints(times, positions)))
-        used = np.array([self._edge_index(path_win[k], path_win[k + 1], e_src, e_dst) for k in range(k1)])
-        path_risk = tables.risk[np.arange(k1), used] if request.risk is not None else np.zeros(k1)
+        trajectory = _tidy(start.sp.prefix.then(Trajectory.from_waypoints(times, positions)))
+        path = found.path_win
+        used = np.array([self._edge_index(path[k], path[k + 1], s.graph.e_src, s.graph.e_dst) for k in range(k1)])
+        has_risk = s.request.risk is not None
+        path_risk = tables.risk[np.arange(k1), used] if has_risk else np.zeros(k1)
         max_risk = max(float(np.max(path_risk[np.isfinite(path_risk)], initial=0.0)), 0.0)
-        exposure_total = float(tables.exposure[np.arange(k1), used].sum()) if request.risk is not None else 0.0
+        exposure_total = float(tables.exposure[np.arange(k1), used].sum()) if has_risk else 0.0
         plan = Plan(
             trajectory,
             made_at=t_now,
-            committed_until=commitment.commitment_end(sp.promised_until, t_now, cfg.commit_horizon_s),
-            node_time=t_now + float(t_layers[1]),
+            committed_until=commitment.commitment_end(start.sp.promised_until, t_now, self.config.commit_horizon_s),
+            node_time=t_now + float(layers.t_layers[1]),
             node_dt=dt,
         )
         stats = self._stats(started, map_done, risk_done, search_done, int(n_layers - 1), tables.queries,
-                            obstacles.n, committed_max_risk)
-        return PlanResult(mode, plan, reason, reaches_goal, max_risk, exposure_total, stats, relaxed)
+                            s.moving.obstacles.n, s.humans.committed_max_risk)
+        return PlanResult(outcome.mode, plan, outcome.reason, found.reaches_goal, max_risk, exposure_total, stats,
+                          outcome.relaxed)
 
     # -- helpers ----------------------------------------------------------------------------
 
-    def _frozen_humans(self, request, nodes: "_Nodes", win_ids: np.ndarray, t_freeze: float, own_h: np.ndarray,
-                       cfg: PlannerConfig, margin: float):
+    def _frozen_humans(self, request: PlanRequest, special: _Special, win_ids: np.ndarray, t_freeze: float,
+                       own_h: np.ndarray, margin: float) -> _Held:
         """Past the window, humans are held at their last predicted distribution (liveness, not safety).
 
         Without this a standing human next to the path makes the plan "wait until the
@@ -470,14 +719,13 @@ class TrajectoryPlanner:
         when the risk in its footprint grown by half a cell (so every segment between two
         free nodes is covered) exceeds P_th at the window's end.
         """
-        lattice = self.lattice
+        cfg, lattice = self.config, self.lattice
         lat_block = np.zeros((lattice.nz, lattice.ny, lattice.words), dtype=np.uint64)
-        sp_pos = nodes.special_array
+        sp_pos = special.positions
         sp_block = np.zeros(max(1, sp_pos.shape[0]), dtype=np.uint8)
         if request.risk is None:
-            return lat_block, sp_block, lambda v: np.zeros(len(v), dtype=bool)
-        ids = np.arange(lattice.size)
-        points = np.concatenate([lattice.positions(ids), sp_pos])
+            return _Held(lat_block, sp_block, np.zeros(len(win_ids), dtype=bool))
+        points = np.concatenate([lattice.positions(np.arange(lattice.size)), sp_pos])
         low = points[:, 2] - own_h[2] < cfg.human_height_m
         unsafe = np.zeros(points.shape[0], dtype=bool)
         if low.any():
@@ -489,7 +737,7 @@ class TrajectoryPlanner:
         iy, ix = np.divmod(rest, lattice.nx)
         np.bitwise_or.at(lat_block, (level, iy, ix // 64), np.left_shift(np.uint64(1), (ix % 64).astype(np.uint64)))
         sp_block[: sp_pos.shape[0]] = unsafe[lattice.size :]
-        return lat_block, sp_block, lambda v: unsafe[np.asarray(win_ids)[np.asarray(v, dtype=np.int64)]]
+        return _Held(lat_block, sp_block, unsafe[np.asarray(win_ids)])
 
     def _nearest_level(self, z: float, half_width: np.ndarray) -> float:
         """The flight level nearest z among those whose box clears the floor and the ceiling."""
