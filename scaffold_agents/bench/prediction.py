@@ -28,7 +28,7 @@ are skipped). Populations:
 
 Each is reported for the confidence-aware predictor (``adaptive``) and for the
 same predictor with beta fixed to one value (``fixed_beta``, default the most
-confident beta): no confidence adaptation.
+confident beta, and no unexplained state): no confidence adaptation.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ from scaffold_agents.human_pred.calibration import CoverageTally
 from scaffold_agents.human_pred.fleet import model_from_fleet
 from scaffold_agents.human_pred.goals import infer_goals
 from scaffold_agents.human_pred.model import boltzmann, q_at_points
-from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionModel
+from scaffold_agents.human_pred.predictor import HumanPredictor, ModelSettings, PredictionModel
 from scaffold_agents.human_pred.risk import CollisionRisk
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -54,6 +54,8 @@ DEFAULT_FLEET = ROOT / "deploy" / "paper.toml"
 # The ETH/UCY scenes kept in the repository (data/pedestrians/README.md: provenance and credit).
 DEFAULT_DATA_DIR = ROOT / "data" / "pedestrians"
 FRAME_S = 0.04  # 0.4 s per 10 frames
+# The fixed-beta predictor has no confidence adaptation at all: no unexplained state either.
+FIXED_SETTINGS = ModelSettings(unexplained_prior=0.0)
 LOOKAHEADS = (1.0, 2.0)
 
 
@@ -334,7 +336,10 @@ def run_pedestrians(path: Path, fleet, fixed_beta: float, time_scale: float = 1.
         speed_mps=p.human_speed_mps,
         mixing_per_s=p.mixing_per_s,
     )
-    models = {"adaptive": PredictionModel(betas=list(p.betas), **common), "fixed_beta": PredictionModel(betas=[fixed_beta], **common)}
+    models = {
+        "adaptive": PredictionModel(betas=list(p.betas), **common),
+        "fixed_beta": PredictionModel(betas=[fixed_beta], settings=FIXED_SETTINGS, **common),
+    }
     order = np.lexsort((rows[:, 1], rows[:, 0]))
     out = {"pedestrians": len(tracks), "observations": len(rows), "time_scale": time_scale, "goals": [[round(float(x), 2), round(float(y), 2)] for x, y in goals]}
     for name, model in models.items():
@@ -389,7 +394,7 @@ def run(args: argparse.Namespace) -> dict:
         start = time.perf_counter()
         adaptive = model_from_fleet(fleet)
         build_s = time.perf_counter() - start
-        fixed = model_from_fleet(fleet, betas=[fixed_beta])
+        fixed = model_from_fleet(fleet, FIXED_SETTINGS, betas=[fixed_beta])
         result["settings"] = {
             "fleet": str(args.fleet),
             "arena_m": [fleet.arena.max[0] - fleet.arena.min[0], fleet.arena.max[1] - fleet.arena.min[1]],

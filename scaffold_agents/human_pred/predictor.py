@@ -165,9 +165,15 @@ class ModelSettings:
     # The unexplained mass is spread on a disc growing at this times the observed speed (at
     # least the fastest class): a constant-speed person stays well inside its 95 % set.
     unexplained_reach_factor: float = 1.25
-    # A propagated chain ignores speed classes holding less than this share of its mass
-    # (renormalised): the belief's mixing floor would otherwise always ask for the run stencil.
-    min_speed_share: float = 1e-3
+    # A propagated chain ignores speed classes holding less than this much of the belief
+    # (its mass walks the chain's other speeds): the mixing floor puts ~2e-5 on every chain,
+    # and a pair's floor run share alone would otherwise always ask for the run stencil.
+    min_speed_mass: float = 1e-4
+    # The 5 x 5 run stencil costs ~3x a 3 x 3 one for every chain: it is used only when the
+    # run classes hold this much of the belief; below, their mass walks the fastest
+    # one-cell-a-step class (2.19 m/s). Low-beta random walkers explain an ordinary walk
+    # with a fast speed and would otherwise ask for it in every prediction.
+    run_stencil_mass: float = 0.1
     # Paths keep this far from obstacle corners (about a human's radius).
     clearance_m: float = 0.3
     # Evidence: "window" compares the displacement over the last evidence_window_s with
@@ -344,6 +350,7 @@ class PredictionModel:
         self.edges = {r: edge_cells(self.grid.free, r) for r in range(1, self.stencil_radius + 1)}
         # The switched mass walks the prior's speeds; without the run stencil, the slower ones.
         slow = self.class_radius <= 1
+        self.fastest_slow_class = int(np.flatnonzero(slow)[np.argmax(self.speeds[slow])])
         self.switch_speed_mix_slow = np.where(slow, self.switch_speed_mix, 0.0) / self.switch_speed_mix[slow].sum()
         # Variance (x, y) the bilinear split adds to one move of each speed class (V, A, 2).
         frac = np.mod(moves / self.grid.resolution, 1.0)
@@ -372,10 +379,10 @@ class PredictionModel:
         the belief, at most ``max_chains``, each with weight >= ``min_chain_weight``.
 
         A propagated chain is a (beta, theta) pair walking at the belief's mixture of
-        its *moving* speed classes (each step's speed drawn from it): the speed
-        spread this loses is far below the grid's own numerical spread, and it keeps
-        the number of chains to propagate at most beta x theta. Classes holding less
-        than ``min_speed_share`` of a chain are dropped from its mixture. The standing
+        its *moving* speed classes (each step's speed drawn from it; the speed spread
+        this loses is put back by the speed stretch), which keeps the number of chains
+        to propagate at most beta x theta. Classes holding less than ``min_speed_mass``
+        of the belief are dropped from a chain's mixture. The standing
         mass of every pair is one more chain that stays where the human is: mixed into
         the walkers, standing and walking would blur into a slow walk that is neither.
         """
@@ -398,8 +405,15 @@ class PredictionModel:
         if len(keep) == 0 and stand == 0.0:
             keep = order[:1] if len(order) else np.argsort(-pair, kind="stable")[:1]
         weights = pair[keep]
-        mix = (moving[:, keep] / np.maximum(weights, 1e-300)).T  # (n, V)
-        mix = np.where(mix >= s.min_speed_share, mix, 0.0)
+        held = moving[:, keep].T.copy()  # (n, V)
+        fast = self.class_radius > 1
+        if fast.any() and held[:, fast].sum() < s.run_stencil_mass:
+            held[:, self.fastest_slow_class] += held[:, fast].sum(axis=1)
+            held[:, fast] = 0.0
+        mix = np.where(held >= s.min_speed_mass, held, 0.0)
+        # A pair whose every class is below the floor keeps its heaviest one.
+        top = np.argmax(held, axis=1)
+        mix[np.arange(len(keep)), top] = held[np.arange(len(keep)), top]
         mix /= np.maximum(mix.sum(axis=1, keepdims=True), 1e-300)
         radius = int(self.class_radius[(mix > 0).any(axis=0)].max(initial=1))
         rest = max(0.0, 1.0 - unexplained - float(weights.sum()) - stand)
@@ -611,7 +625,8 @@ class HumanPredictor:
 
         They run on the smallest square around the human that they cannot leave
         (R cells a step, at most the window), then sit in the window; the heading
-        wander is applied there too (shares that would leave it stay put).
+        wander and the speed stretch are applied there too (shares that would leave
+        it stay put: its edge is R cells a step away, farther than a walker gets).
         """
         m = self.model
         r = min(sel.radius * n_steps + 1, m.window_radius)
@@ -624,10 +639,12 @@ class HumanPredictor:
             m.policy, m.grid.free, m.edges[sel.radius], chains, speed_mix, m.split_slots[sel.radius],
             m.split_weight, i0, j0, initial, n_steps, sel.radius, switch,
         )
+        at = (self._last_xy - np.asarray(m.grid.origin)) / m.grid.resolution - 0.5 - np.array([i0, j0])
         if m.settings.heading_wander_rad_per_sqrt_s > 0.0:
-            at = (self._last_xy - np.asarray(m.grid.origin)) / m.grid.resolution - 0.5 - np.array([i0, j0])
             heading_wander(sub, m.grid.free, i0, j0, float(at[0]), float(at[1]),
                            m.settings.heading_wander_rad_per_sqrt_s, m.time_step)
+        if m.settings.speed_stretch:
+            speed_stretch(sub, m.grid.free, i0, j0, float(at[0]), float(at[1]), self._speed_error())
         if r == m.window_radius:
             return sub, leaked
         occupancy = np.zeros((n_steps + 1, m.window_size, m.window_size), dtype=np.float32)
@@ -652,8 +669,6 @@ class HumanPredictor:
         i0, j0 = centre[0] - m.window_radius, centre[1] - m.window_radius
         origin = np.asarray(m.grid.origin) + m.grid.resolution * np.array([i0, j0])
         at = (self._last_xy - origin) / m.grid.resolution - 0.5
-        if m.settings.speed_stretch:
-            speed_stretch(occupancy, m.grid.free, i0, j0, float(at[0]), float(at[1]), self._speed_error())
         # The unexplained mass: a disc at least as fast as the human is moving.
         reach_u = max(m.reach_speed, m.settings.unexplained_reach_factor * self.observed_speed)
         # Queries are time-dilated at no less than the fastest class, whatever the discs.

@@ -459,7 +459,8 @@ def speed_stretch(occupancy, free, i0, j0, centre_a, centre_b, sigma):
     speed error), three-point Gauss-Hermite: 2/3 of each cell's mass stays, 1/6 goes
     to each of the stretches by ``1 +- sqrt(3) sigma`` (``sigma`` at most 1/sqrt(3)),
     split bilinearly; shares that would land on a blocked cell, off the arena or off
-    the window stay where they are. Mass is conserved.
+    the window stay where they are, and so does the mass of cells holding less than
+    1e-9. Mass is conserved.
     """
     steps = occupancy.shape[0]
     size = occupancy.shape[1]
@@ -485,7 +486,7 @@ def speed_stretch(occupancy, free, i0, j0, centre_a, centre_b, sigma):
         for a in range(size):
             for b in range(size):
                 mass = grid[a, b]
-                if mass < 1e-10:
+                if mass < 1e-9:
                     continue
                 share = mass * sixth
                 out[a, b] -= mass - mass * third

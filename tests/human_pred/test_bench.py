@@ -53,3 +53,29 @@ def test_bench_refuses_a_missing_file(tmp_path):
     )
     assert out.returncode != 0
     assert "no such file" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_bench_refuses_a_time_scale_that_is_not_a_positive_finite_number(tmp_path):
+    data = tmp_path / "walkers.txt"
+    _write_tracks(data)
+    for bad in ("0", "-1.5", "nan", "inf"):
+        out = subprocess.run(
+            [sys.executable, "-m", "scaffold_agents.cli", "bench", "prediction", "--no-sim", "--data", str(data),
+             "--time-scale", bad],
+            capture_output=True, text=True, timeout=120,
+        )
+        assert out.returncode != 0, bad
+        assert "--time-scale must be a finite number > 0" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_a_faster_replay_is_faster_people(tmp_path):
+    from pathlib import Path
+
+    from scaffold_agents.bench.prediction import load_pedestrians
+
+    data = tmp_path / "walkers.txt"
+    _write_tracks(data)
+    _, normal = load_pedestrians(Path(data))
+    _, fast = load_pedestrians(Path(data), time_scale=1.7)
+    for pid, (times, xy) in normal.items():
+        assert np.allclose(fast[pid][0], times / 1.7) and np.array_equal(fast[pid][1], xy)
