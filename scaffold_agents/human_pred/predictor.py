@@ -170,9 +170,10 @@ class ModelSettings:
     # and a pair's floor run share alone would otherwise always ask for the run stencil.
     min_speed_mass: float = 1e-4
     # The 5 x 5 run stencil costs ~3x a 3 x 3 one for every chain: it is used only when the
-    # run classes hold this much of the belief; below, their mass walks the fastest
-    # one-cell-a-step class (2.19 m/s). Low-beta random walkers explain an ordinary walk
-    # with a fast speed and would otherwise ask for it in every prediction.
+    # run classes hold this much of the belief and the human is observed moving faster
+    # than the fastest one-cell-a-step class (2.19 m/s); otherwise their mass walks that
+    # class. Low-beta random walkers explain an ordinary walk with a fast speed and would
+    # otherwise ask for it in every prediction.
     run_stencil_mass: float = 0.1
     # Paths keep this far from obstacle corners (about a human's radius).
     clearance_m: float = 0.3
@@ -372,7 +373,7 @@ class PredictionModel:
     def n_chains(self) -> int:
         return int(np.prod(self.shape))
 
-    def select_chains(self, belief: np.ndarray, unexplained: float = 0.0) -> ChainSelection:
+    def select_chains(self, belief: np.ndarray, unexplained: float = 0.0, observed_speed: float = math.inf) -> ChainSelection:
         """(beta, theta) chains to propagate, their weights and speed mixtures, and the mass left over.
 
         The heaviest pairs, until they (and the standing chain) hold ``chain_mass`` of
@@ -407,7 +408,8 @@ class PredictionModel:
         weights = pair[keep]
         held = moving[:, keep].T.copy()  # (n, V)
         fast = self.class_radius > 1
-        if fast.any() and held[:, fast].sum() < s.run_stencil_mass:
+        slow_enough = observed_speed < self.speeds[self.fastest_slow_class]
+        if fast.any() and (held[:, fast].sum() < s.run_stencil_mass or slow_enough):
             held[:, self.fastest_slow_class] += held[:, fast].sum(axis=1)
             held[:, fast] = 0.0
         mix = np.where(held >= s.min_speed_mass, held, 0.0)
@@ -663,7 +665,7 @@ class HumanPredictor:
         dt = m.time_step
         lag = max(0, min(m.n_steps, math.ceil((t_now - self._last_t) / dt - 1e-9)))
         n_steps = m.n_steps + lag
-        sel = m.select_chains(self.belief, self.unexplained)
+        sel = m.select_chains(self.belief, self.unexplained, self.observed_speed)
         centre = m.grid.free_cell_of(self._last_xy)
         occupancy, leaked = self._propagate(sel, centre, n_steps)
         i0, j0 = centre[0] - m.window_radius, centre[1] - m.window_radius
