@@ -364,6 +364,29 @@ def add_reach_disc(occupancy, leaked, free, i0, j0, centre_a, centre_b, reach_ce
         leaked[k] += outside
 
 
+@njit(cache=True, inline="always")
+def _splat(out, open_, fa, fb, share, size):
+    """Add ``share`` at window point (fa, fb), split bilinearly over open cells; returns the fraction refused.
+
+    ``open_`` is the window's free mask with a ring of blocked cells (index + 1).
+    """
+    ia = int(np.floor(fa))
+    ib = int(np.floor(fb))
+    if not (-1 <= ia < size and -1 <= ib < size):
+        return np.float32(1.0)
+    ta = np.float32(fa - ia)
+    tb = np.float32(fb - ib)
+    kept = np.float32(0.0)
+    for di in range(2):
+        for dj in range(2):
+            w = (ta if di else 1 - ta) * (tb if dj else 1 - tb)
+            if open_[ia + 1 + di, ib + 1 + dj]:
+                out[ia + di, ib + dj] += share * w
+            else:
+                kept += w
+    return kept
+
+
 @njit(cache=True)
 def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sqrt_s, time_step):
     """Rotate each step's grid about the observed point by a random heading error, in place.
@@ -415,34 +438,8 @@ def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sq
                     s = sin_d if side == 0 else -sin_d
                     fa = centre_a + cos_d * da - s * db
                     fb = centre_b + s * da + cos_d * db
-                    ia = int(np.floor(fa))
-                    ib = int(np.floor(fb))
-                    ta = np.float32(fa - ia)
-                    tb = np.float32(fb - ib)
-                    kept = np.float32(0.0)
-                    if -1 <= ia < size and -1 <= ib < size:
-                        w00 = (1 - ta) * (1 - tb)
-                        w10 = ta * (1 - tb)
-                        w01 = (1 - ta) * tb
-                        w11 = ta * tb
-                        if open_[ia + 1, ib + 1]:
-                            out[ia, ib] += share * w00
-                        else:
-                            kept += w00
-                        if open_[ia + 2, ib + 1]:
-                            out[ia + 1, ib] += share * w10
-                        else:
-                            kept += w10
-                        if open_[ia + 1, ib + 2]:
-                            out[ia, ib + 1] += share * w01
-                        else:
-                            kept += w01
-                        if open_[ia + 2, ib + 2]:
-                            out[ia + 1, ib + 1] += share * w11
-                        else:
-                            kept += w11
-                    else:
-                        kept = np.float32(1.0)
+                    # Two statements: _splat may add to out[a, b] itself.
+                    kept = _splat(out, open_, fa, fb, share, size)
                     out[a, b] += share * kept
         grid[:, :] = out
 
@@ -496,33 +493,7 @@ def speed_stretch(occupancy, free, i0, j0, centre_a, centre_b, sigma):
                     scale = 1.0 + f if side == 0 else 1.0 - f
                     fa = centre_a + scale * da
                     fb = centre_b + scale * db
-                    ia = int(np.floor(fa))
-                    ib = int(np.floor(fb))
-                    ta = np.float32(fa - ia)
-                    tb = np.float32(fb - ib)
-                    kept = np.float32(0.0)
-                    if -1 <= ia < size and -1 <= ib < size:
-                        w00 = (1 - ta) * (1 - tb)
-                        w10 = ta * (1 - tb)
-                        w01 = (1 - ta) * tb
-                        w11 = ta * tb
-                        if open_[ia + 1, ib + 1]:
-                            out[ia, ib] += share * w00
-                        else:
-                            kept += w00
-                        if open_[ia + 2, ib + 1]:
-                            out[ia + 1, ib] += share * w10
-                        else:
-                            kept += w10
-                        if open_[ia + 1, ib + 2]:
-                            out[ia, ib + 1] += share * w01
-                        else:
-                            kept += w01
-                        if open_[ia + 2, ib + 2]:
-                            out[ia + 1, ib + 1] += share * w11
-                        else:
-                            kept += w11
-                    else:
-                        kept = np.float32(1.0)
+                    # Two statements: _splat may add to out[a, b] itself.
+                    kept = _splat(out, open_, fa, fb, share, size)
                     out[a, b] += share * kept
         grid[:, :] = out
