@@ -57,8 +57,17 @@ def _map(traffic, free=None):
 
 def test_a_waiting_place_trades_a_little_flight_for_much_less_traffic():
     waiting = _map([1.0, 0.0, 0.0])
-    place = waiting_place(waiting, np.array([0.5, 0.0]), np.array([0.0, 0.0]), np.zeros(3, dtype=bool))
+    place = waiting_place(waiting, np.array([0.5, 0.0]), np.array([0.0, 0.0]), np.zeros(3, dtype=bool), reach_m=10.0)
     assert place.tolist() == [3.0, 0.0]  # not the nearest (a doorway), not the farthest quiet one
+
+
+def test_a_waiting_place_is_near_the_robot_when_one_is_free_however_quiet_the_far_ones_are():
+    waiting = _map([0.5, 0.0, 0.0])
+    place = waiting_place(waiting, np.array([0.5, 0.0]), np.array([6.0, 0.0]), np.zeros(3, dtype=bool), reach_m=1.0)
+    assert place.tolist() == [1.0, 0.0]
+    crowded = np.array([True, False, False])  # nothing near is usable: the next ring
+    place = waiting_place(waiting, np.array([0.5, 0.0]), np.array([6.0, 0.0]), crowded, reach_m=1.5)
+    assert place.tolist() == [3.0, 0.0]
 
 
 def test_a_waiting_place_is_never_where_people_are_predicted_nor_in_an_obstacle():

@@ -12,10 +12,10 @@ grows as ``x`` moves aside. The *traffic* at ``x`` is the share of door
 pairs with ``detour_ab(x) < W``: the people who pass within about ``W / 2``
 of it on their way, if every pair of doors is as likely.
 
-Waiting place. Among the free candidate points clear of the people predicted
-now, the one that trades flight distance against traffic best: a robot that
-cannot reach its goal waits there instead of where it happens to be, which
-may be a doorway.
+Waiting place. Among the free candidate points near the robot and clear of
+the people predicted now, the one that trades flight distance against
+traffic best: a robot that cannot reach its goal waits there instead of
+where it happens to be, which may be a doorway.
 
 Landing spot. When a person stands on or next to the robot's pad, the robot
 may land on the nearest free spot within the landing radius: candidate points
@@ -76,19 +76,26 @@ class WaitingMap:
 
 
 def waiting_place(waiting: WaitingMap, position_xy: np.ndarray, goal_xy: np.ndarray, crowded: np.ndarray,
-                  metres_per_traffic: float = 10.0) -> np.ndarray | None:
-    """The free, uncrowded waiting point (2,) of least ``|p - x| + |p - goal| / 4 + metres_per_traffic * traffic``.
+                  reach_m: float = 3.0, metres_per_traffic: float = 4.0) -> np.ndarray | None:
+    """The free, uncrowded waiting point (2,) near the robot with the least traffic, or None.
 
-    ``crowded`` (P,): candidates that people are predicted at now. The traffic term makes a
-    place every tenth pair of doors passes worth a metre more of flight (the default).
+    Near: within ``reach_m`` of the robot (then twice that, then anywhere), so a robot waits
+    on its own side of a doorway rather than across the room. Among those the cost is
+    ``metres_per_traffic * traffic + |p - x| + |p - goal| / 4``: a place every tenth pair
+    of doors passes is worth 0.4 m more of flight (the default), and ties go toward the goal.
+    ``crowded`` (P,): candidates that people are predicted at now.
     """
     usable = waiting.free & ~np.asarray(crowded, dtype=bool)
     if not usable.any():
         return None
     here = np.linalg.norm(waiting.points - np.asarray(position_xy)[None, :2], axis=1)
     there = np.linalg.norm(waiting.points - np.asarray(goal_xy)[None, :2], axis=1)
-    cost = np.where(usable, here + 0.25 * there + metres_per_traffic * waiting.traffic, np.inf)
-    return waiting.points[int(np.argmin(cost))].copy()
+    cost = metres_per_traffic * waiting.traffic + here + 0.25 * there
+    for limit in (reach_m, 2.0 * reach_m, np.inf):
+        near = usable & (here <= limit)
+        if near.any():
+            return waiting.points[int(np.argmin(np.where(near, cost, np.inf)))].copy()
+    return None
 
 
 def landing_candidates(pad_xy: np.ndarray, radius_m: float, step_m: float) -> np.ndarray:
