@@ -25,6 +25,7 @@ BENCHMARKS: dict[str, str] = {
     "mocap": "mocap bridge: pose age and rate from the mock backend through zenoh",
     "record": "flight recorder: messages per second recorded, drops and CPU",
     "sim": "simulated lab: CPU use with the paper's fleet under a cflib load generator",
+    "crowd": "simulated crowd: CPU per step and to build, with waits, runners and pairs",
 }
 
 
