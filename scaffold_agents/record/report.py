@@ -102,6 +102,21 @@ def _arrival(score: RunScore, r: int) -> dict:
     return out
 
 
+def landed_near_goal(score: RunScore, r: int, arrival: dict) -> bool:
+    """Robot ``r`` took off, never arrived at its goal, and is down within the fleet's landing radius of it.
+
+    That is where a robot lands when a person stands on its pad (docs/safety.md); it is
+    counted apart from arrivals. "Down": on the floor with its motors off at the last sample.
+    """
+    if arrival["arrival_t"] is not None or arrival["takeoff_t"] is None or score.t.size == 0:
+        return False
+    robot = score.run.fleet.robots[r]
+    last = score.robot_pos[-1, r]
+    if not np.isfinite(last).all() or score.airborne[-1, r] or score.motors[-1, r]:
+        return False
+    return float(np.hypot(last[0] - robot.goal[0], last[1] - robot.goal[1])) <= score.run.fleet.planner.landing_radius_m
+
+
 def _replanning(plans: list, arrival: dict, period_s: float) -> dict:
     """The planning rate as the plans show it, from take-off to arrival.
 
@@ -154,6 +169,7 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         status = run.statuses.get(robot.id)
         entry: dict = {
             "at_goal": arrival["arrival_t"] is not None,
+            "landed_near_goal": landed_near_goal(score, r, arrival),
             "reported_goal_reached": bool(status and any(status.goal_reached)),
             "final_mode": status.mode[-1] if status and status.mode else None,
             "takeoff_t": arrival["takeoff_t"], "arrival_t": arrival["arrival_t"], "landed_t": arrival["landed_t"],
@@ -234,6 +250,8 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     metrics = {
         "robots": len(fleet.robots),
         "robots_at_goal": sum(1 for a in reached if a is not None),
+        # Landed next to a pad a person blocked, within planner.landing_radius_m: not an arrival.
+        "robots_landed_near_goal": sum(1 for e in per_robot.values() if e["landed_near_goal"]),
         "robots_reporting_goal": sum(1 for e in per_robot.values() if e["reported_goal_reached"]),
         "collisions": collisions,
         "min_sep_robot_robot_m": _round(rr["min_distance_m"]),

@@ -174,3 +174,15 @@ def test_humans_missing_from_truth_are_not_scored_as_safe(tmp_path):
 def test_not_a_run_folder(tmp_path):
     with pytest.raises(UserError, match="no flight log"):
         write_report(tmp_path)
+
+
+@pytest.mark.parametrize("fleet_goal_x, near", [(9.0, True), (9.8, False)])
+def test_a_robot_down_within_the_landing_radius_of_its_goal_landed_near_it_not_at_it(tmp_path, fleet_goal_x, near):
+    # The flight lands at x = 8; the fleet's goal is 1.0 m (within the 1.5 m radius) or 1.8 m beyond.
+    Scenario(flights=[Flight("cf1", (1, 2, 0), (8, 2, 0))], walks=[], duration_s=16.0).write(tmp_path)
+    fleet = tmp_path / "fleet.toml"
+    fleet.write_text(fleet.read_text().replace("goal = [8, 2, 0]", f"goal = [{fleet_goal_x}, 2, 0]"))
+    metrics = write_report(tmp_path)
+    assert metrics["robots_at_goal"] == 0
+    assert metrics["per_robot"]["cf1"]["landed_near_goal"] is near
+    assert metrics["robots_landed_near_goal"] == int(near)
