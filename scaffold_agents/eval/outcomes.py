@@ -8,9 +8,9 @@ Definitions (docs/metrics.md, "Scenes: stuck, landed near the goal, timeout caus
   TEB of its last plan) it is never stuck, and a stretch ends when it lands.
   ``stuck_s`` of a robot is its longest stretch; of an episode, the longest of
   its robots.
-- **landed near its goal**: took off, and at the end of the episode is on the
-  floor with its motors off, farther from its goal than its arrival radius but
-  within ``landed_near_m``.
+- **landed near its goal**: the report's ``per_robot.*.landed_near_goal``
+  (took off, never reached its goal, on the floor with its motors off at the
+  end within ``planner.landing_radius_m`` of it).
 - **timeout causes**: for every robot neither at its goal nor landed near it when
   the episode timed out, the first rule of :func:`classify_timeout` that holds
   over the episode's last ``window_s``.
@@ -28,7 +28,6 @@ CAUSES = ("pad_blocked_by_person", "way_blocked_by_person", "boxed_in_by_peers",
 @dataclass(frozen=True)
 class OutcomeRules:
     progress_m: float = 0.5  # closer than the best so far by this much: progress
-    landed_near_m: float = 1.5
     window_s: float = 5.0  # the "last seconds" a timeout cause is judged on
     pad_person_m: float = 1.0  # a person this close to the pad blocks it
     pad_share: float = 0.8  # ... at this share of the window's samples
@@ -132,8 +131,7 @@ def episode_outcomes(run, score, metrics: dict, planner_log: dict[str, list[tupl
         arrive = arrival_radius_m(run.fleet, run.plans.get(robot.id, []))
         longest, since = stuck_stretches(t, distance, airborne, arrive, rules.progress_m)
         stuck[robot.id] = round(longest, 2)
-        down = t.size > 0 and not airborne[-1] and not score.motors[-1, r]
-        if down and airborne.any() and arrive < distance[-1] <= rules.landed_near_m:
+        if metrics["per_robot"][robot.id]["landed_near_goal"]:  # the report's rule (planner.landing_radius_m)
             landed_near.append(robot.id)
         if metrics["per_robot"][robot.id]["at_goal"] or robot.id in landed_near:
             home.append(robot.id)

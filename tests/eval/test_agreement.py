@@ -8,8 +8,9 @@ real run's log) and flies 45 s after that. They must agree on the outcome:
 which robots reach their goals, contacts of every kind (none), TEB violations
 (none), the robots' closest approach to each other and to the humans within
 0.3 m, and, if the mission ends, its time within 25 %.
-(docs/results.md has the numbers; at the time of writing both paths agree
-that cf2 stays hovering next to a walker who stopped by its way.)
+Both must also bring every robot home (at its goal, or landed next to a pad a
+person blocks): until the standing model and the waiting places, both paths
+agreed that cf2 stayed hovering next to a walker who stopped by its way.
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):
         assert metrics["teb_violations"] == 0
     assert {r: e["at_goal"] for r, e in sim["per_robot"].items()} == \
            {r: e["at_goal"] for r, e in real["per_robot"].items()}
+    for path, metrics in (("real", real), ("harness", sim)):
+        home = {r: e["at_goal"] or e["landed_near_goal"] for r, e in metrics["per_robot"].items()}
+        assert all(home.values()), (path, home)
     assert (sim["outcome"] == "completed") == (real["outcome"] == "completed"), (sim["outcome"], real["outcome"])
     for key in ("min_sep_robot_robot_m", "min_sep_robot_human_m"):
         assert abs(sim[key] - real[key]) <= 0.3, (key, sim[key], real[key])
