@@ -388,6 +388,22 @@ def _splat(out, open_, fa, fb, share, size):
 
 
 @njit(cache=True)
+def _window_open(free, i0, j0, size):
+    """The window's free cells, with a ring of blocked cells so corner look-ups need no bounds."""
+    nx = free.shape[0]
+    ny = free.shape[1]
+    open_ = np.zeros((size + 2, size + 2), dtype=np.bool_)
+    for a in range(size):
+        gi = i0 + a
+        if 0 <= gi < nx:
+            for b in range(size):
+                gj = j0 + b
+                if 0 <= gj < ny:
+                    open_[a + 1, b + 1] = free[gi, gj]
+    return open_
+
+
+@njit(cache=True)
 def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sqrt_s, time_step):
     """Rotate each step's grid about the observed point by a random heading error, in place.
 
@@ -403,17 +419,7 @@ def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sq
     """
     steps = occupancy.shape[0]
     size = occupancy.shape[1]
-    nx = free.shape[0]
-    ny = free.shape[1]
-    # The window's free cells, with a ring of blocked cells so corner look-ups need no bounds.
-    open_ = np.zeros((size + 2, size + 2), dtype=np.bool_)
-    for a in range(size):
-        gi = i0 + a
-        if 0 <= gi < nx:
-            for b in range(size):
-                gj = j0 + b
-                if 0 <= gj < ny:
-                    open_[a + 1, b + 1] = free[gi, gj]
+    open_ = _window_open(free, i0, j0, size)
     out = np.empty((size, size), dtype=np.float32)
     third = np.float32(2.0 / 3.0)
     sixth = np.float32(1.0 / 6.0)
@@ -461,19 +467,10 @@ def speed_stretch(occupancy, free, i0, j0, centre_a, centre_b, sigma):
     """
     steps = occupancy.shape[0]
     size = occupancy.shape[1]
-    nx = free.shape[0]
-    ny = free.shape[1]
     f = min(np.sqrt(3.0) * sigma, 1.0)
     if f <= 0.0:
         return
-    open_ = np.zeros((size + 2, size + 2), dtype=np.bool_)
-    for a in range(size):
-        gi = i0 + a
-        if 0 <= gi < nx:
-            for b in range(size):
-                gj = j0 + b
-                if 0 <= gj < ny:
-                    open_[a + 1, b + 1] = free[gi, gj]
+    open_ = _window_open(free, i0, j0, size)
     out = np.empty((size, size), dtype=np.float32)
     third = np.float32(2.0 / 3.0)
     sixth = np.float32(1.0 / 6.0)
