@@ -31,7 +31,7 @@ import numpy as np
 
 from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionError, PredictionModel
 from scaffold_agents.human_pred.risk import CollisionRisk
-from scaffold_agents.robot.planner.fallback import WaitingMap, landing_candidates, landing_spot, waiting_place
+from scaffold_agents.robot.planner.fallback import WaitingMap, landing_candidates, landing_spot, near_any, waiting_place
 from scaffold_agents.robot.planner.planner import ASSUMING_MOVE_ON, TrajectoryPlanner
 from scaffold_agents.robot.planner.problem import Plan, PeerPlan, PlanRequest, PlanResult, rank
 from scaffold_agents.robot.planner.trajectory import Trajectory
@@ -253,6 +253,17 @@ class PlanningCycle:
         values = np.asarray(request.risk(np.asarray(xy, dtype=float), at, half), dtype=float)
         return ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
 
+    def _near_peers(self, request: PlanRequest, xy: np.ndarray) -> np.ndarray:
+        """(N,) points within two robot boxes of where a peer is now or where its plan ends.
+
+        Robots that all waited next to each other would box each other in (eval_swap
+        seed 7: two robots 0.8 m apart, each start blocked by the other, for 50 s).
+        """
+        gap = 2.0 * float(np.max(request.half_width[:2])) + 0.5
+        taken = [p for peer in request.peers
+                 for p in (peer.trajectory.position_at(request.t_now), peer.trajectory.positions[-1])]
+        return near_any(np.asarray(xy), np.asarray(taken).reshape(-1, 3)[:, :2], gap)
+
     def _landing_spot(self, request: PlanRequest) -> np.ndarray | None:
         goal = request.goal
         candidates = landing_candidates(goal[:2], self.spec.target.landing_radius_m, self.planner.lattice.resolution)
@@ -266,7 +277,7 @@ class PlanningCycle:
     def _waiting_place(self, request: PlanRequest) -> np.ndarray | None:
         if self.waiting is None:
             return None
-        crowded = self._crowded(request, self.waiting.points)
+        crowded = self._crowded(request, self.waiting.points) | self._near_peers(request, self.waiting.points)
         place = waiting_place(self.waiting, request.position[:2], request.goal[:2], crowded)
         return None if place is None else np.array([place[0], place[1], self.planner.config.flight_height_m])
 

@@ -10,6 +10,7 @@ from scaffold_agents.robot.planner.fallback import (
     WaitingMap,
     landing_candidates,
     landing_spot,
+    near_any,
     pair_detours,
     people_traffic,
     waiting_place,
@@ -93,3 +94,9 @@ def test_a_landing_spot_is_free_uncrowded_and_clear_of_the_other_pads():
     spot = landing_spot(candidates, free, crowded, other_pads, pad_clearance_m=0.5)
     assert spot.tolist() == [0.0, -1.0]
     assert landing_spot(candidates, free, np.ones(4, dtype=bool), other_pads, 0.5) is None
+
+
+def test_points_near_a_peer_are_taken_so_robots_do_not_wait_next_to_each_other():
+    points = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]])
+    assert near_any(points, np.array([[0.5, 0.2]]), 0.8).tolist() == [True, True, False]
+    assert near_any(points, np.zeros((0, 2)), 0.8).tolist() == [False, False, False]

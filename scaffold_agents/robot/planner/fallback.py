@@ -98,6 +98,15 @@ def waiting_place(waiting: WaitingMap, position_xy: np.ndarray, goal_xy: np.ndar
     return None
 
 
+def near_any(points: np.ndarray, others: np.ndarray, gap_m: float) -> np.ndarray:
+    """(P,) whether each point (P, 2) is within ``gap_m`` (per axis) of any of ``others`` (Q, 2)."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    others = np.asarray(others, dtype=np.float64).reshape(-1, 2)
+    if others.size == 0:
+        return np.zeros(points.shape[0], dtype=bool)
+    return (np.abs(points[:, None, :] - others[None, :, :]).max(axis=2) < gap_m).any(axis=1)
+
+
 def landing_candidates(pad_xy: np.ndarray, radius_m: float, step_m: float) -> np.ndarray:
     """Points (N, 2) of a square grid of ``step_m`` around the pad within ``radius_m``, nearest first, pad excluded."""
     if not (radius_m > 0 and step_m > 0):
