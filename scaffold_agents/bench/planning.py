@@ -168,6 +168,7 @@ def run(args: argparse.Namespace) -> dict:
     return result
 
 
+# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
 def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 1200, check_every: int = 4,
                    progress: bool = False, teb_m: np.ndarray | None = None, humans_ahead_s: float = PREROLL_S) -> dict:
     """Fly a fleet file's mission kinematically with the real predictor and planner (see the module docstring).

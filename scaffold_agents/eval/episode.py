@@ -269,6 +269,7 @@ def reference_conflicts(run: RunData, airborne: np.ndarray) -> dict:
     return {"episodes": count, "min_gap_m": None if min_gap is None else round(min_gap, 4)}
 
 
+# Over 80 lines. Not yet split into steps: it shares the robot loop schedule with robot/process.py, which the refactoring issue unifies (issue 19).
 def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOptions()) -> EpisodeResult:
     """Fly ``fleet`` once in simulated time; ``seed`` draws the network, the loop phases and (via the
     fleet's ``sim.seed``) the lab's randomness."""

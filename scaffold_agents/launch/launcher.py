@@ -123,6 +123,7 @@ class Progress:
         return " ".join(parts)
 
 
+# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
 def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> LaunchResult:
     fleet = load_fleet(options.fleet_path)
     stop = stop or threading.Event()

@@ -136,6 +136,7 @@ def _replanning(plans: list, arrival: dict, period_s: float) -> dict:
             "planning_cycles_missed": missed}
 
 
+# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
 def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     fleet = run.fleet
     score = RunScore(run)

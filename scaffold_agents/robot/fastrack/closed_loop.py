@@ -147,6 +147,7 @@ def _sample_initial_states(solution: FastrackSolution, rng: np.random.Generator,
     return zeta_r, zeta_v
 
 
+# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
 def run_monte_carlo(
     solution: FastrackSolution,
     actuator: ActuatorMap,

@@ -92,6 +92,7 @@ def _propagate(p, v, alpha, u, h, lag):
     return p_new, v_new, u + gap * e
 
 
+# Over 80 lines. One compiled kernel called every tracking tick (100 Hz), not yet split into inlined helpers (issue 19).
 @njit(cache=True)
 def control_kernel(
     state_in,  # (N, 4, 3): position, velocity, reference position, reference velocity

@@ -133,6 +133,7 @@ def _horizon(request: PlanRequest, plan: Plan, config: PlannerConfig) -> float:
     return max(ends) + 1.0
 
 
+# Over 80 lines. One compiled dense-time check over every sample pair, not yet split into inlined helpers (issue 19).
 def check_samples(
     request: PlanRequest,
     trajectory,

@@ -189,6 +189,7 @@ def _mark_zones(Z, active, bb, x0, y0, levels, res, nx, ny):
                     Z[l, iy, ix // 64] |= _ONE << np.uint64(ix % 64)
 
 
+# Over 80 lines. One compiled search loop over the time layers, not yet split into inlined helpers; its 30 arguments are to be packed into a record (issue 19).
 @njit(cache=True)
 def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
               sp_pos, e_src, e_dst,
