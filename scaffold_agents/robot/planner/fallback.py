@@ -126,9 +126,6 @@ def landing_spot(candidates: np.ndarray, free: np.ndarray, crowded: np.ndarray, 
     """The first candidate (nearest the pad) that is free, uncrowded and ``pad_clearance_m`` from every other pad."""
     candidates = np.asarray(candidates, dtype=np.float64).reshape(-1, 2)
     ok = np.asarray(free, dtype=bool) & ~np.asarray(crowded, dtype=bool)
-    others = np.asarray(other_pads, dtype=np.float64).reshape(-1, 2)
-    if others.size:
-        gap = np.abs(candidates[:, None, :] - others[None, :, :]).max(axis=2).min(axis=1)
-        ok &= gap >= pad_clearance_m
+    ok &= ~near_any(candidates, other_pads, pad_clearance_m)
     hits = np.nonzero(ok)[0]
     return candidates[hits[0]].copy() if hits.size else None
