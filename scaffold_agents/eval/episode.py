@@ -179,6 +179,7 @@ class _Recorder:
             s.predict_ms.append(message.predict_ms)
             s.replan_hz.append(message.replan_hz)
             s.tracking_period_p99_ms.append(message.tracking_period_p99_ms)
+            s.tracking_period_max_ms.append(message.tracking_period_max_ms)
             s.teb_violations.append(message.teb_violations)
             s.message_ages_ms.append(dict(message.message_ages_ms))
             s.human_beta.append(dict(message.human_beta))

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         print(result.detail)
     for key in ("robots", "robots_at_goal", "collisions", "min_sep_robot_robot_m", "min_sep_robot_human_m",
                 "teb_violations", "mission_time_s", "plan_ms_p50", "replan_hz_min", "replan_hz_mean_min", "planning_cycles_missed",
-                "tracking_period_p99_ms_max", "message_age_ms_p99"):
+                "tracking_period_p99_ms_max", "tracking_period_max_ms", "message_age_ms_p99"):
         if key in metrics:
             print(f"{key}: {metrics[key]}")
     if args.json:

@@ -197,6 +197,8 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
                 "replan_hz_min": _round(min(hz), 3) if hz else None,
                 "replan_hz_p50": _round(m.percentile(hz, 50), 3),
                 "tracking_period_p99_ms_max": _round(max(periods), 3) if periods else None,
+                "tracking_period_max_ms": _round(max((status.tracking_period_max_ms[i] for i in flying),
+                                                     default=0.0), 3) if flying else None,
                 "plan_failures": status.plan_failures[-1] if status.plan_failures else 0,
                 "rejected": status.rejected[-1] if status.rejected else {},
             })
@@ -275,6 +277,9 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         "tracking_period_ms_nominal": _round(1e3 / fleet.timing.tracking_rate_hz, 3),
         "tracking_period_p99_ms_max": _round(max(
             (e["tracking_period_p99_ms_max"] for e in per_robot.values() if e.get("tracking_period_p99_ms_max")),
+            default=0.0) or None, 3),
+        "tracking_period_max_ms": _round(max(
+            (e["tracking_period_max_ms"] for e in per_robot.values() if e.get("tracking_period_max_ms")),
             default=0.0) or None, 3),
         "message_age_ms_p50": _round(m.percentile(ages, 50), 3),
         "message_age_ms_p99": _round(m.percentile(ages, 99), 3),

@@ -448,6 +448,7 @@ class RobotNode:
             replan_hz=self.replan_rate.rate(now),
             plan_failures=self.counters.plan_failures,
             tracking_period_p99_ms=self.tracking_periods.p99_ms(),
+            tracking_period_max_ms=self.tracking_periods.max_ms(),
             tracking_error_m=tuple(float(v) for v in self._tracking_error),
             teb_violations=self.counters.teb_violations,
             message_ages_ms={k: round(v, 3) for k, v in list(ages.items())[:200]},

@@ -28,6 +28,9 @@ class PeriodStats:
             return 0.0
         return float(np.percentile(np.fromiter(self._periods, float), 99) * 1e3)
 
+    def max_ms(self) -> float:
+        return max(self._periods) * 1e3 if self._periods else 0.0
+
     def summary_ms(self) -> dict[str, float]:
         if not self._periods:
             return {"nominal": self.nominal_s * 1e3}

@@ -207,6 +207,7 @@ class Status(Message):
     replan_hz: NonNegative = 0.0
     plan_failures: Count = 0
     tracking_period_p99_ms: NonNegative = 0.0
+    tracking_period_max_ms: NonNegative = 0.0  # the longest gap between ticks: a stall
     tracking_error_m: Vector3 = (0.0, 0.0, 0.0)
     teb_violations: Count = 0
     message_ages_ms: Annotated[dict[Identifier, NonNegative], Field(max_length=MAX_MAP_ENTRIES)] = {}

@@ -46,9 +46,11 @@ def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):
     sim = run_episode(episode(fleet, 0, humans="file").fleet, 0,
                       EpisodeOptions(robots_start_s=robots_start,
                                      max_time_s=min(robots_start.values()) + 45.0)).metrics
-    for metrics in (real, sim):
-        assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
-        assert metrics["teb_violations"] == 0
+    for path, metrics in (("real", real), ("harness", sim)):
+        assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}, path
+        teb = {r: {k: e.get(k) for k in ("teb_violation_spans", "teb_max_excess_m", "tracking_period_max_ms")}
+               for r, e in metrics["per_robot"].items()}
+        assert metrics["teb_violations"] == 0, (path, teb)
     assert {r: e["at_goal"] for r, e in sim["per_robot"].items()} == \
            {r: e["at_goal"] for r, e in real["per_robot"].items()}
     for path, metrics in (("real", real), ("harness", sim)):

@@ -8,7 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from scaffold_agents.robot.process import REALTIME_PRIORITY_TRACKING
 from tests.fleets import localized_fleet
+from tests.punctuality import PunctualityProbe
 
 
 def _leftovers(marker: str) -> list[str]:
@@ -40,13 +42,22 @@ def _launch(tmp_path: Path, *flags: str, timeout_s: float = 120) -> tuple[dict, 
 
 
 def test_pair_flies_crosses_and_lands(tmp_path):
-    metrics, out = _launch(tmp_path)
+    # The machine's own punctuality, measured beside the launch at the tracking loop's priority
+    # and period: the loop is judged on what it adds (tests/punctuality.py says why).
+    with PunctualityProbe(0.010, priority=REALTIME_PRIORITY_TRACKING) as probe:
+        metrics, out = _launch(tmp_path)
+    machine = probe.result
+    timing = {k: metrics[k] for k in ("replan_hz_min", "replan_hz_mean_min", "planning_cycles_missed",
+                                      "tracking_period_p99_ms_max", "tracking_period_max_ms")}
     assert metrics["outcome"] == "completed", metrics
     assert metrics["robots_at_goal"] == 2
     assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
-    assert metrics["teb_violations"] == 0
-    assert metrics["replan_hz_min"] >= 9.5
-    assert metrics["tracking_period_p99_ms_max"] <= metrics["tracking_period_ms_nominal"] + 2.0
+    assert metrics["teb_violations"] == 0, (metrics["per_robot"], machine)
+    # At most one cycle lost in any 2 s window on a punctual machine; on a disturbed one the
+    # planning worker (normal priority) loses CPU too, and at most four of twenty.
+    assert metrics["replan_hz_min"] >= (8.0 if machine.disturbed else 9.5), (timing, machine)
+    assert metrics["tracking_period_p99_ms_max"] <= \
+        metrics["tracking_period_ms_nominal"] + 2.0 + machine.excess_ms, (timing, machine)
     assert (out / "metrics.json").exists() and (out / "log.mcap").exists()
     assert {p.name for p in out.glob("*.png")} >= {"paths.png", "separations.png"}
 

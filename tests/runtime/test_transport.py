@@ -12,6 +12,7 @@ from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Zenoh
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Impairment, Transport
+from tests.punctuality import PunctualityProbe
 from tests.runtime.messages import examples
 from tests.util import Inbox, wait_for
 
@@ -137,24 +138,34 @@ def test_handler_exception_is_contained(pair):
 
 def test_delay_injection_is_measured_in_band(pair):
     a, b = pair
-    delays = []
+    delays, arrivals, held_at = [], {}, {}
     lock = threading.Lock()
 
     def on_pose(received):
         with lock:
             delays.append(received.received_at - received.message.t)
+            held_at[received.message.seq] = received.received_at
 
+    def on_arrival(received):  # the same samples, unimpaired: when each reached the subscriber
+        with lock:
+            arrivals[received.message.seq] = received.received_at
+
+    b.subscribe(keys.mocap_all("lab"), on_arrival)
     b.subscribe(keys.mocap_all("lab"), on_pose, impairment=Impairment(delay_s=0.050, jitter_s=0.010, seed=3))
     time.sleep(0.3)
-    for seq in range(200):
-        a.publish(keys.mocap("lab", "cf1"), wire.Pose(body="cf1", t=time.time(), position=(0.0, 0.0, 0.0), seq=seq))
-        time.sleep(0.005)
-    assert wait_for(lambda: len(delays) == 200)
+    # The delay line's thread wakes as late as this machine wakes a sleeping thread.
+    with PunctualityProbe(0.005) as probe:
+        for seq in range(200):
+            a.publish(keys.mocap("lab", "cf1"), wire.Pose(body="cf1", t=time.time(), position=(0.0, 0.0, 0.0), seq=seq))
+            time.sleep(0.005)
+        assert wait_for(lambda: len(delays) == 200 and len(arrivals) == 200)
     ms = np.array(delays) * 1e3
-    assert ms.min() >= 40.0
-    assert ms.max() <= 60.0 + 5.0
+    held_ms = np.array([held_at[seq] - arrivals[seq] for seq in range(200)]) * 1e3
+    assert ms.min() >= 40.0  # never early, end to end
+    assert held_ms.min() >= 40.0 - 1.0  # (the twin's callback may run just after the held one's arrival)
+    assert held_ms.max() <= 60.0 + 2.0 + probe.result.late_max_ms, (held_ms.max(), probe.result)
     assert 45.0 < np.median(ms) < 55.0
-    assert ms.std() > 2.0  # the jitter is real
+    assert held_ms.std() > 2.0  # the jitter is real
 
 
 def test_impairment_loss_duplicates_and_order(pair):
