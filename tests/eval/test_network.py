@@ -69,8 +69,8 @@ def test_peers_scope_delays_only_plans_once():
     network.publish("cf1", keys.plan("lab", "cf1"), _plan("cf1", T0, 1), T0)
     network.publish("lab", keys.mocap("lab", "h1"), _pose("h1", T0), T0)
     _drain(network, clock, T0 + 5)
-    assert poses == [pytest.approx(T0)]
-    assert plans == [pytest.approx(T0 + 0.3)]
+    assert poses == [pytest.approx(T0, abs=1e-6)]
+    assert plans == [pytest.approx(T0 + 0.3, abs=1e-6)]
 
 
 def test_loss_drops_about_that_fraction():

@@ -202,7 +202,7 @@ def test_prediction_covers_the_horizon_from_now_even_when_the_observation_is_old
     p = HumanPredictor(room)
     t = feed(p, straight((1.0, 4.0), (3.0, 4.0), 1.2, 1.0))
     fresh = p.predict(t)
-    assert fresh.times[0] == t and fresh.times[-1] == pytest.approx(t + room.horizon)
+    assert fresh.times[0] == t and fresh.times[-1] == pytest.approx(t + room.horizon, abs=1e-6)
     stale = p.predict(t + 0.35)
     assert stale.times[0] == t
     assert stale.times[-1] >= t + 0.35 + room.horizon - 1e-9

@@ -46,7 +46,7 @@ def test_steady_frames_become_poses_with_capture_times_and_sequence_numbers():
     for i, poses in enumerate(results[first:], first):
         assert sorted(p.body for p in poses) == ["cf1", "cf2", "h1"]
         for pose in poses:
-            assert pose.t == pytest.approx(T0 + i * PERIOD - 0.004)
+            assert pose.t == pytest.approx(T0 + i * PERIOD - 0.004, abs=1e-6)
             assert pose.seq == i - first
             assert pose.source == "mock"
             assert pose.velocity == (0.0, 0.0, 0.0)

@@ -835,11 +835,12 @@ class TrajectoryPlanner:
 
     def _failed(self, request, sp, reason, started, obstacles: MovingObstacles | None = None,
                 map_done=None, risk_done=None, search_done=None, committed_risk=0.0) -> PlanResult:
-        """Rule 5: the committed part and a hover at its end; the hold extends the promise only if it is free.
+        """Rule 5: the committed part and a hover at its end, promised for a fresh ``H_c``.
 
-        ``obstacles``: the hard ones (possible positions, gone peers). A hold is a promise to
-        stay put; it must not enter what any peer could commit to, but it may sit under a
-        higher-priority plan's remainder (that robot's own rule-3 check keeps it off us).
+        The promise is renewed whatever the peers' sets: the hold is what every peer already
+        avoids (our possible positions grow from where it hovers), so promising it again only
+        shrinks our set. Not renewing it let two holding robots' sets grow over each other until
+        neither could plan (docs/safety.md, rule 5).
         """
         t_now = float(request.t_now) if np.isfinite(request.t_now) else 0.0
         if sp is None:
@@ -851,12 +852,7 @@ class TrajectoryPlanner:
                 sp = None
         plan = None
         if sp is not None and np.isfinite(sp.p0).all():
-            committed = sp.promised_until
-            if obstacles is not None:
-                commit_end = t_now + self.config.commit_horizon_s
-                if commit_end > sp.t0 and _segment_free(sp.t0 - t_now, commit_end - t_now, sp.p0, sp.p0,
-                                                        *obstacles.kernel_args()):
-                    committed = commit_end
+            committed = commitment.commitment_end(sp.promised_until, t_now, self.config.commit_horizon_s)
             plan = Plan(_tidy(commitment.hold_trajectory(sp)), made_at=t_now, committed_until=committed)
         now = time.perf_counter()
         stats = PlanStats(

@@ -7,7 +7,9 @@ import pytest
 
 from scaffold_agents.robot.planner.checker import check_plan
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner
-from scaffold_agents.robot.planner.problem import PeerPlan
+from scaffold_agents.robot.planner.peer_model import possible_positions
+from scaffold_agents.robot.planner.problem import PeerPlan, Plan
+from scaffold_agents.robot.planner.trajectory import Trajectory
 from tests.robot.planner import scenes as S
 
 T = S.T0
@@ -261,6 +263,49 @@ def test_enclosed_by_a_peer_hovering_on_the_goal_forever():
     assert result.status == "failed" and result.reason == "goal_unreachable"
 
 
+def test_two_holding_robots_renew_their_promises_and_neither_grows_over_the_other():
+    # Both hover 0.8 m apart and neither can reach its goal (each is enclosed), so each cycle
+    # each one fails and holds. Their last promises ended 2.4 s ago (both planners stalled), so
+    # each sees the other's possible positions grown by 1 m. Had a hold renewed its promise
+    # only when it was clear of those sets, neither would ever renew, both sets would keep
+    # growing, and neither robot could move again (start_blocked_by_peer): the mutual hold
+    # traced in the eval room (docs/results.md).
+    cfg = S.config((10.0, 6.0, 3.0), obstacles=ring(2.0, 3.0, 0.4) + ring(8.0, 3.0, 0.4))
+    planner = TrajectoryPlanner(cfg)
+    starts = {"a": (4.6, 3.0, 1.0), "b": (5.4, 3.0, 1.0)}
+    priority = {"a": 0, "b": 1}
+    enclosed = {"a": (2.0, 3.0, 1.0), "b": (8.0, 3.0, 1.0)}
+    plans = {r: Plan(Trajectory.hover(T - 3.0, np.array(p)), made_at=T - 3.0, committed_until=T - 2.4)
+             for r, p in starts.items()}
+    t = T
+    for cycle in range(80):  # 8 s of planning cycles
+        t = round(t + 0.1, 9)
+        for robot, other in (("a", "b"), ("b", "a")):
+            peer = S.as_peer(other, priority[other], plans[other])
+            result = planner.plan(S.request(t, (0, 0, 0), enclosed[robot], priority=priority[robot],
+                                            peers=(peer,), previous=plans[robot]))
+            assert result.status == "failed"
+            if cycle >= 1:  # once both renewed, each is clear of the other's set
+                assert result.reason == "goal_unreachable", (cycle, robot, result.reason)
+            assert result.plan.committed_until == pytest.approx(t + cfg.commit_horizon_s, abs=1e-6)
+            # the renewed promise is inside what the peers already had to avoid
+            taus = np.linspace(t, t + 5.0, 51)
+            old, new = (_reach(S.as_peer(robot, 0, plan), cfg, taus) for plan in (plans[robot], result.plan))
+            assert (new[0] >= old[0] - 1e-9).all() and (new[1] <= old[1] + 1e-9).all()
+            plans[robot] = result.plan
+    # b can still leave: a's set did not grow over it
+    free = planner.plan(S.request(t, (0, 0, 0), (5.4, 1.0, 1.0), priority=1,
+                                  peers=(S.as_peer("a", 0, plans["a"]),), previous=plans["b"]))
+    assert free.ok, free.reason
+
+
+def _reach(peer: PeerPlan, cfg, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A peer's possible positions X_j(tau) as corners (lo, hi) at each tau."""
+    times, lo, hi = possible_positions(peer, cfg.clock_skew_bound_s, float(taus[-1]))
+    return (np.stack([np.interp(taus, times, lo[:, a]) for a in range(3)], axis=-1),
+            np.stack([np.interp(taus, times, hi[:, a]) for a in range(3)], axis=-1))
+
+
 @pytest.mark.parametrize(
     "change, reason",
     [
@@ -338,7 +383,7 @@ def test_replanning_every_cycle_keeps_the_commitment_and_the_pace():
         assert result.ok, result.reason
         violations = check_plan(req, result.plan, cfg)
         assert not violations, violations
-        assert result.plan.committed_until == pytest.approx(t + cfg.commit_horizon_s)
+        assert result.plan.committed_until == pytest.approx(t + cfg.commit_horizon_s, abs=1e-6)
         plan = result.plan
         arrivals.append(arrival(result.plan, goal))
     # a plan every 0.1 s never slows the robot down: it lands when the first plan said
