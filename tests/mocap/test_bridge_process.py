@@ -20,6 +20,7 @@ from scaffold_agents.mocap.status import decode_status, status_key
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Zenoh, parse_fleet
 from scaffold_agents.runtime.net import free_port
+from tests.punctuality import PunctualityProbe
 from scaffold_agents.runtime.transport import Transport
 from tests.mocap.conftest import Inbox, wait_for
 from tests.mocap.fleets import fleet_text
@@ -50,8 +51,9 @@ def test_mock_system_serves_every_robot_and_human_as_the_lab_does(spawn, tmp_pat
     fleet_path.write_text(fleet_text())
     fleet = parse_fleet(fleet_text())
     child = spawn(bridge_command(fleet_path, endpoint), stderr=subprocess.PIPE, text=True)
-    assert wait_for(lambda: len({r.message.body for r in poses.snapshot()}) == 3 and len(poses) >= 3 * 150,
-                    timeout=30), child.poll()
+    with PunctualityProbe(0.01) as probe:  # a stalled machine delays delivery, not the stamps
+        assert wait_for(lambda: len({r.message.body for r in poses.snapshot()}) == 3 and len(poses) >= 3 * 150,
+                        timeout=30), child.poll()
     child.send_signal(signal.SIGTERM)
     _, stderr = child.communicate(timeout=10)
     assert child.returncode == 0, stderr
@@ -70,7 +72,8 @@ def test_mock_system_serves_every_robot_and_human_as_the_lab_does(spawn, tmp_pat
             assert m.position == pytest.approx(starts[body], abs=1e-6)
             assert m.orientation == (0.0, 0.0, 0.0, 1.0) and m.velocity == (0.0, 0.0, 0.0)
             assert m.source == "mock"
-            assert 0.0 <= r.received_at - m.t < 0.25  # stamped at the frame: fresh, never from the future
+            # stamped at the frame: fresh, never from the future
+            assert 0.0 <= r.received_at - m.t < 0.25 + probe.result.late_max_ms / 1e3, probe.result
         rate = 1 / np.median(np.diff([r.message.t for r in items]))
         assert 60 < rate <= 101
     assert transport.rejections.total == 0

@@ -13,6 +13,7 @@ from scaffold_agents.runtime.config import Zenoh
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Transport
 from scaffold_agents.sim.sink import ZenohSink
+from tests.punctuality import PunctualityProbe
 from tests.sim.conftest import make_fleet, wait_until
 
 pytestmark = pytest.mark.timeout(60)
@@ -60,9 +61,10 @@ def test_mocap_arrives_on_zenoh_at_the_configured_rate(zenoh_lab):
     lab, observer, poses, truths = zenoh_lab(fleet)
     assert wait_until(lambda: len(poses.snapshot()) > 50, 10.0)
     time.sleep(0.3)  # past the first, possibly partial, frames
-    t_begin = time.time()
-    time.sleep(3.0)
-    t_end = time.time()
+    with PunctualityProbe(0.01) as probe:  # what this machine adds to every hop's wake-up
+        t_begin = time.time()
+        time.sleep(3.0)
+        t_end = time.time()
     received = [r for r in poses.snapshot() if t_begin <= r.received_at < t_end]
     for robot in fleet.robots:
         mine = [r for r in received if r.message.body == robot.id]
@@ -71,8 +73,9 @@ def test_mocap_arrives_on_zenoh_at_the_configured_rate(zenoh_lab):
         stamps = np.array([r.message.t for r in mine])
         assert np.allclose(np.diff(stamps), 0.01, atol=1e-6)  # capture times on the frame grid
         ages = np.array([r.received_at - r.message.t for r in mine])
-        assert np.median(ages) == pytest.approx(0.004, abs=0.003)  # the configured latency, plus transport
-        assert np.percentile(ages, 95) < 0.020
+        # the configured latency, plus transport (a few wake-ups, each as late as the machine makes it)
+        assert 0.004 - 0.0005 <= np.median(ages) <= 0.004 + 0.003 + probe.result.late_p99_ms / 1e3, probe.result
+        assert np.percentile(ages, 95) < 0.020 + probe.result.late_p99_ms / 1e3, probe.result
         positions = np.array([r.message.position for r in mine])
         assert np.allclose(positions.mean(axis=0), robot.start, atol=0.001)
         assert np.std(positions[:, 0]) == pytest.approx(0.002, rel=0.15)  # the configured noise
