@@ -142,7 +142,10 @@ class PlanningCycle:
             return self._standing_plan(inputs, teb, "estopped" if inputs.mode == "estopped" else "grounded", common)
         if inputs.mode == "holding":
             return self._standing_plan(inputs, teb, "fallback", common)
-        if not inputs.wants_flight:
+        if not inputs.wants_flight or (inputs.previous is None and inputs.mode in ("grounded", "landed")):
+            # On the pad with no plan yet, promise to stay first (assumption A5): a flight plan
+            # made without one starts climbing at t_now, and the first cycle (cold caches) can
+            # take most of a second, so the drone would start 0.4 m below its reference.
             return self._standing_plan(inputs, teb, "grounded", common)
         return self._fly(inputs, teb, predictions, common)
 

@@ -85,3 +85,23 @@ def test_an_urgent_robot_that_makes_no_progress_gives_its_rank_up(fleet):
     outputs = _fly(cycle, T0 + 3.0 + fleet.planner.stuck_wait_after_s + 20.0 + 1.0)  # urgent_max_s is 20 s
     flags = [o.urgent for _, o in outputs]
     assert any(flags) and not flags[-1]
+
+
+def test_a_robot_on_its_pad_promises_to_stay_before_its_first_flight_plan(fleet):
+    # The agreement test's TEB violation (2026-12-20): the first cycle took 0.95 s, and its
+    # flight plan, spliced from nothing, had climbed 0.38 m by the time the drone got it.
+    cycle = build_planning_cycle(fleet, "cf2")
+    pad = (7.0, 3.0, 0.0)
+
+    def inputs(t, previous):
+        return PlanningInputs(t_now=t, mode="grounded", wants_flight=True, goal=(1.0, 5.0, 0.0),
+                              pose=OwnPose(t, pad, (0.0, 0.0, 0.0)), pose_age_s=0.01, observations={},
+                              peers=(), previous=previous)
+
+    first = cycle.run(inputs(T0, None))
+    assert not first.is_flight and first.state == "grounded"
+    assert np.allclose(first.plan.trajectory.position_at(T0 + 5.0), pad)
+    # Even a second cycle that took longer than a planning period starts on the pad.
+    second = cycle.run(inputs(T0 + 0.4, first.plan))
+    assert second.is_flight and second.plan is not None
+    assert np.allclose(second.plan.trajectory.position_at(T0 + 0.55), pad)
