@@ -58,6 +58,7 @@ from scaffold_agents.sim.mocap import MocapSystem
 from scaffold_agents.sim.physics import quaternions
 
 T0 = 1_700_000_000.0
+SETTLE_S = 0.2  # simulated seconds after the last robot's mission ended
 TERMINAL_MODES = ("landed", "estopped", "failed")
 LAB = "lab"
 DEFAULT_WIRE_KINDS = frozenset({"plan", "cmd"})
@@ -389,6 +390,8 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
             done_check = t + 0.1
             if all(node_started) and all(node.mission.mode in TERMINAL_MODES for node in nodes) and t > max(starts) + 1.0:
                 outcome = "completed"
+                # Let the last commands take effect (a landed drone's motors cut) before the truth ends.
+                core.advance(t + SETTLE_S)
                 break
     for node in nodes:
         node.status_tick(force=True)
