@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 
 from scaffold_agents.robot.planner import commitment
-from scaffold_agents.robot.planner.geometry import segment_blocked, obstacle_step_bounds, segment_hits_static
+from scaffold_agents.robot.planner.geometry import segment_hits_static
 from scaffold_agents.robot.planner.human_window import RiskTables, segment_samples, window_risk_tables
 from scaffold_agents.robot.planner.lattice import DIRECTIONS, Lattice, StaticMap, build_lattice, build_static_map
 from scaffold_agents.robot.planner.obstacle_map import MovingObstacles, pack_obstacles
@@ -67,16 +67,6 @@ def _edges_static_free(p0, p1, exempt, half_width, arena_lo, arena_hi, boxes):
         if not segment_hits_static(p0[e], p1[e], half_width, arena_lo, arena_hi, boxes, exempt[e]):
             out[e] = 1
     return out
-
-
-@njit(cache=True)
-def _segment_free(t0, t1, p0, p1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
-    n = ob_ta.shape[0]
-    active = np.zeros(n, dtype=np.bool_)
-    bb = np.zeros((n, 2, 3))
-    scratch = np.zeros((4, 3))
-    obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
-    return not segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch)
 
 
 @njit(cache=True)
