@@ -299,10 +299,19 @@ def test_trajectory_upload_and_start(lab_factory, links):
     hl.takeoff(0.5, 1.5)
     time.sleep(2.0)
     hl.start_trajectory(3)
-    time.sleep(2.6)
-    z = lab.snapshot().robot_positions[0, 2]
-    assert z == pytest.approx(0.9, abs=0.03)
+    # The piece ends at 0.2 m/s; the PID's velocity integral, wound up on the
+    # ramp, overshoots by about 4 cm and bleeds off over a second or two (as a
+    # Crazyflie's posCtlPid does), so the end point is judged once settled.
+    samples = []
+    t_start = time.monotonic()
+    while time.monotonic() - t_start < 4.5:
+        samples.append((time.monotonic() - t_start, float(lab.snapshot().robot_positions[0, 2])))
+        time.sleep(0.05)
+    times, heights = np.array(samples).T
     assert lab.core.firmwares[0].supervisor_info() & 0x200  # trajectory finished
+    assert np.interp(1.0, times, heights) == pytest.approx(0.7, abs=0.05)  # on the ramp
+    assert heights.max() < 0.9 + 0.06
+    assert heights[-1] == pytest.approx(0.9, abs=0.03)
 
 
 def test_streaming_setpoint_preempts_the_high_level_commander(lab_factory, links):
