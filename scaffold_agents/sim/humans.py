@@ -106,6 +106,15 @@ class SocialForceParams:
     yield_range_m: float = 1.5
     yield_s: float = 2.5
     yield_speed_fraction: float = 0.6
+    # Narrower than twice the berth people give a hovering drone, a way is a passage (sim.passages): a
+    # person about to enter one (it is within passage_lookahead_m ahead) that a flying drone is in
+    # (or within passage_drone_near_m of) steps passage_aside_m to the side and waits until it is
+    # through, for at most passage_patience_s; then they walk on, and wait for none as long.
+    passage_width_m: float = 2.4
+    passage_drone_near_m: float = 0.4
+    passage_lookahead_m: float = 2.0
+    passage_aside_m: float = 0.9
+    passage_patience_s: float = 20.0
     nav: NavParams = NavParams()
 
 
@@ -204,6 +213,12 @@ class Crowd:
         self.priority = self.rng.permutation(n)
         self.yield_until = np.full(n, -np.inf)
         self._build_routes()
+        self.passages = self.grid.passages(params.passage_width_m, params.passage_drone_near_m)
+        self.passage_wait = np.zeros(n, dtype=bool)  # waiting before a passage a drone is in
+        self.passage_label = np.zeros(n, dtype=np.int64)  # which passage
+        self.passage_spot = self.positions.copy()  # where they wait: aside of their way
+        self.passage_since = np.full(n, np.inf)
+        self.impatient_until = np.full(n, -np.inf)  # waited long enough: no more waiting till then
         self.progress = self.speed.copy()  # smoothed rate (m/s) at which the route ahead shrinks
         self._route_row = self._goal_rows()
         self._route_left = self.grid.sample(self.positions, self.goal_field[self._route_row])[0]
@@ -333,7 +348,41 @@ class Crowd:
             desired[yielding] = (self.params.yield_speed_fraction * speed[yielding])[:, None] * back_right
         if self.follows.any():
             desired[self.follows] = self._companion_velocity(route, speed)
+        w = self.passage_wait
+        if w.any():
+            to_spot, dist = _unit(self.passage_spot[w] - self.positions[w])
+            braking = np.minimum(np.sqrt(2 * p.stopping_decel_mps2 * dist), dist / (2 * p.relaxation_s))
+            desired[w] = np.minimum(self.speed[w], braking)[:, None] * to_spot
         return desired
+
+    def _wait_for_passages(self, route: np.ndarray, flying_xy: np.ndarray) -> None:
+        """Who waits before a narrow passage a flying drone is in, and where (``passage_*`` parameters)."""
+        p = self.params
+        busy = np.setdiff1d(self.passages.near_label_at(flying_xy), [0])
+        ahead = self.passages.label_at(self.positions + p.passage_lookahead_m * route)
+        passage = np.where(self.passage_wait, self.passage_label, ahead)
+        free = ~self.at_goal & ~self.waiting & (self.time >= self.impatient_until)
+        wants = free & np.isin(passage, busy) & (self.passages.label_at(self.positions) != passage)
+        start = wants & ~self.passage_wait
+        if start.any():
+            self.passage_spot[start] = self._aside(start, route)
+            self.passage_since[start] = self.time
+            self.passage_label[start] = passage[start]
+        tired = wants & (self.time - self.passage_since > p.passage_patience_s)
+        self.impatient_until[tired] = self.time + p.passage_patience_s
+        self.passage_wait = wants & ~tired
+
+    def _aside(self, who: np.ndarray, route: np.ndarray) -> np.ndarray:
+        """Where each of ``who`` waits: a step to the right of their way, else the left, else where they are."""
+        p = self.params
+        here = self.positions[who]
+        spot, placed = here.copy(), np.zeros(len(here), dtype=bool)
+        for side in (1.0, -1.0):
+            candidate = here + side * p.passage_aside_m * _right(route[who])
+            ok = (~placed & (self.grid.clearance_at(candidate) > self.radius[who] + 0.1)
+                  & (self.passages.label_at(candidate) == 0))
+            spot[ok], placed = candidate[ok], placed | ok
+        return spot
 
     def _companion_velocity(self, route: np.ndarray, speed: np.ndarray) -> np.ndarray:
         """Companions: the head's pace the partner's way, plus a pull toward their slot by the partner."""
@@ -350,14 +399,20 @@ class Crowd:
         direction, magnitude = _unit(desired)
         return direction * np.minimum(magnitude, p.max_speed_factor * self.speed[f])[:, None]
 
-    def _forces(self, e: np.ndarray, walking: np.ndarray, robot_positions) -> tuple[np.ndarray, np.ndarray]:
-        """Social forces (people, drones, walls; ``sim.social``) and the (P, 2) drones standing on the floor."""
-        p = self.params
+    def _robots(self, robot_positions) -> tuple[np.ndarray, np.ndarray]:
+        """The robots (M, 2 or 3) and which of them stand on the floor (M,)."""
         robots = np.zeros((0, 3))
         if robot_positions is not None and len(robot_positions):
             robots = np.asarray(robot_positions, dtype=float).reshape(len(robot_positions), -1)
         # Without an altitude a drone counts as flying: avoided, but not a wall.
-        parked = robots[:, 2] - self.floor_z < p.parked_below_m if robots.shape[1] >= 3 else np.zeros(len(robots), bool)
+        if robots.shape[1] < 3:
+            return robots, np.zeros(len(robots), bool)
+        return robots, robots[:, 2] - self.floor_z < self.params.parked_below_m
+
+    def _forces(self, e: np.ndarray, walking: np.ndarray, robots: np.ndarray,
+                parked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Social forces (people, drones, walls; ``sim.social``) and the (P, 2) drones standing on the floor."""
+        p = self.params
         accel = social_accel(
             self.positions, self.radius, np.ascontiguousarray(e), walking, self.same_group,
             np.ascontiguousarray(robots[:, :2]),
@@ -380,11 +435,13 @@ class Crowd:
         rows = self._goal_rows()
         left, route = self.grid.sample(self.positions, self.goal_field[rows])
         self._track_progress(rows, left)
+        robots, parked = self._robots(robot_positions)
+        self._wait_for_passages(route, robots[~parked, :2])
         desired = self._desired_velocity(rows, route)
         direction, desired_speed = _unit(desired)
         walking = desired_speed > p.facing_speed_mps
         e = np.where(walking[:, None], direction, self.facing)
-        push, parked = self._forces(e, walking, robot_positions)
+        push, parked = self._forces(e, walking, robots, parked)
         accel = (desired - self.velocities) / p.relaxation_s + push
         self._start_yielding(e, walking)
         if p.noise_mps2 > 0:

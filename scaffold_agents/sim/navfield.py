@@ -32,6 +32,8 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
+from scaffold_agents.sim.passages import Passages
+
 Box2 = tuple[tuple[float, float], tuple[float, float]]
 
 
@@ -163,6 +165,14 @@ class RoomGrid:
         self.cost = np.where(self.clearance < body_radius_m, params.blocked_cost, 1.0 + params.comfort_cost * spare**2)
         self._fields: dict[tuple[float, float], int] = {}
         self.stack = np.zeros((0, self.ny, self.nx))
+        self._passages: dict[tuple[float, float], Passages] = {}
+
+    def passages(self, width_m: float, near_m: float) -> Passages:
+        """The room's narrow passages (:mod:`scaffold_agents.sim.passages`), computed on first use."""
+        key = (float(width_m), float(near_m))
+        if key not in self._passages:
+            self._passages[key] = Passages(self.clearance, self.origin, self.h, *key)
+        return self._passages[key]
 
     def field_index(self, goal: tuple[float, float]) -> int:
         """Index into ``stack`` of the travel-time field to ``goal`` (computed on first use)."""

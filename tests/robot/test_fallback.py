@@ -63,12 +63,20 @@ def test_a_waiting_place_trades_a_little_flight_for_much_less_traffic():
 
 
 def test_a_waiting_place_is_near_the_robot_when_one_is_free_however_quiet_the_far_ones_are():
-    waiting = _map([0.5, 0.0, 0.0])
+    waiting = _map([0.4, 0.0, 0.0])
     place = waiting_place(waiting, np.array([0.5, 0.0]), np.array([6.0, 0.0]), np.zeros(3, dtype=bool), reach_m=1.0)
     assert place.tolist() == [1.0, 0.0]
     crowded = np.array([True, False, False])  # nothing near is usable: the next ring
     place = waiting_place(waiting, np.array([0.5, 0.0]), np.array([6.0, 0.0]), crowded, reach_m=1.5)
     assert place.tolist() == [3.0, 0.0]
+
+
+def test_a_waiting_place_is_never_where_most_people_must_pass_while_another_is_usable():
+    waiting = _map([0.6, 0.45, 0.0])  # the nearest is a corridor: most door pairs pass through it
+    place = waiting_place(waiting, np.array([0.9, 0.0]), np.array([6.0, 0.0]), np.zeros(3, dtype=bool), reach_m=1.0)
+    assert place.tolist() == [3.0, 0.0]  # the next ring, not the corridor next to the robot
+    only = waiting_place(waiting, np.array([0.9, 0.0]), np.zeros(2), np.array([False, True, True]))
+    assert only.tolist() == [1.0, 0.0]  # nothing else usable: better the corridor than no place
 
 
 def test_a_waiting_place_is_never_where_people_are_predicted_nor_in_an_obstacle():

@@ -272,3 +272,69 @@ def test_the_crowd_bench_measures_a_step():
     result = run(Namespace(fleet=str(ROOT / "deploy" / "paper.toml"), humans="4,12", steps=20, repeats=1, seed=0))
     assert [row["humans"] for row in result["crowds"]] == [4, 12]
     assert all(row["step_us"] > 0 and row["build_ms"] >= 0 for row in result["crowds"])
+
+
+# A corridor 1.6 m wide and 4 m long, x in [6, 10], y in [4.2, 5.8], between two rooms.
+CORRIDOR_ROOM = ((0.0, 0.0), (16.0, 10.0))
+CORRIDOR = [((6.0, 0.0), (10.0, 4.2)), ((6.0, 5.8), (10.0, 10.0))]
+
+
+def test_passages_are_the_doorways_and_corridors_and_nothing_in_an_open_room():
+    from scaffold_agents.sim.navfield import boxes_array, room_grid
+    from scaffold_agents.sim.passages import Passages
+
+    def passages(arena, boxes):
+        grid = room_grid(np.array(arena[0]), np.array(arena[1]), boxes_array(boxes), 0.25)
+        return Passages(grid.clearance, grid.origin, grid.h, 2.4, 0.4)
+
+    corridor = passages(CORRIDOR_ROOM, CORRIDOR)
+    assert corridor.count == 1
+    inside = np.column_stack([np.linspace(6.1, 9.9, 20), np.full(20, 5.0)])
+    assert (corridor.label_at(inside) == 1).all()
+    rooms = np.array([[3.0, 5.0], [13.0, 5.0], [0.3, 0.3], [15.7, 9.7], [3.0, 0.2]])
+    assert (corridor.label_at(rooms) == 0).all()
+    assert (corridor.near_label_at(np.array([[5.7, 5.0], [10.3, 5.0]])) == 1).all()  # at the mouths
+    assert (corridor.near_label_at(np.array([[5.3, 5.0]])) == 0).all()
+    door = passages(DOOR_ROOM, DOOR_WALL)
+    assert door.count == 1 and door.label_at(np.array([[6.0, 5.0]]))[0] == 1
+    assert door.label_at(np.array([[5.0, 5.0], [7.0, 5.0]])).tolist() == [0, 0]
+    assert passages(ROOM, []).count == 0
+
+
+def _through_the_corridor(drone, seconds: float, **params):
+    """A person walking west to east through the corridor, a drone (x, y, z) or none."""
+    crowd = Crowd([SimHuman("a", (2.0, 5.0), ((14.0, 5.0),), 1.3)], CORRIDOR_ROOM, CORRIDOR, seed=4,
+                  params=SocialForceParams(**params))
+    robots = None if drone is None else np.array([drone], dtype=float)
+    return _run(crowd, seconds, robots)[:, 0], crowd
+
+
+def test_a_person_waits_aside_before_a_corridor_a_drone_flies_in_then_walks_through_once_it_is_out():
+    drone = (8.0, 5.0, 1.0)
+    trail, crowd = _through_the_corridor(drone, 15.0)
+    assert trail[:, 0].max() < 6.0 - 0.25  # never entered
+    waited = trail[-1]
+    assert 6.0 - 2.6 < waited[0] and abs(waited[1] - 5.0) > 0.6  # before the mouth, off the corridor's line
+    assert np.linalg.norm(np.diff(trail[-100:], axis=0), axis=1).max() / DT < 0.1  # standing
+    for _ in range(round(12.0 / DT)):  # the drone has left the corridor (landed far away in the east room)
+        crowd.step(DT, np.array([[15.0, 9.0, 0.0]]))
+    assert crowd.at_goal[0] and np.linalg.norm(crowd.positions[0] - (14.0, 5.0)) < 0.35
+    # Without a drone (or with one on the floor of the other room) nobody waits.
+    alone, _ = _through_the_corridor(None, 12.0)
+    assert alone[-1, 0] > 13.0
+
+
+def test_a_person_waits_at_most_their_patience_and_one_already_inside_walks_on():
+    crowd = Crowd([SimHuman("a", (2.0, 5.0), ((14.0, 5.0),), 1.3)], CORRIDOR_ROOM, CORRIDOR, seed=4,
+                  params=SocialForceParams(passage_patience_s=6.0))
+    waiting, xs = [], []
+    for _ in range(round(25.0 / DT)):
+        crowd.step(DT, np.array([[8.0, 5.0, 1.0]]))
+        waiting.append(bool(crowd.passage_wait[0]))
+        xs.append(crowd.positions[0, 0])
+    assert 6.0 - DT <= sum(waiting) * DT <= 6.0 + 2 * DT  # once, for the patience, then no more
+    assert max(xs) > 6.2  # then walked in (the drone must get out of the way)
+    # Someone already in the corridor when the drone comes into it is not sent back.
+    crowd = Crowd([SimHuman("b", (6.5, 5.0), ((14.0, 5.0),), 1.3)], CORRIDOR_ROOM, CORRIDOR, seed=4)
+    trail = _run(crowd, 10.0, np.array([[9.8, 5.0, 1.0]]))[:, 0]
+    assert (trail[:, 0] >= 6.4).all() and not crowd.passage_wait[0]

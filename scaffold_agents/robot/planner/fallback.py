@@ -76,8 +76,12 @@ class WaitingMap:
 
 
 def waiting_place(waiting: WaitingMap, position_xy: np.ndarray, goal_xy: np.ndarray, crowded: np.ndarray,
-                  reach_m: float = 3.0, metres_per_traffic: float = 4.0) -> np.ndarray | None:
+                  reach_m: float = 3.0, metres_per_traffic: float = 4.0, must_pass: float = 0.5) -> np.ndarray | None:
     """The free, uncrowded waiting point (2,) near the robot with the least traffic, or None.
+
+    Where at least ``must_pass`` of the door pairs pass (a doorway, a corridor, the one way
+    between two rooms) is never a waiting place while any other is usable: people cannot
+    walk round a drone there, however short the robot's flight to it.
 
     Near: within ``reach_m`` of the robot (then twice that, then anywhere), so a robot waits
     on its own side of a doorway rather than across the room. Among those the cost is
@@ -88,6 +92,8 @@ def waiting_place(waiting: WaitingMap, position_xy: np.ndarray, goal_xy: np.ndar
     usable = waiting.free & ~np.asarray(crowded, dtype=bool)
     if not usable.any():
         return None
+    if (usable & (waiting.traffic < must_pass)).any():
+        usable &= waiting.traffic < must_pass
     here = np.linalg.norm(waiting.points - np.asarray(position_xy)[None, :2], axis=1)
     there = np.linalg.norm(waiting.points - np.asarray(goal_xy)[None, :2], axis=1)
     cost = metres_per_traffic * waiting.traffic + here + 0.25 * there

@@ -1,0 +1,69 @@
+"""Narrow passages of a room, as the crowd sees them: doorways, corridors, gaps by a pillar.
+
+A free cell of the room grid is *in a passage* when the free run through it,
+along x or along y, is narrower than ``width_m``:
+
+    run_x(c) < width_m  or  run_y(c) < width_m
+
+where run_x(c) is the length of the unbroken row of free cells (clearance > 0)
+that contains c. A corridor 1.8 m wide has run_y = 1.8 m all along it; a
+doorway in a 0.2 m wall has run_y = its gap inside the wall; a cell by a
+room's wall has long runs both ways and is no passage. Connected passage cells
+form one passage, labelled 1, 2, ...
+
+People give a hovering drone a berth of about 1.2 m (``SocialForceParams``),
+so where the way is narrower than twice that they cannot pass one: they wait
+before the passage until it is through (:class:`scaffold_agents.sim.humans.Crowd`).
+Pure geometry on the grid; built once per room.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+
+def _runs(free: np.ndarray) -> np.ndarray:
+    """(ny, nx) per cell the number of cells in the unbroken free run along axis 1 that holds it (0 if not free)."""
+    out = np.zeros(free.shape, dtype=np.int64)
+    for r, row in enumerate(free):
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], row.astype(np.int8), [0]])))
+        for a, b in zip(edges[::2], edges[1::2]):
+            out[r, a:b] = b - a
+    return out
+
+
+class Passages:
+    """Labels (ny, nx) of the narrow passages on a grid of cell size ``h``, and of the cells near them.
+
+    ``near``: every cell within ``near_m`` of a passage carries its label (the nearest one's),
+    so a drone at a passage's mouth counts as in it.
+    """
+
+    def __init__(self, clearance: np.ndarray, origin: np.ndarray, h: float, width_m: float, near_m: float) -> None:
+        self.origin = np.asarray(origin, dtype=float)
+        self.h = float(h)
+        free = clearance > 0.0
+        cells = width_m / self.h
+        narrow = free & ((_runs(free) < cells) | (_runs(free.T).T < cells))
+        self.labels, self.count = ndimage.label(narrow)
+        if self.count:
+            distance, (iy, ix) = ndimage.distance_transform_edt(self.labels == 0, return_indices=True)
+            self.near = np.where(distance * self.h <= near_m, self.labels[iy, ix], 0)
+        else:
+            self.near = self.labels.copy()
+
+    def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - self.origin) / self.h).astype(np.int64)
+        ny, nx = self.labels.shape
+        return np.clip(u[:, 1], 0, ny - 1), np.clip(u[:, 0], 0, nx - 1)
+
+    def label_at(self, points: np.ndarray) -> np.ndarray:
+        """(N,) the passage each point is in (0: none)."""
+        iy, ix = self._cells(points)
+        return self.labels[iy, ix]
+
+    def near_label_at(self, points: np.ndarray) -> np.ndarray:
+        """(N,) the passage each point is in or next to (0: none)."""
+        iy, ix = self._cells(points)
+        return self.near[iy, ix]
