@@ -26,8 +26,10 @@ they step back), then walk on; after the last goal they stand there for good
 takes its partner's route and pace and keeps a slot beside them (behind them
 where there is no room beside, as in a doorway), and the pair push each
 other only at contact range. A goal somebody stands at is taken: newcomers
-stop beside them (and anyone held up near their goal stops where they are).
-People stalled head on with someone coming the other way (a doorway
+stop beside them (and anyone held up near their goal stops where they are),
+never in or at the mouth of a narrow passage (:mod:`scaffold_agents.sim.passages`),
+where a queue would block it for good. Before a passage a flying drone is in,
+people wait aside until it is through (for a while). People stalled head on with someone coming the other way (a doorway
 counterflow) give way by a priority drawn from the seed.
 
 Speed is capped at ``max_speed_factor * v0``. After the force step a hard
@@ -296,8 +298,8 @@ class Crowd:
         arrived = candidates & (dist < p.goal_tolerance_m)
         stalled = candidates & ~arrived & (dist < p.blocked_goal_m) & (self.progress < p.stuck_fraction * self.speed)
         arrived |= stalled
-        self.spot[stalled] = self.positions[stalled]
         standing = np.flatnonzero(self.at_goal | self.waiting)
+        self.spot[stalled] = self.passages.clear_spot(self.positions[stalled], self.spot[standing])
         walkers = np.flatnonzero(candidates & ~arrived)
         if len(standing) and len(walkers):
             there = self.positions[standing][None, :, :]
@@ -306,7 +308,8 @@ class Crowd:
             close = np.linalg.norm(there - self.positions[walkers][:, None, :], axis=2) < reach
             blocked = walkers[(same_goal & close).any(axis=1)]
             arrived[blocked] = True
-            self.spot[blocked] = self.positions[blocked]
+            # Beside them, but not in a passage's mouth: the queue would block it for good.
+            self.spot[blocked] = self.passages.clear_spot(self.positions[blocked], self.spot[standing])
         return np.flatnonzero(arrived)
 
     def _advance_goals(self) -> None:

@@ -14,6 +14,8 @@ form one passage, labelled 1, 2, ...
 People give a hovering drone a berth of about 1.2 m (``SocialForceParams``),
 so where the way is narrower than twice that they cannot pass one: they wait
 before the passage until it is through (:class:`scaffold_agents.sim.humans.Crowd`).
+Nor does anyone settle down in one: a person who stops for good (at a goal
+somebody else already stands at) stands ``keep_clear_m`` clear of every passage.
 Pure geometry on the grid; built once per room.
 """
 
@@ -40,18 +42,22 @@ class Passages:
     so a drone at a passage's mouth counts as in it.
     """
 
-    def __init__(self, clearance: np.ndarray, origin: np.ndarray, h: float, width_m: float, near_m: float) -> None:
+    def __init__(self, clearance: np.ndarray, origin: np.ndarray, h: float, width_m: float, near_m: float,
+                 keep_clear_m: float = 1.0, body_clearance_m: float = 0.35) -> None:
         self.origin = np.asarray(origin, dtype=float)
         self.h = float(h)
         free = clearance > 0.0
         cells = width_m / self.h
         narrow = free & ((_runs(free) < cells) | (_runs(free.T).T < cells))
         self.labels, self.count = ndimage.label(narrow)
-        if self.count:
-            distance, (iy, ix) = ndimage.distance_transform_edt(self.labels == 0, return_indices=True)
-            self.near = np.where(distance * self.h <= near_m, self.labels[iy, ix], 0)
-        else:
-            self.near = self.labels.copy()
+        distance, (iy, ix) = ndimage.distance_transform_edt(self.labels == 0, return_indices=True)
+        self.near = np.where(distance * self.h <= near_m, self.labels[iy, ix], 0) if self.count else self.labels.copy()
+        # Where someone may stand for good: keep_clear_m from every passage, with room for a body.
+        standable = (distance * self.h >= keep_clear_m) & (clearance >= body_clearance_m)
+        if not standable.any():
+            standable = clearance >= body_clearance_m
+        _, self._standable_index = ndimage.distance_transform_edt(~standable, return_indices=True)
+        self._standable = standable
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - self.origin) / self.h).astype(np.int64)
@@ -67,3 +73,22 @@ class Passages:
         """(N,) the passage each point is in or next to (0: none)."""
         iy, ix = self._cells(points)
         return self.near[iy, ix]
+
+    def clear_spot(self, points: np.ndarray, taken: np.ndarray | None = None, gap_m: float = 0.6) -> np.ndarray:
+        """(N, 2) each point, or where it stands too near a passage (or within ``gap_m`` of a ``taken``
+        spot), the nearest cell centre clear of both."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        standable, index = self._standable, self._standable_index
+        if len(points) and taken is not None and len(taken):
+            ny, nx = standable.shape
+            centres = self.origin + (np.stack(np.meshgrid(np.arange(nx), np.arange(ny)), axis=-1) + 0.5) * self.h
+            gap = np.linalg.norm(centres[:, :, None, :] - np.asarray(taken, float)[None, None], axis=-1).min(axis=2)
+            free = standable & (gap >= gap_m)
+            if free.any():
+                standable = free
+                index = ndimage.distance_transform_edt(~free, return_indices=True)[1]
+        iy, ix = self._cells(points)
+        ok = standable[iy, ix]
+        jy, jx = index[0][iy, ix], index[1][iy, ix]
+        centres = self.origin + (np.column_stack([jx, jy]) + 0.5) * self.h
+        return np.where(ok[:, None], points, centres)

@@ -338,3 +338,16 @@ def test_a_person_waits_at_most_their_patience_and_one_already_inside_walks_on()
     crowd = Crowd([SimHuman("b", (6.5, 5.0), ((14.0, 5.0),), 1.3)], CORRIDOR_ROOM, CORRIDOR, seed=4)
     trail = _run(crowd, 10.0, np.array([[9.8, 5.0, 1.0]]))[:, 0]
     assert (trail[:, 0] >= 6.4).all() and not crowd.passage_wait[0]
+
+
+def test_nobody_settles_for_good_in_a_corridors_mouth_queueing_for_a_taken_door():
+    # "a" stands for good at a door 0.9 m past the corridor's east end; "b" and "c" come through behind.
+    door = (10.9, 5.0)
+    crowd = Crowd([SimHuman("a", (9.5, 5.0), (door,), 1.2), SimHuman("b", (2.0, 5.0), (door,), 1.2),
+                   SimHuman("c", (1.0, 5.0), (door,), 1.2)], CORRIDOR_ROOM, CORRIDOR, seed=2)
+    _run(crowd, 30.0)
+    assert crowd.at_goal.all()
+    passages = crowd.passages
+    for p in crowd.positions[1:]:
+        assert passages.near_label_at(p[None])[0] == 0 and passages.label_at(p[None])[0] == 0
+        assert p[0] > 10.0 and np.hypot(p[0] - 10.0, p[1] - 5.0) > 1.0  # out in the room, not in the mouth
