@@ -43,7 +43,7 @@ class Passages:
     """
 
     def __init__(self, clearance: np.ndarray, origin: np.ndarray, h: float, width_m: float, near_m: float,
-                 keep_clear_m: float = 1.0, body_clearance_m: float = 0.35) -> None:
+                 keep_clear_m: float = 1.5, body_clearance_m: float = 0.35) -> None:
         self.origin = np.asarray(origin, dtype=float)
         self.h = float(h)
         free = clearance > 0.0
