@@ -58,6 +58,8 @@ class Passages:
             standable = clearance >= body_clearance_m
         _, self._standable_index = ndimage.distance_transform_edt(~standable, return_indices=True)
         self._standable = standable
+        ny, nx = clearance.shape
+        self._centres = self.origin + (np.stack(np.meshgrid(np.arange(nx), np.arange(ny)), axis=-1) + 0.5) * self.h
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - self.origin) / self.h).astype(np.int64)
@@ -80,15 +82,12 @@ class Passages:
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         standable, index = self._standable, self._standable_index
         if len(points) and taken is not None and len(taken):
-            ny, nx = standable.shape
-            centres = self.origin + (np.stack(np.meshgrid(np.arange(nx), np.arange(ny)), axis=-1) + 0.5) * self.h
-            gap = np.linalg.norm(centres[:, :, None, :] - np.asarray(taken, float)[None, None], axis=-1).min(axis=2)
+            gap = np.linalg.norm(self._centres[:, :, None, :] - np.asarray(taken, float)[None, None], axis=-1).min(axis=2)
             free = standable & (gap >= gap_m)
             if free.any():
                 standable = free
                 index = ndimage.distance_transform_edt(~free, return_indices=True)[1]
         iy, ix = self._cells(points)
         ok = standable[iy, ix]
-        jy, jx = index[0][iy, ix], index[1][iy, ix]
-        centres = self.origin + (np.column_stack([jx, jy]) + 0.5) * self.h
-        return np.where(ok[:, None], points, centres)
+        nearest = self._centres[index[0][iy, ix], index[1][iy, ix]]
+        return np.where(ok[:, None], points, nearest)
