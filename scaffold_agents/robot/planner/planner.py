@@ -825,7 +825,7 @@ class TrajectoryPlanner:
 
     def _failed(self, request, sp, reason, started, obstacles: MovingObstacles | None = None,
                 map_done=None, risk_done=None, search_done=None, committed_risk=0.0) -> PlanResult:
-        """Rule 5: the committed part and a hover at its end, promised for a fresh ``H_c``.
+        """Rule 5: the committed part and a hover at its end, promised for a fresh ``H_c`` (or longer, below).
 
         The promise is renewed whatever the peers' sets: the hold is what every peer already
         avoids (our possible positions grow from where it hovers), so promising it again only
@@ -842,7 +842,7 @@ class TrajectoryPlanner:
                 sp = None
         plan = None
         if sp is not None and np.isfinite(sp.p0).all():
-            committed = commitment.commitment_end(sp.promised_until, t_now, self.config.commit_horizon_s)
+            committed = commitment.commitment_end(sp.promised_until, t_now, self._hold_promise_s(request, sp))
             plan = Plan(_tidy(commitment.hold_trajectory(sp)), made_at=t_now, committed_until=committed)
         now = time.perf_counter()
         stats = PlanStats(
@@ -854,6 +854,30 @@ class TrajectoryPlanner:
             committed_max_risk=committed_risk,
         )
         return PlanResult("failed", plan, reason, False, float("nan"), 0.0, stats)
+
+    def _hold_promise_s(self, request: PlanRequest, sp: commitment.Splice) -> float:
+        """How long a hold promises: ``H_c``, or ``H_c + D + T_r`` when it lies in a higher-ranked peer's set.
+
+        Two robots holding just inside each other's possible positions (each set grown by
+        its plan's age) can neither plan again (scene family, open room seed 0 at 300 ms:
+        three robots held for 40 s). The lower-ranked one then promises its hover for as long as
+        its plan may take to arrive: the higher one sees a set that does not grow before its
+        own promise ends, and can leave. Any promise to hover is sound (docs/safety.md, rule 5).
+        """
+        cfg = self.config
+        try:
+            t_now = float(request.t_now)
+            commit_end = t_now + cfg.commit_horizon_s
+            boxes = [box for peer in request.peers
+                     if peer.priority < request.priority and not peer.is_gone(t_now, cfg)
+                     for box in peer_obstacles(peer, request.priority, request.half_width, cfg, t_now, commit_end,
+                                               commit_end)
+                     if box.kind == "commit"]
+            if not boxes or _hover_free(sp.p0, sp.t0 - t_now, *pack_obstacles(boxes, t_now).kernel_args()):
+                return cfg.commit_horizon_s
+        except Exception:  # a bad request or peer plan: the plain hold (the cycle failed anyway); never raise
+            return cfg.commit_horizon_s
+        return cfg.commit_horizon_s + cfg.delay_bound_s + 1.0 / cfg.planning_rate_hz
 
 
 def _tidy(trajectory: Trajectory) -> Trajectory:

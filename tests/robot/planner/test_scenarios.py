@@ -299,6 +299,49 @@ def test_two_holding_robots_renew_their_promises_and_neither_grows_over_the_othe
     assert free.ok, free.reason
 
 
+def test_two_robots_holding_inside_each_others_grown_sets_get_free_and_stay_apart():
+    # Plans arrive 0.4 s late. a and b hover 0.68 m apart (their boxes need 0.62 m), each
+    # renewing its hold every cycle, so each sees the other's possible positions grown by
+    # 0.12 m over its own splice point: neither can plan (start_blocked_by_peer), forever
+    # (the scene family's open room, seed 0 at 300 ms: three robots for 40 s). The lower-ranked
+    # b holds with a longer promise; a sees a set that does not grow and leaves, then b.
+    cfg = S.config((10.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    starts = {"a": (4.6, 3.0, 1.0), "b": (5.28, 3.0, 1.0)}
+    goals = {"a": (1.0, 3.0, 1.0), "b": (9.0, 3.0, 1.0)}
+    priority = {"a": 0, "b": 1}
+    lag = 4  # cycles a plan takes to arrive
+    sent = {r: [Plan(Trajectory.hover(T - 0.1 * k, np.array(p)), made_at=T - 0.1 * k,
+                     committed_until=T - 0.1 * k + cfg.commit_horizon_s) for k in range(lag, 0, -1)]
+            for r, p in starts.items()}
+    t, first = T, {}
+    for cycle in range(40):
+        t = round(t + 0.1, 9)
+        results = {}
+        for robot, other in (("a", "b"), ("b", "a")):
+            peer = S.as_peer(other, priority[other], sent[other][-lag])
+            here = tuple(sent[robot][-1].trajectory.position_at(t))
+            results[robot] = planner.plan(S.request(t, here, goals[robot], priority=priority[robot], peers=(peer,),
+                                                    previous=sent[robot][-1]))
+        if cycle == 0:
+            assert {r: res.reason for r, res in results.items()} == {"a": "start_blocked_by_peer",
+                                                                      "b": "start_blocked_by_peer"}
+            hold = cfg.commit_horizon_s + cfg.delay_bound_s + 1 / cfg.planning_rate_hz
+            assert results["b"].plan.committed_until == pytest.approx(t + hold, abs=1e-6)
+            assert results["a"].plan.committed_until == pytest.approx(t + cfg.commit_horizon_s, abs=1e-6)
+        for robot, result in results.items():
+            sent[robot].append(result.plan)
+            if result.ok and robot not in first:
+                first[robot] = cycle
+    assert first["a"] <= lag + 1 and first["b"] < 20, first
+    # what each robot flew (its latest plan at every instant) keeps the boxes apart
+    taus = np.arange(T, t, 0.01)
+    flown = {r: np.array([next(p for p in reversed(sent[r]) if p.made_at <= tau).trajectory.position_at(tau)
+                          for tau in taus]) for r in sent}
+    assert S.box_gap(flown["a"], S.TEB + S.RADIUS, flown["b"], S.TEB + S.RADIUS).min() >= 0
+    assert np.linalg.norm(flown["a"][-1] - flown["b"][-1]) > 1.5  # both on their way
+
+
 def _reach(peer: PeerPlan, cfg, taus: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A peer's possible positions X_j(tau) as corners (lo, hi) at each tau."""
     times, lo, hi = possible_positions(peer, cfg.clock_skew_bound_s, float(taus[-1]))
