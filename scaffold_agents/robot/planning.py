@@ -185,6 +185,11 @@ class PlanningCycle:
         keeper, t = self.keeper, request.t_now
         if keeper.kind == GOAL:
             result = self.planner.plan(request)
+            # The pad blocked beyond the fleet's bound and no clean plan onto it: land next to
+            # it, whether or not the robot still gains ground (two_rooms seed 0: it crept toward a
+            # pad two people stood by for 20 s, and the robot behind it waited on it).
+            if keeper.may_land_near(t) and not _clean(result) and self._go_land_near(request):
+                return self.planner.plan(replace(request, goal=keeper.point)), keeper.kind
             if keeper.stuck(t):
                 urgent = self._become_urgent(request)
                 if urgent is not None:
@@ -230,28 +235,34 @@ class PlanningCycle:
     def _choose_fallback(self, request: PlanRequest) -> None:
         """Land next to a pad blocked long enough, else keep (or find) a waiting place nobody crowds."""
         keeper, t = self.keeper, request.t_now
-        if keeper.kind != LAND_NEAR and keeper.may_land_near(t):
-            spot = self._landing_spot(request)
-            if spot is not None:
-                keeper.go(LAND_NEAR, spot, t)
-                return
-        if keeper.kind != GOAL and not self._crowded(request, keeper.point[None, :2])[0]:
-            return  # the current place is still clear
-        if keeper.kind == LAND_NEAR:
-            spot = self._landing_spot(request)
-            if spot is not None:
-                keeper.go(LAND_NEAR, spot, t)
-                return
+        if keeper.kind != LAND_NEAR and keeper.may_land_near(t) and self._go_land_near(request):
+            return
+        # The current place is kept while nobody is predicted in its footprint itself; it was chosen
+        # with the hold margin as well, so a prediction at that margin's edge does not flip the
+        # robot between a landing spot and a waiting place every second.
+        if keeper.kind != GOAL and not self._crowded(request, keeper.point[None, :2], margin_m=0.0)[0]:
+            return
+        if keeper.kind == LAND_NEAR and self._go_land_near(request):
+            return
         place = self._waiting_place(request)
         if place is not None:
             keeper.go(WAIT, place, t)
 
-    def _crowded(self, request: PlanRequest, xy: np.ndarray) -> np.ndarray:
-        """(N,) whether people are predicted in the robot's footprint at each point at the window's end."""
+    def _go_land_near(self, request: PlanRequest) -> bool:
+        """Aim at a free, uncrowded spot next to the pad, if there is one."""
+        spot = self._landing_spot(request)
+        if spot is not None:
+            self.keeper.go(LAND_NEAR, spot, request.t_now)
+        return spot is not None
+
+    def _crowded(self, request: PlanRequest, xy: np.ndarray, margin_m: float | None = None) -> np.ndarray:
+        """(N,) whether people are predicted in the robot's footprint (grown by ``margin_m``, the planner's
+        hold margin by default) at each point at the window's end."""
         if request.risk is None or len(xy) == 0:
             return np.zeros(len(xy), dtype=bool)
         cfg = self.planner.config
-        half = request.half_width[:2] + cfg.human_radius_m + cfg.human_hold_margin_m
+        margin = cfg.human_hold_margin_m if margin_m is None else margin_m
+        half = request.half_width[:2] + cfg.human_radius_m + margin
         at = np.full(len(xy), request.t_now + cfg.human_horizon_s)
         values = np.asarray(request.risk(np.asarray(xy, dtype=float), at, half), dtype=float)
         return ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
