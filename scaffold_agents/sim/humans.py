@@ -117,6 +117,12 @@ class SocialForceParams:
     passage_lookahead_m: float = 2.0
     passage_aside_m: float = 0.9
     passage_patience_s: float = 20.0
+    # Somebody standing who has been kept further than spot_slack_m off their spot for spot_give_up_s
+    # (by a drone hovering near it, or by others crowding round) stands where they are instead: people
+    # do not push back to a spot for ever, and a crowd that did would never stand still. Stepping aside
+    # for somebody passing takes a few seconds (then they go back).
+    spot_slack_m: float = 0.3
+    spot_give_up_s: float = 8.0
     nav: NavParams = NavParams()
 
 
@@ -209,6 +215,7 @@ class Crowd:
         self.waiting = np.zeros(n, dtype=bool)  # standing at a goal until wait_until
         self.wait_until = np.full(n, -np.inf)
         self.spot = self.positions.copy()  # where a standing person stands: the goal, or beside it if taken
+        self.off_spot_since = np.full(n, np.inf)  # standing, but pushed off their spot since then
         self.time = 0.0
         self.contacts_resolved = 0
         self.rng = np.random.default_rng(seed)
@@ -324,11 +331,25 @@ class Crowd:
                 self.wait_until[i] = self.time + self.goal_wait[rows[i]]
             else:
                 self.goal_index[i] = (self.goal_index[i] + 1) % self.goal_count[i]
+        self._give_up_lost_spots()
         done = self.waiting & (self.time >= self.wait_until) & ~self.follows
         self.waiting[done] = False
         self.goal_index[done] = (self.goal_index[done] + 1) % self.goal_count[done]
         for state in (self.goal_index, self.goals_reached, self.at_goal, self.waiting, self.wait_until):
             state[self.follows] = state[self.head[self.follows]]
+
+    def _give_up_lost_spots(self) -> None:
+        """Standing people kept off their spot for ``spot_give_up_s`` stand where they are (clear of passages)."""
+        p = self.params
+        standing = (self.at_goal | self.waiting) & ~self.follows
+        off = standing & (np.linalg.norm(self.positions - self.spot, axis=1) > p.spot_slack_m)
+        self.off_spot_since[~off] = np.inf
+        self.off_spot_since[off] = np.minimum(self.off_spot_since[off], self.time)
+        lost = off & (self.time - self.off_spot_since >= p.spot_give_up_s)
+        if lost.any():  # where they are, but not in a passage's mouth (sim.passages)
+            others = np.flatnonzero(standing & ~lost)
+            self.spot[lost] = self.passages.clear_spot(self.positions[lost], self.spot[others])
+            self.off_spot_since[lost] = np.inf
 
     def _desired_velocity(self, rows: np.ndarray, route: np.ndarray) -> np.ndarray:
         """(H, 2) the velocity each person would walk at alone: route (unit, from the field), pace,

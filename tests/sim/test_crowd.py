@@ -146,6 +146,29 @@ def test_people_keep_well_clear_of_a_hovering_drone_in_their_way():
 
 
 @pytest.mark.parametrize("seed", [0, 1])
+def test_people_standing_by_a_drone_that_hovers_near_their_spot_settle_instead_of_circling(seed):
+    # Four people (one pair) stand at a door; then a drone comes to hover 0.8 m from it, swaying as
+    # an escaping robot does. Pushed off their spots, they pushed back for ever and, with each
+    # other's pushes, circled at 0.3-0.7 m/s (a corridor scene: for a minute, so the predictor saw
+    # walkers and the robot could only escape). They now stand where they were pushed.
+    goal = (10.0, 5.0)
+    people = [SimHuman("a", (6.0, 5.0), (goal,), 1.2), SimHuman("b", (5.0, 4.0), (goal,), 1.2),
+              SimHuman("c", (5.0, 6.0), (goal,), 1.2), SimHuman("d", (4.0, 5.0), (goal,), 1.2, 0.25, "stop", (), "c")]
+    crowd = Crowd(people, ((0.0, 0.0), (12.0, 10.0)), seed=seed)
+    speeds, closest = [], np.inf
+    for k in range(round(60.0 / DT)):
+        t = k * DT
+        drone = (10.7, 4.6 + 0.15 * np.sin(0.5 * t), 1.0) if t > 12.0 else (11.5, 9.5, 0.0)
+        crowd.step(DT, np.array([drone]))
+        if t > 50.0:
+            closest = min(closest, np.linalg.norm(crowd.positions - drone[:2], axis=1).min())
+            speeds.append(np.linalg.norm(crowd.velocities, axis=1))
+    assert crowd.at_goal.all()
+    assert np.mean(speeds, axis=0).max() < 0.15, np.mean(speeds, axis=0)
+    assert closest > 1.0  # at the berth people give a drone
+
+
+@pytest.mark.parametrize("seed", [0, 1])
 def test_two_people_each_way_cross_a_wall_through_a_1m_doorway(seed):
     humans = [SimHuman("l1", (1.0, 2.0), ((11.0, 8.0),), 1.2), SimHuman("l2", (1.5, 8.0), ((11.0, 3.0),), 1.0),
               SimHuman("r1", (11.0, 2.0), ((1.0, 8.0),), 1.3), SimHuman("r2", (10.5, 7.0), ((1.0, 3.0),), 1.1)]
