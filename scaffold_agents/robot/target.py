@@ -36,6 +36,9 @@ class TargetSettings:
     stuck_after_s: float = 10.0
     # The pad blocked by a person this long: land on a free spot near it.
     land_near_after_s: float = 15.0
+    # The pad counts as free again once nobody blocked it for this long: a person standing by it
+    # whose prediction flickers at the edge of the robot's footprint keeps it blocked.
+    pad_clear_after_s: float = 2.0
     # How far from the pad such a spot may be (fleet: planner.landing_radius_m).
     landing_radius_m: float = 1.5
     # Getting this much closer to the goal than ever before is progress.
@@ -59,6 +62,7 @@ class TargetKeeper:
         self._best = math.inf
         self._progress_t = 0.0
         self._pad_blocked_since: float | None = None
+        self._pad_seen_blocked = -math.inf  # the last cycle that saw the pad blocked
         self._last_retry = -math.inf
         self._gain_t = -math.inf  # the last real progress (not a fresh start)
 
@@ -68,17 +72,19 @@ class TargetKeeper:
         if goal_key != self._goal:  # a new goal (an operator's goto or land): start afresh
             self._goal = goal_key
             self._reset(t)
-            self._pad_blocked_since = None
+            self._pad_blocked_since, self._pad_seen_blocked = None, -math.inf
         d = float(np.hypot(position[0] - goal[0], position[1] - goal[1]) + abs(position[2] - goal[2]))
         if d < self._best - self.settings.progress_m or self._best == math.inf:
             if self._best != math.inf:
                 self._gain_t = t
             self._best = d
             self._progress_t = t
-        if not pad_blocked:
+        if pad_blocked:
+            self._pad_seen_blocked = t
+            if self._pad_blocked_since is None:
+                self._pad_blocked_since = t
+        elif t - self._pad_seen_blocked >= self.settings.pad_clear_after_s:
             self._pad_blocked_since = None
-        elif self._pad_blocked_since is None:
-            self._pad_blocked_since = t
 
     def stuck(self, t: float) -> bool:
         """Aiming at the goal but no progress for ``stuck_after_s``."""
@@ -89,7 +95,8 @@ class TargetKeeper:
         return self._gain_t > t0
 
     def may_land_near(self, t: float) -> bool:
-        """The pad has been blocked by a person for ``land_near_after_s``."""
+        """The pad has been blocked by a person for ``land_near_after_s`` (gaps shorter than
+        ``pad_clear_after_s`` do not count as clear)."""
         since = self._pad_blocked_since
         return since is not None and t - since >= self.settings.land_near_after_s
 

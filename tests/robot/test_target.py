@@ -44,11 +44,23 @@ def test_the_pad_must_stay_blocked_for_the_whole_bound_before_landing_near_it():
     keeper = TargetKeeper(SETTINGS)
     t = _run(keeper, [(5.0, 5.0, 1.0)] * 140, pad_blocked=True)  # 13.9 s
     assert not keeper.may_land_near(t)
-    t = _run(keeper, [(5.0, 5.0, 1.0)] * 5, pad_blocked=False, t0=t + 0.1)  # someone stepped off
+    t = _run(keeper, [(5.0, 5.0, 1.0)] * 25, pad_blocked=False, t0=t + 0.1)  # someone stepped off
     t = _run(keeper, [(5.0, 5.0, 1.0)] * 140, pad_blocked=True, t0=t + 0.1)
     assert not keeper.may_land_near(t)
     t = _run(keeper, [(5.0, 5.0, 1.0)] * 20, pad_blocked=True, t0=t + 0.1)
     assert keeper.may_land_near(t)
+
+
+def test_a_pad_blocked_with_gaps_shorter_than_the_clear_bound_stays_blocked():
+    # A person standing by the pad at the edge of the footprint: "blocked" drops out for a cycle
+    # or three now and then. Those gaps must not restart the bound (two_rooms seed 0: the robot
+    # waited 39 s by a pad two people stood by, and never landed next to it).
+    keeper = TargetKeeper(SETTINGS)
+    t = -0.1
+    for _ in range(8):  # 8 x 2 s, each with a 0.3 s gap
+        t = _run(keeper, [(5.0, 5.0, 1.0)] * 17, pad_blocked=True, t0=t + 0.1)
+        t = _run(keeper, [(5.0, 5.0, 1.0)] * 3, pad_blocked=False, t0=t + 0.1)
+    assert t > SETTINGS.land_near_after_s and keeper.may_land_near(t)
 
 
 def test_away_from_the_goal_it_retries_the_goal_once_per_period_and_goes_back_when_it_can():
