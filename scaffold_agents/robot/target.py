@@ -116,8 +116,13 @@ class TargetKeeper:
         self._last_retry = t
 
     def back_to_goal(self, t: float) -> None:
-        """A retry reached the goal: aim at it again, with a fresh progress clock."""
+        """A retry reached the goal cleanly: aim at it again, with fresh progress and blocked-pad clocks.
+
+        That plan reached the pad with nobody assumed away, so the pad is not blocked now; keeping
+        the old clock sent the robot back to a landing spot the next cycle the prediction wavered,
+        and it swapped between the two every second or two (two_rooms seed 6, 32-44 s)."""
         self._reset(t)
+        self._pad_blocked_since, self._pad_seen_blocked = None, -math.inf
 
     def _reset(self, t: float) -> None:
         self.kind = GOAL

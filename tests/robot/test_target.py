@@ -87,3 +87,15 @@ def test_a_new_goal_starts_afresh():
 def test_only_waiting_and_landing_near_are_fallbacks():
     with pytest.raises(ValueError):
         TargetKeeper(SETTINGS).go(GOAL, np.zeros(3), 0.0)
+
+
+def test_going_back_to_the_goal_restarts_the_blocked_pad_bound():
+    # A clean plan onto the pad means it is free now: without a fresh bound the robot swapped
+    # between its pad and a landing spot every time the prediction wavered.
+    keeper = TargetKeeper(SETTINGS)
+    t = _run(keeper, [(5.0, 5.0, 1.0)] * 160, pad_blocked=True)
+    assert keeper.may_land_near(t)
+    keeper.go(LAND_NEAR, np.array([5.5, 5.0, 0.0]), t)
+    keeper.back_to_goal(t + 0.1)
+    t = _run(keeper, [(5.0, 5.0, 1.0)] * 20, pad_blocked=True, t0=t + 0.2)
+    assert not keeper.may_land_near(t)
