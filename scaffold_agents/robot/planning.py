@@ -189,7 +189,7 @@ class PlanningCycle:
             # it, whether or not the robot still gains ground (two_rooms seed 0: it crept toward a
             # pad two people stood by for 20 s, and the robot behind it waited on it).
             if keeper.may_land_near(t) and not _clean(result) and self._go_land_near(request):
-                return self.planner.plan(replace(request, goal=keeper.point)), keeper.kind
+                return self._to_target(request)
             if keeper.stuck(t):
                 urgent = self._become_urgent(request)
                 if urgent is not None:
@@ -205,7 +205,11 @@ class PlanningCycle:
             if urgent is not None:
                 return urgent, GOAL
             self._choose_fallback(request)
-        return self.planner.plan(replace(request, goal=keeper.point)), keeper.kind
+        return self._to_target(request)
+
+    def _to_target(self, request: PlanRequest) -> tuple[PlanResult, str]:
+        """A plan to the keeper's waiting place or landing spot."""
+        return self.planner.plan(replace(request, goal=self.keeper.point)), self.keeper.kind
 
     def _become_urgent(self, request: PlanRequest) -> PlanResult | None:
         """Boxed in by priorities? If ranking above every non-urgent robot lets a plan reach the goal

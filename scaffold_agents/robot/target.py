@@ -72,7 +72,6 @@ class TargetKeeper:
         if goal_key != self._goal:  # a new goal (an operator's goto or land): start afresh
             self._goal = goal_key
             self._reset(t)
-            self._pad_blocked_since, self._pad_seen_blocked = None, -math.inf
         d = float(np.hypot(position[0] - goal[0], position[1] - goal[1]) + abs(position[2] - goal[2]))
         if d < self._best - self.settings.progress_m or self._best == math.inf:
             if self._best != math.inf:
@@ -122,11 +121,12 @@ class TargetKeeper:
         the old clock sent the robot back to a landing spot the next cycle the prediction wavered,
         and it swapped between the two every second or two (two_rooms seed 6, 32-44 s)."""
         self._reset(t)
-        self._pad_blocked_since, self._pad_seen_blocked = None, -math.inf
 
     def _reset(self, t: float) -> None:
+        """Aim at the goal with fresh progress and blocked-pad clocks (a new goal, or a clean retry)."""
         self.kind = GOAL
         self.point = None
         self._best = math.inf
         self._progress_t = t
         self._last_retry = -math.inf
+        self._pad_blocked_since, self._pad_seen_blocked = None, -math.inf
