@@ -8,6 +8,8 @@ Definitions (docs/metrics.md, "Scenes: stuck, landed near the goal, timeout caus
   TEB of its last plan) it is never stuck, and a stretch ends when it lands.
   ``stuck_s`` of a robot is its longest stretch; of an episode, the longest of
   its robots.
+- **home**: at its goal at the end (reached it and, at the last sample, within its arrival
+  radius, on the floor for a pad), or landed near it;
 - **landed near its goal**: the report's ``per_robot.*.landed_near_goal``
   (took off, never reached its goal, on the floor with its motors off at the
   end within ``planner.landing_radius_m`` of it).
@@ -21,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from scaffold_agents.record.report import GROUND_CLEARANCE_M
 
 CAUSES = ("pad_blocked_by_person", "way_blocked_by_person", "boxed_in_by_peers", "planner_failure", "other")
 
@@ -113,6 +117,23 @@ def arrival_radius_m(fleet, plans: list) -> float:
     return float(fleet.planner.goal_tolerance_m + max(teb[0], teb[1]))
 
 
+def ended_at_goal(score, r: int, arrived: bool, arrive_m: float) -> bool:
+    """Robot ``r`` reached its goal and is there at the last truth sample: within its arrival
+    radius (horizontally) and, for a goal on the floor, down there.
+
+    Arrival alone (the report's ``at_goal``) is the first time the robot was within the radius,
+    at any height for a pad: a robot that flew over its pad, or left it again, is not home.
+    """
+    if not arrived or score.t.size == 0:
+        return False
+    last = score.robot_pos[-1, r]
+    goal = np.asarray(score.run.fleet.robots[r].goal, dtype=float)
+    if not np.isfinite(last).all() or float(np.hypot(*(last[:2] - goal[:2]))) > arrive_m:
+        return False
+    on_floor = goal[2] <= score.rest_z[r] + GROUND_CLEARANCE_M
+    return not bool(score.airborne[-1, r]) if on_floor else True
+
+
 def episode_outcomes(run, score, metrics: dict, planner_log: dict[str, list[tuple[float, str, str]]],
                      outcome: str, rules: OutcomeRules = OutcomeRules()) -> dict:
     """Stuck time, landings near the goal, robots home and timeout causes of one scored run.
@@ -133,7 +154,7 @@ def episode_outcomes(run, score, metrics: dict, planner_log: dict[str, list[tupl
         stuck[robot.id] = round(longest, 2)
         if metrics["per_robot"][robot.id]["landed_near_goal"]:  # the report's rule (planner.landing_radius_m)
             landed_near.append(robot.id)
-        if metrics["per_robot"][robot.id]["at_goal"] or robot.id in landed_near:
+        if ended_at_goal(score, r, metrics["per_robot"][robot.id]["at_goal"], arrive) or robot.id in landed_near:
             home.append(robot.id)
         elif outcome == "timeout" and t.size:
             no_progress = (since is not None and since <= t[-1] - rules.window_s) or not airborne[last].any()

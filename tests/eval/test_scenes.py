@@ -162,34 +162,61 @@ def test_timeout_causes_on_constructed_cases():
                            "planner_failure", "other"}
 
 
-def test_landed_near_its_goal_counts_as_home_from_ground_truth():
-    fleet = generate("open", 1)
-    n, k = len(fleet.robots), 400  # 8 s at 50 Hz
+def _flown_run(fleet: Fleet, ends: dict[int, np.ndarray], hover_after: set[int] = frozenset()) -> RunData:
+    """8 s of truth at 50 Hz: every robot flies straight to its goal (or to ``ends[r]``) and lands,
+    except robots in ``hover_after``: they fly on past that point by 1 m and hover there."""
+    n, k = len(fleet.robots), 400
     t = 1000.0 + np.arange(k) / 50.0
     positions = np.zeros((k, n + len(fleet.humans), 3))
     motors = np.zeros((k, n + len(fleet.humans)), bool)
+    steps = np.arange(k)
     for r, robot in enumerate(fleet.robots):
-        # Every robot flies straight to its goal and lands; robot 0 lands 1 m short of it.
-        goal = np.array(robot.goal[:2]) - (np.array([1.0, 0.0]) if r == 0 else 0.0)
-        s = np.clip((np.arange(k) - 50) / 250.0, 0.0, 1.0)[:, None]
-        positions[:, r, :2] = np.array(robot.start[:2]) + s * (goal - np.array(robot.start[:2]))
-        positions[:, r, 2] = np.where((np.arange(k) > 20) & (np.arange(k) < 330), 1.0, 0.0)
-        motors[:, r] = np.arange(k) < 340
+        start = np.array(robot.start[:2])
+        end = ends.get(r, np.array(robot.goal[:2]))
+        s = np.clip((steps - 50) / 250.0, 0.0, 1.0)[:, None]
+        positions[:, r, :2] = start + s * (end - start)
+        if r in hover_after:
+            on = np.clip((steps - 300) / 50.0, 0.0, 1.0)[:, None]
+            positions[:, r, :2] += on * np.array([1.0, 0.0])
+            positions[:, r, 2] = np.where(steps > 20, 1.0, 0.0)
+            motors[:, r] = True
+        else:
+            positions[:, r, 2] = np.where((steps > 20) & (steps < 330), 1.0, 0.0)
+            motors[:, r] = steps < 340
     for h, human in enumerate(fleet.humans):
         positions[:, n + h, :2] = human.start
     ids = [r.id for r in fleet.robots] + [h.id for h in fleet.humans]
     kinds = ["robot"] * n + ["human"] * len(fleet.humans)
     radii = np.array([r.body_radius_m for r in fleet.robots] + [h.radius_m for h in fleet.humans])
     truth = Truth(t, ids, kinds, positions, np.zeros_like(positions), radii, motors)
-    run = RunData(fleet=fleet, log_path=Path("constructed"), truth=truth, plans={}, statuses={}, poses={},
-                  liveliness=[], recorder_stats=None, message_counts={}, first_log_time=t[0],
-                  last_log_time=t[-1], truncated=False, problem="", unreadable=0)
+    return RunData(fleet=fleet, log_path=Path("constructed"), truth=truth, plans={}, statuses={}, poses={},
+                   liveliness=[], recorder_stats=None, message_counts={}, first_log_time=t[0],
+                   last_log_time=t[-1], truncated=False, problem="", unreadable=0)
+
+
+def test_landed_near_its_goal_counts_as_home_from_ground_truth():
+    fleet = generate("open", 1)
+    n = len(fleet.robots)
+    # Robot 0 lands 1 m short of its goal.
+    run = _flown_run(fleet, {0: np.array(fleet.robots[0].goal[:2]) - np.array([1.0, 0.0])})
     metrics, score = compute_metrics(run)
     out = episode_outcomes(run, score, metrics, {}, "completed")
     assert out["robots_landed_near_goal"] == 1 and out["landed_near_goal"] == [fleet.robots[0].id]
     assert out["robots_home"] == n and out["timeout_causes"] == {}
     timed_out = episode_outcomes(run, RunScore(run), metrics, {}, "timeout")
     assert timed_out["timeout_causes"] == {}  # everyone home: nothing to explain
+
+
+def test_a_robot_that_flew_over_its_pad_and_did_not_land_there_is_not_home():
+    # Arrival (at_goal) counts the first pass within the radius at any height; home is where it ends.
+    fleet = generate("open", 1)
+    n = len(fleet.robots)
+    run = _flown_run(fleet, {}, hover_after={0})
+    metrics, score = compute_metrics(run)
+    assert metrics["per_robot"][fleet.robots[0].id]["at_goal"]
+    out = episode_outcomes(run, score, metrics, {}, "timeout")
+    assert out["robots_home"] == n - 1
+    assert set(out["timeout_causes"]) == {fleet.robots[0].id}
 
 
 def _args(*argv: str) -> argparse.Namespace:
