@@ -30,6 +30,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# The heading wander and the speed stretch leave a cell's mass where it is below this.
+# What that can change: a box query by at most (cells in the box) x 2e-6 (two passes, a
+# 20 x 20 cell box: 8e-4, against P_th >= 0.01), a credible set by the mass of all such
+# cells (about 2e-5 a step on the paper scenario). It halves the cells spread (paper
+# scenario: 334 cells a step hold more than 1e-10, 182 more than 1e-6).
+SPREAD_MIN_MASS = 1e-6
+
 
 def bilinear_split(displacement: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
     """Split moves (A, 2) in metres into 4 integer cell offsets each.
@@ -415,7 +422,7 @@ def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sq
     each cell's mass stays, 1/6 goes to each of the two rotations by
     ``+-sqrt(3) sigma_k``, split bilinearly; shares that would land on a blocked
     cell, off the arena or off the window stay where they are, and so does the
-    mass of cells holding less than 1e-10. Mass is conserved.
+    mass of cells holding less than ``SPREAD_MIN_MASS``. Mass is conserved.
     """
     steps = occupancy.shape[0]
     size = occupancy.shape[1]
@@ -434,7 +441,7 @@ def heading_wander(occupancy, free, i0, j0, centre_a, centre_b, sigma_rad_per_sq
         for a in range(size):
             for b in range(size):
                 mass = grid[a, b]
-                if mass < 1e-10:
+                if mass < SPREAD_MIN_MASS:
                     continue
                 share = mass * sixth
                 out[a, b] -= mass - mass * third
@@ -463,7 +470,7 @@ def speed_stretch(occupancy, free, i0, j0, centre_a, centre_b, sigma):
     to each of the stretches by ``1 +- sqrt(3) sigma`` (``sigma`` at most 1/sqrt(3)),
     split bilinearly; shares that would land on a blocked cell, off the arena or off
     the window stay where they are, and so does the mass of cells holding less than
-    1e-9. Mass is conserved.
+    ``SPREAD_MIN_MASS``. Mass is conserved.
     """
     steps = occupancy.shape[0]
     size = occupancy.shape[1]
@@ -480,7 +487,7 @@ def speed_stretch(occupancy, free, i0, j0, centre_a, centre_b, sigma):
         for a in range(size):
             for b in range(size):
                 mass = grid[a, b]
-                if mass < 1e-9:
+                if mass < SPREAD_MIN_MASS:
                     continue
                 share = mass * sixth
                 out[a, b] -= mass - mass * third
