@@ -26,7 +26,8 @@ import numpy as np
 
 from scaffold_agents.record.report import GROUND_CLEARANCE_M
 
-CAUSES = ("pad_blocked_by_person", "way_blocked_by_person", "boxed_in_by_peers", "planner_failure", "other")
+CAUSES = ("pad_blocked_by_person", "way_blocked_by_person", "boxed_in_by_peers", "planner_failure", "still_on_its_way",
+          "other")
 
 
 @dataclass(frozen=True)
@@ -82,7 +83,8 @@ def classify_timeout(t: np.ndarray, robot_xy: np.ndarray, goal_xy: np.ndarray, n
     a person near its pad while it is near it (``pad_blocked_by_person``); no progress with a
     person near it or on its way (``way_blocked_by_person``); no progress with a peer near it
     or its pad, or most cycles failing or yielding because of peers (``boxed_in_by_peers``);
-    most cycles failing (``planner_failure``); else ``other``.
+    most cycles failing (``planner_failure``); progress in the window (``still_on_its_way``: it
+    was on its way when the timeout came); else ``other``.
     """
     goal = np.asarray(goal_xy, dtype=float)[:2]
     with np.errstate(invalid="ignore"):
@@ -108,7 +110,8 @@ def classify_timeout(t: np.ndarray, robot_xy: np.ndarray, goal_xy: np.ndarray, n
                 return "boxed_in_by_peers"
     if planner and len(failed) >= rules.share * len(planner):
         return "planner_failure"
-    return "other"
+    # Still gaining ground at the end: the timeout came first (the mission needed longer).
+    return "other" if no_progress else "still_on_its_way"
 
 
 def arrival_radius_m(fleet, plans: list) -> float:

@@ -150,7 +150,8 @@ def test_timeout_causes_on_constructed_cases():
     assert classify_timeout(t, at_pad, goal, True, person_at(5.5, 0.2), none, ok) == "pad_blocked_by_person"
     # The same person, the robot far from its pad: not the pad but the way (when it made no progress).
     assert classify_timeout(t, here, goal, True, person_at(1.0, 0.3), none, ok) == "way_blocked_by_person"
-    assert classify_timeout(t, here, goal, False, person_at(1.0, 0.3), none, ok) == "other"
+    # Progress in the window, no pad blocked: it was still on its way when the timeout came.
+    assert classify_timeout(t, here, goal, False, person_at(1.0, 0.3), none, ok) == "still_on_its_way"
     assert classify_timeout(t, here, goal, True, far_person, none, ok) == "other"
     peer = person_at(0.0, 0.6)
     assert classify_timeout(t, here, goal, True, far_person, peer, ok) == "boxed_in_by_peers"
@@ -159,7 +160,7 @@ def test_timeout_causes_on_constructed_cases():
     failing = [(float(x), "failed", "goal_unreachable") for x in t[::5]]
     assert classify_timeout(t, here, goal, True, far_person, person_at(8, 8), failing) == "planner_failure"
     assert set(CAUSES) == {"pad_blocked_by_person", "way_blocked_by_person", "boxed_in_by_peers",
-                           "planner_failure", "other"}
+                           "planner_failure", "still_on_its_way", "other"}
 
 
 def _flown_run(fleet: Fleet, ends: dict[int, np.ndarray], hover_after: set[int] = frozenset()) -> RunData:
