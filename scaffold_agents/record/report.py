@@ -79,7 +79,8 @@ def _arrival(score: RunScore, r: int) -> dict:
     teb = plans[-1].teb if plans else np.zeros(3)
     tolerance = run.fleet.planner.goal_tolerance_m
     goal = np.array(robot.goal)
-    out = {"takeoff_t": None, "arrival_t": None, "landed_t": None}
+    out = {"takeoff_t": None, "arrival_t": None, "landed_t": None,
+           "radius_m": float(tolerance + max(teb[0], teb[1]))}
     if t.size == 0:
         return out
     flying = np.flatnonzero(airborne)
@@ -107,6 +108,8 @@ def landed_near_goal(score: RunScore, r: int, arrival: dict) -> bool:
 
     That is where a robot lands when a person stands on its pad (docs/safety.md); it is
     counted apart from arrivals. "Down": on the floor with its motors off at the last sample.
+    "Within": the landing radius plus the arrival radius, the same allowance a goal has (a
+    spot the robot picks on the landing radius itself is reached to within its tracking error).
     """
     if arrival["arrival_t"] is not None or arrival["takeoff_t"] is None or score.t.size == 0:
         return False
@@ -114,7 +117,8 @@ def landed_near_goal(score: RunScore, r: int, arrival: dict) -> bool:
     last = score.robot_pos[-1, r]
     if not np.isfinite(last).all() or score.airborne[-1, r] or score.motors[-1, r]:
         return False
-    return float(np.hypot(last[0] - robot.goal[0], last[1] - robot.goal[1])) <= score.run.fleet.planner.landing_radius_m
+    reach = score.run.fleet.planner.landing_radius_m + arrival["radius_m"]
+    return float(np.hypot(last[0] - robot.goal[0], last[1] - robot.goal[1])) <= reach
 
 
 def _replanning(plans: list, arrival: dict, period_s: float) -> dict:

@@ -208,6 +208,18 @@ def test_landed_near_its_goal_counts_as_home_from_ground_truth():
     assert timed_out["timeout_causes"] == {}  # everyone home: nothing to explain
 
 
+@pytest.mark.parametrize("short_m, near", [(1.52, True), (1.70, False)])
+def test_a_spot_on_the_landing_radius_counts_within_the_arrival_allowance(short_m, near):
+    # plaza seed 3 (2026-12-21): the robot picked a spot 1.50 m from its pad and stood 1.51 m from it.
+    fleet = generate("open", 1)
+    goal = np.array(fleet.robots[0].goal[:2])
+    run = _flown_run(fleet, {0: goal - np.array([short_m, 0.0])})
+    metrics, _ = compute_metrics(run)
+    allowance = fleet.planner.landing_radius_m + fleet.planner.goal_tolerance_m  # no plans: no TEB
+    assert (short_m <= allowance) == near
+    assert metrics["per_robot"][fleet.robots[0].id]["landed_near_goal"] is near
+
+
 def test_a_robot_that_flew_over_its_pad_and_did_not_land_there_is_not_home():
     # Arrival (at_goal) counts the first pass within the radius at any height; home is where it ends.
     fleet = generate("open", 1)

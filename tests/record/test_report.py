@@ -176,12 +176,14 @@ def test_not_a_run_folder(tmp_path):
         write_report(tmp_path)
 
 
-@pytest.mark.parametrize("fleet_goal_x, near", [(9.0, True), (9.8, False)])
-def test_a_robot_down_within_the_landing_radius_of_its_goal_landed_near_it_not_at_it(tmp_path, fleet_goal_x, near):
-    # The flight lands at x = 8; the fleet's goal is 1.0 m (within the 1.5 m radius) or 1.8 m beyond.
+@pytest.mark.parametrize("fleet_goal, near", [((9.0, 2.0), True), ((8.0, 4.2), False)])
+def test_a_robot_down_within_the_landing_radius_of_its_goal_landed_near_it_not_at_it(tmp_path, fleet_goal, near):
+    # The flight lands at (8, 2); the fleet's goal is 1.0 m from there (within the 1.5 m radius) or
+    # 2.2 m (past the radius plus the arrival allowance, goal tolerance and TEB).
     Scenario(flights=[Flight("cf1", (1, 2, 0), (8, 2, 0))], walks=[], duration_s=16.0).write(tmp_path)
     fleet = tmp_path / "fleet.toml"
-    fleet.write_text(fleet.read_text().replace("goal = [8, 2, 0]", f"goal = [{fleet_goal_x}, 2, 0]"))
+    x, y = fleet_goal
+    fleet.write_text(fleet.read_text().replace("goal = [8, 2, 0]", f"goal = [{x}, {y}, 0]"))
     metrics = write_report(tmp_path)
     assert metrics["robots_at_goal"] == 0
     assert metrics["per_robot"]["cf1"]["landed_near_goal"] is near
