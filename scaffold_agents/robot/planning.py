@@ -288,8 +288,12 @@ class PlanningCycle:
         free = np.array([self.planner.goal_free(np.array([x, y, goal[2]]), request.half_width) for x, y in candidates],
                         dtype=bool)
         clearance = 2.0 * float(np.max(request.half_width[:2])) + 0.1
-        spot = landing_spot(candidates, free, self._crowded(request, candidates), np.asarray(self.spec.other_pads),
-                            clearance)
+        # A spot is crowded when someone is predicted in the landed robot's footprint itself: the
+        # hold margin keeps a hovering robot out of a walker's way, but a robot on the floor with
+        # its motors off is passed around, and the way there is checked like any plan (two_rooms
+        # seed 0: a pair standing 1.1 m from the pad left no spot within the margin).
+        crowded = self._crowded(request, candidates, margin_m=0.0)
+        spot = landing_spot(candidates, free, crowded, np.asarray(self.spec.other_pads), clearance)
         return None if spot is None else np.array([spot[0], spot[1], goal[2]])
 
     def _waiting_place(self, request: PlanRequest) -> np.ndarray | None:

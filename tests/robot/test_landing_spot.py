@@ -1,0 +1,45 @@
+"""Where a robot whose pad stays blocked lands: the planning cycle's choice of spot, against real risk."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from scaffold_agents.robot.planner.planner import TrajectoryPlanner
+from scaffold_agents.robot.planner.problem import PlanRequest
+from scaffold_agents.robot.planning import PlanningCycle, RobotPlanningSpec
+from scaffold_agents.robot.target import TargetSettings
+from tests.robot.planner.scenes import RADIUS, T0, TEB, Walker, WalkerRisk, config
+
+PAD = np.array([4.0, 3.0, 0.0])
+
+
+def _cycle(planner: TrajectoryPlanner) -> PlanningCycle:
+    spec = RobotPlanningSpec(priority=0, speed_mps=0.4, body_radius_m=RADIUS, commit_horizon_s=0.6,
+                             target=TargetSettings(landing_radius_m=0.5))
+    # _landing_spot asks only the planner and the request; no prediction model or bound is used.
+    return PlanningCycle(spec, planner, prediction_model=None, bound=lambda age, blind: TEB)
+
+
+def test_a_spot_next_to_people_standing_by_the_pad_is_usable_when_nobody_is_predicted_on_it():
+    # Two people stand on the pad's diagonals, each nearer every spot 0.5 m from the pad than the
+    # hold margin would allow, but farther than the landed robot's footprint plus their radius
+    # (two_rooms seed 0: a pair standing 1.1 m from the pad left no spot within the margin).
+    planner = TrajectoryPlanner(config())
+    cfg = planner.config
+    footprint = float(TEB[0] + RADIUS + cfg.human_radius_m)
+    assert cfg.human_hold_margin_m > 0.3
+    # On the diagonals, d from the pad on both axes: Chebyshev d from the two spots beside each.
+    d = footprint + 0.25
+    standing = [Walker((PAD[0] - d, PAD[1] + d), (0.0, 0.0), T0, sigma=0.02),
+                Walker((PAD[0] + d, PAD[1] - d), (0.0, 0.0), T0, sigma=0.02)]
+    risk = WalkerRisk(standing)
+    request = PlanRequest(t_now=T0, position=np.array([1.0, 1.0, 1.0]), goal=PAD, speed_mps=0.4, teb_m=TEB,
+                          body_radius_m=RADIUS, priority=0, risk=risk, risk_per_human=risk.per_human)
+    cycle = _cycle(planner)
+    # Every spot lies within the hold margin of someone, so with the margin no spot would be left.
+    spots = np.array([PAD[:2] + d for d in ([0.5, 0], [-0.5, 0], [0, 0.5], [0, -0.5])])
+    assert cycle._crowded(request, spots).all()
+    spot = cycle._landing_spot(request)
+    assert spot is not None
+    assert np.hypot(*(spot[:2] - PAD[:2])) <= 0.5 + 1e-9 and spot[2] == PAD[2]
+    assert not cycle._crowded(request, spot[None, :2], margin_m=0.0)[0]
