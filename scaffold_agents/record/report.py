@@ -104,21 +104,23 @@ def _arrival(score: RunScore, r: int) -> dict:
 
 
 def landed_near_goal(score: RunScore, r: int, arrival: dict) -> bool:
-    """Robot ``r`` took off, never arrived at its goal, and is down within the fleet's landing radius of it.
+    """Robot ``r`` took off and is down next to its goal: within the fleet's landing radius of it, not on it.
 
     That is where a robot lands when a person stands on its pad (docs/safety.md); it is
     counted apart from arrivals. "Down": on the floor with its motors off at the last sample.
     "Within": the landing radius plus the arrival radius, the same allowance a goal has (a
     spot the robot picks on the landing radius itself is reached to within its tracking error).
+    "Not on it": farther than the arrival radius. A robot may have passed over its pad (an
+    arrival) before the pad was blocked and it landed beside it (plaza seed 0 at 300 ms).
     """
-    if arrival["arrival_t"] is not None or arrival["takeoff_t"] is None or score.t.size == 0:
+    if arrival["takeoff_t"] is None or score.t.size == 0:
         return False
     robot = score.run.fleet.robots[r]
     last = score.robot_pos[-1, r]
     if not np.isfinite(last).all() or score.airborne[-1, r] or score.motors[-1, r]:
         return False
-    reach = score.run.fleet.planner.landing_radius_m + arrival["radius_m"]
-    return float(np.hypot(last[0] - robot.goal[0], last[1] - robot.goal[1])) <= reach
+    off = float(np.hypot(last[0] - robot.goal[0], last[1] - robot.goal[1]))
+    return arrival["radius_m"] < off <= score.run.fleet.planner.landing_radius_m + arrival["radius_m"]
 
 
 def _replanning(plans: list, arrival: dict, period_s: float) -> dict:

@@ -163,9 +163,11 @@ def test_timeout_causes_on_constructed_cases():
                            "planner_failure", "still_on_its_way", "other"}
 
 
-def _flown_run(fleet: Fleet, ends: dict[int, np.ndarray], hover_after: set[int] = frozenset()) -> RunData:
+def _flown_run(fleet: Fleet, ends: dict[int, np.ndarray], hover_after: set[int] = frozenset(),
+               land_beside: set[int] = frozenset()) -> RunData:
     """8 s of truth at 50 Hz: every robot flies straight to its goal (or to ``ends[r]``) and lands,
-    except robots in ``hover_after``: they fly on past that point by 1 m and hover there."""
+    except robots in ``hover_after``: they fly on past that point by 1 m and hover there; robots in
+    ``land_beside`` fly on by 1 m as well, then land there."""
     n, k = len(fleet.robots), 400
     t = 1000.0 + np.arange(k) / 50.0
     positions = np.zeros((k, n + len(fleet.humans), 3))
@@ -176,11 +178,15 @@ def _flown_run(fleet: Fleet, ends: dict[int, np.ndarray], hover_after: set[int] 
         end = ends.get(r, np.array(robot.goal[:2]))
         s = np.clip((steps - 50) / 250.0, 0.0, 1.0)[:, None]
         positions[:, r, :2] = start + s * (end - start)
-        if r in hover_after:
-            on = np.clip((steps - 300) / 50.0, 0.0, 1.0)[:, None]
+        if r in hover_after or r in land_beside:
+            on = np.clip((steps - 300) / 30.0, 0.0, 1.0)[:, None]
             positions[:, r, :2] += on * np.array([1.0, 0.0])
-            positions[:, r, 2] = np.where(steps > 20, 1.0, 0.0)
-            motors[:, r] = True
+            if r in hover_after:
+                positions[:, r, 2] = np.where(steps > 20, 1.0, 0.0)
+                motors[:, r] = True
+            else:
+                positions[:, r, 2] = np.where((steps > 20) & (steps < 360), 1.0, 0.0)
+                motors[:, r] = steps < 370
         else:
             positions[:, r, 2] = np.where((steps > 20) & (steps < 330), 1.0, 0.0)
             motors[:, r] = steps < 340
@@ -206,6 +212,17 @@ def test_landed_near_its_goal_counts_as_home_from_ground_truth():
     assert out["robots_home"] == n and out["timeout_causes"] == {}
     timed_out = episode_outcomes(run, RunScore(run), metrics, {}, "timeout")
     assert timed_out["timeout_causes"] == {}  # everyone home: nothing to explain
+
+
+def test_a_robot_that_passed_over_its_pad_and_landed_beside_it_is_landed_near_and_home():
+    # plaza seed 0 at 300 ms: cf1 arrived over its pad, the pad was blocked, it landed next to it.
+    fleet = generate("open", 1)
+    run = _flown_run(fleet, {}, land_beside={0})
+    metrics, score = compute_metrics(run)
+    robot = metrics["per_robot"][fleet.robots[0].id]
+    assert robot["at_goal"] and robot["landed_near_goal"]
+    out = episode_outcomes(run, score, metrics, {}, "completed")
+    assert out["robots_home"] == len(fleet.robots) and out["landed_near_goal"] == [fleet.robots[0].id]
 
 
 @pytest.mark.parametrize("short_m, near", [(1.52, True), (1.70, False)])
