@@ -11,8 +11,8 @@ Definitions (docs/metrics.md, "Scenes: stuck, landed near the goal, timeout caus
 - **home**: at its goal at the end (reached it and, at the last sample, within its arrival
   radius, on the floor for a pad), or landed near it;
 - **landed near its goal**: the report's ``per_robot.*.landed_near_goal``
-  (took off, never reached its goal, on the floor with its motors off at the
-  end within ``planner.landing_radius_m`` of it).
+  (took off, and at the end on the floor with its motors off beside its goal:
+  outside its arrival radius, within ``planner.landing_radius_m`` plus that radius).
 - **timeout causes**: for every robot neither at its goal nor landed near it when
   the episode timed out, the first rule of :func:`classify_timeout` that holds
   over the episode's last ``window_s``.
