@@ -114,12 +114,6 @@ def classify_timeout(t: np.ndarray, robot_xy: np.ndarray, goal_xy: np.ndarray, n
     return "other" if no_progress else "still_on_its_way"
 
 
-def arrival_radius_m(fleet, plans: list) -> float:
-    """The report's arrival radius: goal tolerance plus the last plan's horizontal TEB."""
-    teb = plans[-1].teb if plans else np.zeros(3)
-    return float(fleet.planner.goal_tolerance_m + max(teb[0], teb[1]))
-
-
 def ended_at_goal(score, r: int, arrived: bool, arrive_m: float) -> bool:
     """Robot ``r`` reached its goal and is there at the last truth sample: within its arrival
     radius (horizontally) and, for a goal on the floor, down there.
@@ -152,7 +146,7 @@ def episode_outcomes(run, score, metrics: dict, planner_log: dict[str, list[tupl
         xy, goal = score.robot_pos[:, r, :2], np.asarray(robot.goal[:2], dtype=float)
         distance = np.linalg.norm(xy - goal, axis=1)
         airborne = score.airborne[:, r]
-        arrive = arrival_radius_m(run.fleet, run.plans.get(robot.id, []))
+        arrive = metrics["per_robot"][robot.id]["arrival_radius_m"]  # the report's
         longest, since = stuck_stretches(t, distance, airborne, arrive, rules.progress_m)
         stuck[robot.id] = round(longest, 2)
         if metrics["per_robot"][robot.id]["landed_near_goal"]:  # the report's rule (planner.landing_radius_m)

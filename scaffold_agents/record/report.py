@@ -176,6 +176,7 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         status = run.statuses.get(robot.id)
         entry: dict = {
             "at_goal": arrival["arrival_t"] is not None,
+            "arrival_radius_m": float(arrival["radius_m"]),
             "landed_near_goal": landed_near_goal(score, r, arrival),
             "reported_goal_reached": bool(status and any(status.goal_reached)),
             "final_mode": status.mode[-1] if status and status.mode else None,
