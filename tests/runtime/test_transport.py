@@ -162,7 +162,9 @@ def test_delay_injection_is_measured_in_band(pair):
     ms = np.array(delays) * 1e3
     held_ms = np.array([held_at[seq] - arrivals[seq] for seq in range(200)]) * 1e3
     assert ms.min() >= 40.0  # never early, end to end
-    assert held_ms.min() >= 40.0 - 1.0  # (the twin's callback may run just after the held one's arrival)
+    # The twin's callback may run late too, by as much as this machine wakes a thread late
+    # (fresh clone 2026-12-21: 38.0 ms); "never early" itself is the end-to-end check above.
+    assert held_ms.min() >= 40.0 - 1.0 - probe.result.late_max_ms, (held_ms.min(), probe.result)
     assert held_ms.max() <= 60.0 + 2.0 + probe.result.late_max_ms, (held_ms.max(), probe.result)
     assert 45.0 < np.median(ms) < 55.0
     assert held_ms.std() > 2.0  # the jitter is real
