@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scaffold_agents.record.report import GROUND_CLEARANCE_M
+from scaffold_agents.record.report import goal_on_floor
 
 CAUSES = ("pad_blocked_by_person", "way_blocked_by_person", "boxed_in_by_peers", "planner_failure", "still_on_its_way",
           "other")
@@ -127,8 +127,7 @@ def ended_at_goal(score, r: int, arrived: bool, arrive_m: float) -> bool:
     goal = np.asarray(score.run.fleet.robots[r].goal, dtype=float)
     if not np.isfinite(last).all() or float(np.hypot(*(last[:2] - goal[:2]))) > arrive_m:
         return False
-    on_floor = goal[2] <= score.rest_z[r] + GROUND_CLEARANCE_M
-    return not bool(score.airborne[-1, r]) if on_floor else True
+    return not bool(score.airborne[-1, r]) if goal_on_floor(score, r) else True
 
 
 def episode_outcomes(run, score, metrics: dict, planner_log: dict[str, list[tuple[float, str, str]]],

@@ -70,6 +70,11 @@ class RunScore:
         self.contact_points: dict[str, list[np.ndarray]] = {}
 
 
+def goal_on_floor(score: RunScore, r: int) -> bool:
+    """Robot ``r``'s goal is on the floor ("land there"): within the ground clearance of its resting height."""
+    return bool(score.run.fleet.robots[r].goal[2] <= score.rest_z[r] + GROUND_CLEARANCE_M)
+
+
 def _arrival(score: RunScore, r: int) -> dict:
     """Takeoff, arrival at goal and landing of robot ``r`` from ground truth (docs/metrics.md)."""
     run = score.run
@@ -89,7 +94,7 @@ def _arrival(score: RunScore, r: int) -> dict:
     horizontal = np.linalg.norm(pos[:, :2] - goal[:2], axis=1)
     with np.errstate(invalid="ignore"):
         near = horizontal <= tolerance + max(teb[0], teb[1])
-        if goal[2] > score.rest_z[r] + GROUND_CLEARANCE_M:  # a goal in the air: the height counts too
+        if not goal_on_floor(score, r):  # a goal in the air: the height counts too
             near &= np.abs(pos[:, 2] - goal[2]) <= tolerance + teb[2]
     if flying.size:
         near &= t >= t[flying[0]]
