@@ -49,12 +49,22 @@ from scaffold_agents.robot.planner.lattice import DIRECTIONS, Lattice, StaticMap
 from scaffold_agents.robot.planner.obstacle_map import MovingObstacles, pack_obstacles
 from scaffold_agents.robot.planner.peer_model import peer_obstacles
 from scaffold_agents.robot.planner.problem import Plan, PlannerConfig, PlanRequest, PlanResult, PlanStats, Status
-from scaffold_agents.robot.planner.search import FOUND, UNREACHABLE, backtrack, hover_free, wavefront, window_dp
+from scaffold_agents.robot.planner.search import (
+    FOUND,
+    UNREACHABLE,
+    backtrack,
+    hover_free,
+    hover_free_until,
+    wavefront,
+    window_dp,
+)
 from scaffold_agents.robot.planner.trajectory import Trajectory
 
 _TOL = 1e-9
 # The reason of a plan that reaches the goal only if the people held near its way move on.
 ASSUMING_MOVE_ON = "reached goal (assuming the humans near the way move on)"
+# How long a hold past the window must be clear of the peers' plans, tried in order (s).
+HOLD_FREE_S = np.array([np.inf, 30.0, 15.0, 8.0, 4.0])
 # Positions closer than this are the same point: absolute Unix times carry ~2e-7 s of rounding,
 # so interpolated positions wander by ~1e-7 m.
 _SNAP = 1e-6
@@ -72,6 +82,21 @@ def _edges_static_free(p0, p1, exempt, half_width, arena_lo, arena_hi, boxes):
 @njit(cache=True)
 def _hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
     return hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, np.zeros((4, 3)))
+
+
+@njit(cache=True)
+def _longest_free_hover(points, t_from, horizons_s, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
+    """(index, horizon): the first point whose hover from t_from is free for the longest of the horizons.
+
+    Horizons are tried longest first; (-1, -1) if no point is free even for the shortest.
+    """
+    scratch = np.zeros((4, 3))
+    for h in range(horizons_s.shape[0]):
+        for i in range(points.shape[0]):
+            if hover_free_until(points[i], t_from, t_from + horizons_s[h], ob_ts, ob_lo, ob_hi, ob_start, ob_count,
+                                ob_ta, ob_tb, ob_H, scratch):
+                return i, h
+    return -1, -1
 
 
 def _chebyshev(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -258,6 +283,7 @@ class _Found:
     path_win: np.ndarray
     tail: np.ndarray
     reaches_goal: bool
+    hold_free_s: float = np.inf  # a hold's end: how long no peer's plan is known to cross it
 
 
 @dataclass(frozen=True, eq=False)
@@ -277,7 +303,9 @@ class _Refused(Exception):
 
 def _ending(found: _Found) -> str:
     """How an escape or a yield ends, for its reason."""
-    return "then the goal" if found.reaches_goal else "holding there"
+    if found.reaches_goal:
+        return "then the goal"
+    return "holding there" if np.isinf(found.hold_free_s) else f"holding there (clear of peers' plans for {found.hold_free_s:g} s)"
 
 
 def _risk_error(exc: Exception) -> str:
@@ -603,15 +631,24 @@ class TrajectoryPlanner:
 
     def _goal_or_hold(self, s: _Search, frontier: np.ndarray, parents: np.ndarray, hold_obs: MovingObstacles,
                       order: np.ndarray, unsafe: np.ndarray) -> _Found | None:
-        """To the goal from the frontier if possible, else hover at the first frontier node free forever."""
+        """To the goal from the frontier if possible, else hover at the window node free the longest.
+
+        Free forever first. Where a higher-ranked plan will sweep every node the window
+        reaches (a robot beside a corridor another one plans to pass), the node it reaches
+        last: a hover in place would lie in the same plans, and the next cycle plans again.
+        The hover past the window is never committed unchecked, so this is liveness only.
+        """
         wave = self._wavefront(s, frontier, s.humans.held)
         if wave.status == FOUND:
             return self._assemble(s, parents, wave)
         k1 = s.layers.k1
-        for v in order[np.argsort(unsafe[order], kind="stable")]:
-            if _hover_free(s.graph.pos[v], s.layers.t_layers[k1], *hold_obs.kernel_args()):
-                return _Found(self._window_path(int(v), parents, s.graph.e_src, k1), np.zeros((0, 3)), False)
-        return None
+        candidates = order[np.argsort(unsafe[order], kind="stable")]
+        i, h = _longest_free_hover(s.graph.pos[candidates], s.layers.t_layers[k1], HOLD_FREE_S,
+                                   *hold_obs.kernel_args())
+        if i < 0:
+            return None
+        path = self._window_path(int(candidates[i]), parents, s.graph.e_src, k1)
+        return _Found(path, np.zeros((0, 3)), False, float(HOLD_FREE_S[h]))
 
     # -- phase 2: the wavefront and the walk back -------------------------------------------
 

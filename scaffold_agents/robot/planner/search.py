@@ -53,12 +53,18 @@ _S63 = np.uint64(63)
 @njit(cache=True)
 def hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
     """True if holding p from t_from on never meets an obstacle (checked to where each one stops changing)."""
+    return hover_free_until(p, t_from, np.inf, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch)
+
+
+@njit(cache=True)
+def hover_free_until(p, t_from, t_until, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+    """True if holding p on [t_from, t_until] meets no obstacle (t_until = inf: forever)."""
     for o in range(ob_ta.shape[0]):
-        if ob_tb[o] < t_from:
+        if ob_tb[o] < t_from or ob_ta[o] > t_until:
             continue
         last = ob_ts[ob_start[o] + ob_count[o] - 1]
         u_end = max(last, ob_ta[o], t_from) + 1.0
-        u_end = min(u_end, ob_tb[o])
+        u_end = min(u_end, ob_tb[o], t_until)
         if segment_hits_moving_box(t_from, u_end, p, p, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
             return False
     return True

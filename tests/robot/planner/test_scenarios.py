@@ -197,6 +197,33 @@ def test_never_pushed_into_a_human_to_make_room_for_a_higher_priority_plan():
     assert polite.ok
 
 
+def test_an_escape_next_to_a_higher_priority_route_holds_where_that_route_comes_last():
+    """Every node the window reaches lies on a higher-priority plan's later sweeps (a robot beside
+    a corridor another one plans to pass): no hover is free forever, so the escape holds where the
+    sweeps come last instead of failing into a hold in place (corridor seed 0: 15 s at a mouth)."""
+    cfg = S.config((8.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    sweeps = [(1.0, 1.0, 1.0), (1.0, 1.0, 1.0), (2.5, 2.2, 1.0), (5.5, 2.2, 1.0), (5.5, 3.0, 1.0),
+              (2.5, 3.0, 1.0), (2.5, 3.8, 1.0), (5.5, 3.8, 1.0), (7.5, 3.0, 1.0)]
+    times = [T, T + 6.0, T + 10.0, T + 17.5, T + 19.5, T + 27.0, T + 29.0, T + 36.5, T + 41.5]
+    high = S.peer("high", 0, times, sweeps)
+    walker = S.Walker((3.6, 3.0), (0.5, 0.0), T, sigma=0.25)  # walks at the hovering robot
+    req = S.request(T, (4.0, 3.0, 1.0), (7.5, 3.0, 1.0), priority=1, peers=(high,), risk=S.WalkerRisk([walker]))
+    result = planner.plan(req)
+    assert result.status == "escape" and result.relaxed == ("humans",), result.reason
+    assert "clear of peers' plans" in result.reason, result.reason
+    # every hard rule holds; the higher-priority plan is crossed only after the hold's promise
+    assert not check_plan(req, result.plan, cfg, check_humans=False, check_priority=False)
+    trajectory = result.plan.trajectory
+    end, t_end = trajectory.positions[-1], trajectory.times[-1]
+    ts = np.arange(t_end, times[-1] + 5.0, 0.05)
+    clear = S.box_gap(np.tile(end, (ts.size, 1)), HALF, high.trajectory.position_at(ts), HALF) > 0
+    first_crossed = ts[np.argmin(clear)] if not clear.all() else np.inf
+    # clear for the promised time (4 s at least); at the start (4, 3) the second sweep arrives ~T + 22 s
+    promised = float(result.reason.split("for ")[-1].split(" s")[0])
+    assert first_crossed - t_end >= promised - 0.05, (first_crossed - t_end, promised)
+
+
 def test_human_crossing_makes_the_plan_wait_or_swerve_below_p_th():
     cfg = S.config((8.0, 6.0, 3.0))
     planner = TrajectoryPlanner(cfg)
