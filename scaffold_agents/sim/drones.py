@@ -29,6 +29,9 @@ from scaffold_agents.sim.setpoint import SetpointTable
 IMU_NOISE_STD = 0.02
 
 
+# numba's on-disk cache checks only this file's timestamp, not the kernels it calls
+# (physics.step_drone, controller.attitude_command): after changing one of those,
+# touch this file too, or a warm cache keeps running the old compiled physics.
 @njit(cache=True)
 def _run_physics_steps(
     steps, dt,

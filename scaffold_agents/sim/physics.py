@@ -26,7 +26,10 @@ model the tracking error bound was computed for; above 1 it does not.
 
 Ground contact: the floor (the arena's lowest z) holds a drone whose net
 vertical acceleration is not upward; a drone resting there does not slide and
-the wind does not move it. Landing on the floor stops the vertical motion.
+the wind does not move it. Landing on the floor stops the vertical motion; the step's recorded
+acceleration is then the true velocity change over the step (the floor's
+impulse), so the IMU feels the impact and, at rest, the floor's support
+(specific force +g up), as a real accelerometer does.
 Tilt is clamped at 60 degrees so that tan() stays finite whatever a client
 commands.
 
@@ -140,6 +143,7 @@ def step_drone(
     ay = -GRAVITY * math.tan(roll) + d_a[i, 1]
     az = thrust / mass[i] - GRAVITY + d_a[i, 2]
     resting = position[i, 2] <= floor_z and az <= 0.0
+    v0x, v0y, v0z = velocity[i, 0], velocity[i, 1], velocity[i, 2]
     if resting:
         ax = ay = az = 0.0
         velocity[i, 0] = velocity[i, 1] = velocity[i, 2] = 0.0
@@ -157,6 +161,13 @@ def step_drone(
         velocity[i, 2] = max(velocity[i, 2], 0.0)
         position_rate[i, 2] = max(position_rate[i, 2], 0.0)
     on_ground[i] = resting or below
+    if resting or below:
+        # The floor changed the velocity (the impact's impulse, the stop of a sliding
+        # drone): record the step's true mean acceleration, or the IMU sum the estimator
+        # integrates misses it and the estimate keeps falling through the floor.
+        acceleration[i, 0] = (velocity[i, 0] - v0x) / dt
+        acceleration[i, 1] = (velocity[i, 1] - v0y) / dt
+        acceleration[i, 2] = (velocity[i, 2] - v0z) / dt
 
 
 def quaternions(attitude: np.ndarray) -> np.ndarray:

@@ -226,3 +226,44 @@ def test_drones_array_shapes_and_hover_thrust():
     assert drones.truth.position.shape == (3, 3)
     rtype = f.robot_types["crazyflie"]
     assert params.hover_pwm[0] == pytest.approx(rtype.mass_kg * GRAVITY * rtype.pwm_per_newton)
+
+
+def _log_block_z(fw, core, seconds: float) -> list[float]:
+    """stateEstimate.z as a cflib log block receives it: created and started over CRTP,
+    sampled by the firmware every 100 ms and decoded from the data packets it sends."""
+    ident = fw.log_toc.by_name["stateEstimate.z"].ident
+    fw.streaming = True
+    fw.handle(crtp.Packet(5, 1, struct.pack("<BBBH", 6, 1, 7, ident)), core.t)  # create: one float
+    fw.handle(crtp.Packet(5, 1, bytes((3, 1, 10))), core.t)  # start, 10 x 10 ms
+    fw.outbox.clear()
+    end = core.t + seconds
+    while core.t < end:
+        core.advance(core.t + 0.01)
+    values = []
+    for datagram in fw.outbox:
+        if datagram[0] == crtp.header(5, 2) and datagram[1] == 1:
+            values.append(struct.unpack_from("<f", datagram, 5)[0])
+    return values
+
+
+def test_estimate_of_a_drone_lying_on_the_floor_stays_at_the_floor():
+    # Issue 18: after an emergency stop the onboard estimate fell through the floor
+    # (-13 m within seconds) because the floor's impulse at impact never reached the IMU.
+    # No wind: its velocity disturbance is kinematic and no IMU can feel it.
+    f = fleet(extra="[sim]\ndisturbance_scale = 0.0\n")
+    core = SimCore(f, 0.0)
+    fw = core.firmwares[0]
+    fw.handle(crtp.Packet(8, 0, struct.pack("<BBff?f", 7, 0, 1.0, 0.0, False, 1.5)), core.t)  # takeoff 1 m
+    while core.t < 2.5:  # mocap into the estimator while flying, as the robot process does
+        core.advance(core.t + 0.01)
+        fw.handle(crtp.Packet(6, 0, struct.pack("<fff", *core.drones.truth.position[0])), core.t)
+    assert core.drones.truth.position[0, 2] > 0.9
+    fw.handle(crtp.Packet(9, 1, b"\x03"), core.t)  # supervisor emergency stop; no more mocap
+    core.advance(core.t + 1.0)  # it falls 1 m in 0.45 s
+    assert fw.supervisor.state == State.LOCKED and core.drones.truth.on_ground[0]
+    floor = core.drones.truth.position[0, 2]
+    heights = _log_block_z(fw, core, 4.0)
+    assert len(heights) >= 35
+    assert max(abs(z - floor) for z in heights) < 0.04, f"estimate {min(heights):.3f}..{max(heights):.3f} m"
+    # At rest the accelerometer reads the floor's support: +1 g up.
+    assert fw.log_toc.by_name["acc.z"].read() == pytest.approx(1.0)
