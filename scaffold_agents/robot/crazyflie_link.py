@@ -4,17 +4,25 @@ The robot process talks to its drone only through :class:`CrazyflieLink`, so the
 same code flies a real Crazyflie and the simulated lab's. What it adds over raw
 cflib: a bounded connect (cflib's own ``open_link`` can block forever over UDP
 when no reply comes), link-health tracking from a log block (battery, supervisor
-state) so a dead link is noticed within ``lost_after_s``, and the one place where
-the commander calls are made.
+state) so a dead link is noticed within ``lost_after_s``, the one place where
+the commander calls are made, and a writable TOC cache (:func:`prepare_toc_cache`):
+cflib names its cache files after the TOCs' CRCs, so every connect after the first
+skips the TOC download (seconds on a real radio); ``connect_s`` says how long the
+last connect took.
 """
 
 from __future__ import annotations
 
 import logging
+import os
+import tempfile
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
+from pathlib import Path
+
+from scaffold_agents.errors import UserError
 
 log = logging.getLogger("scaffold.link")
 
@@ -32,6 +40,44 @@ class LinkError(RuntimeError):
     """The Crazyflie could not be reached or the link was lost."""
 
 
+class TocCacheError(UserError):
+    """The TOC cache directory cannot be created or written."""
+
+
+def default_toc_cache_dir() -> Path:
+    """Where cflib's TOC cache lives unless told otherwise.
+
+    ``$SCAFFOLD_CACHE_DIR/cflib-toc`` (the root every scaffold cache honours, which
+    the tests point at a temporary directory), else
+    ``$XDG_CACHE_HOME/scaffold-agents/cflib-toc``, else
+    ``~/.cache/scaffold-agents/cflib-toc``.
+    """
+    root = os.environ.get("SCAFFOLD_CACHE_DIR")
+    if root:
+        return Path(root) / "cflib-toc"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    base = Path(xdg) if xdg and os.path.isabs(xdg) else Path.home() / ".cache"  # XDG: relative paths are invalid
+    return base / "scaffold-agents" / "cflib-toc"
+
+
+def prepare_toc_cache(directory: str | os.PathLike) -> str:
+    """Create ``directory`` if missing and prove it writable; return it as cflib wants it (a str).
+
+    cflib only warns when it cannot save the cache (and then downloads every TOC at
+    every connect), so the check is made here, before any connect: a file is created
+    and removed, which also catches what ``os.access`` misses (read-only mounts, root).
+    """
+    path = Path(directory).expanduser()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise TocCacheError(f"TOC cache directory {path} is not a writable directory ({reason})") from None
+    return str(path)
+
+
 @dataclass
 class LinkHealth:
     connected: bool
@@ -39,6 +85,7 @@ class LinkHealth:
     link_quality: float  # fraction of expected log packets seen over the last second
     supervisor_bits: int
     last_packet_age_s: float
+    connect_s: float = 0.0  # the last connect, open to parameters downloaded (0: never connected)
 
     @property
     def locked(self) -> bool:
@@ -50,6 +97,7 @@ class CrazyflieLink:
 
     def __init__(self, uri: str, *, connect_timeout_s: float = 10.0, lost_after_s: float = 2.0,
                  cache_dir: str | None = None) -> None:
+        """``cache_dir``: cflib's read-write TOC cache (see :func:`prepare_toc_cache`); None: no cache."""
         self.uri = uri
         self.connect_timeout_s = connect_timeout_s
         self.lost_after_s = lost_after_s
@@ -65,6 +113,7 @@ class CrazyflieLink:
         self._battery_v = 0.0
         self._supervisor_bits = 0
         self._log_config = None
+        self.connect_s = 0.0
 
     # -- connection -------------------------------------------------------------
     def connect(self) -> None:
@@ -82,6 +131,7 @@ class CrazyflieLink:
         cf.connection_lost.add_callback(self._on_lost)
         cf.packet_received.add_callback(self._on_packet)
         self._cf = cf
+        started = time.monotonic()
         opener = threading.Thread(target=cf.open_link, args=(self.uri,), daemon=True, name="cflib-open")
         opener.start()
         deadline = time.monotonic() + self.connect_timeout_s
@@ -90,8 +140,10 @@ class CrazyflieLink:
                 reason = self._failed or f"no answer within {self.connect_timeout_s:.1f} s"
                 self._close_quietly()
                 raise LinkError(f"cannot connect to {self.uri}: {reason}")
+        # fully_connected fires once the TOCs and every parameter value are in.
+        self.connect_s = time.monotonic() - started
         self._start_logging()
-        log.info("connected to %s", self.uri)
+        log.info("connected to %s in %.2f s (TOC cache: %s)", self.uri, self.connect_s, self._cache_dir or "off")
 
     def _start_logging(self) -> None:
         from cflib.crazyflie.log import LogConfig
@@ -127,7 +179,8 @@ class CrazyflieLink:
         expected = 1000.0 / _LOG_PERIOD_MS
         age = now - self._last_packet if self._last_packet else float("inf")
         connected = self._cf is not None and self._connected.is_set() and self._lost is None and age < self.lost_after_s
-        return LinkHealth(connected, self._battery_v, min(1.0, recent / expected), self._supervisor_bits, age)
+        return LinkHealth(connected, self._battery_v, min(1.0, recent / expected), self._supervisor_bits, age,
+                          self.connect_s)
 
     @property
     def lost_reason(self) -> str | None:

@@ -446,6 +446,7 @@ class RobotNode:
             plan_ms=float(np.percentile(self.plan_ms, 50)) if self.plan_ms else 0.0,
             predict_ms=float(np.percentile(self.predict_ms, 50)) if self.predict_ms else 0.0,
             replan_hz=self.replan_rate.rate(now),
+            connect_s=max(0.0, float(getattr(health, "connect_s", 0.0))),  # a simulated link has none
             plan_failures=self.counters.plan_failures,
             tracking_period_p99_ms=self.tracking_periods.p99_ms(),
             tracking_period_max_ms=self.tracking_periods.max_ms(),

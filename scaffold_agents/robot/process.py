@@ -18,7 +18,13 @@ import time
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.robot.blocks import build_blocks
-from scaffold_agents.robot.crazyflie_link import CrazyflieLink, LinkError
+from scaffold_agents.robot.crazyflie_link import (
+    CrazyflieLink,
+    LinkError,
+    TocCacheError,
+    default_toc_cache_dir,
+    prepare_toc_cache,
+)
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.runtime.bus import WallClock
@@ -42,7 +48,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="drop this fraction of incoming messages (network impairment for tests)")
     parser.add_argument("--wait-for-takeoff", action="store_true",
                         help="stay on the pad until a takeoff or goto command arrives")
+    toc = parser.add_mutually_exclusive_group()
+    toc.add_argument("--toc-cache", metavar="DIR",
+                     help="cflib's TOC cache, created if missing (default $SCAFFOLD_CACHE_DIR/cflib-toc, "
+                          "else $XDG_CACHE_HOME or ~/.cache, /scaffold-agents/cflib-toc)")
+    toc.add_argument("--no-toc-cache", action="store_true",
+                     help="no TOC cache: download the TOCs at every connect")
     parser.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+
+
+def toc_cache_from_args(args: argparse.Namespace) -> str | None:
+    """The TOC cache directory to give cflib (created and checked), or None if turned off."""
+    if args.no_toc_cache:
+        return None
+    try:
+        return prepare_toc_cache(args.toc_cache or default_toc_cache_dir())
+    except TocCacheError as exc:
+        raise UserError(f"robot {args.id}: {exc}; choose another with --toc-cache DIR "
+                        "or run without one (--no-toc-cache)") from None
 
 
 # The tracking loop above every other thread of the process (see run()).
@@ -86,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
     robot = fleet.robot(args.id)
     if not 0 <= args.loss < 1:
         raise UserError("--loss must be a probability in [0, 1)")
+    # Before the slow start-up below: a bad cache directory is a one-line error at once.
+    toc_cache = toc_cache_from_args(args)
+    log.info("cflib TOC cache: %s", toc_cache or "off")
     # Short GIL slices: the tracking thread must not wait behind the planner for long.
     sys.setswitchinterval(0.0005)
     stop = threading.Event()  # set by SIGINT/SIGTERM
@@ -113,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     make_realtime("robot process threads", priority=REALTIME_PRIORITY_THREADS)
     transport = Transport.open(fleet.zenoh, connect=args.connect, listen=args.listen,
                                identity=os.environ.get("SCAFFOLD_IDENTITY") or f"robot-{args.id}")
-    link = CrazyflieLink(robot.uri)
+    link = CrazyflieLink(robot.uri, cache_dir=toc_cache)
     node = RobotNode(fleet, args.id, clock=WallClock(), bus=transport, link=link, blocks=blocks,
                      options=NodeOptions(auto_start=not args.wait_for_takeoff,
                                          impairment=Impairment(loss=args.loss) if args.loss else None))

@@ -205,6 +205,7 @@ class Status(Message):
     plan_ms: NonNegative = 0.0
     predict_ms: NonNegative = 0.0
     replan_hz: NonNegative = 0.0
+    connect_s: NonNegative = 0.0  # the drone link's last connect, open to parameters downloaded; 0: not yet
     plan_failures: Count = 0
     tracking_period_p99_ms: NonNegative = 0.0
     tracking_period_max_ms: NonNegative = 0.0  # the longest gap between ticks: a stall

@@ -13,7 +13,7 @@ Services (port: what is emulated)
   commands cflib's ``PowerSwitch`` sends (power off, power on, reboot).
 * PLATFORM 0xD: protocol version 12, firmware version, device type; legacy
   arming.
-* LOG 0x5: TOC (V2), blocks (create/append/start/stop/delete/reset),
+* LOG 0x5: TOC (V2; info and item requests counted), blocks (create/append/start/stop/delete/reset),
   periodic data. Values are converted to the requested fetch type.
 * PARAM 0x2: TOC (V2), read, write (echoed with the value in effect),
   set-by-name, value-updated pushes, default values.
@@ -165,6 +165,10 @@ class Crazyflie:
         self.refused = 0  # requests answered with an error (unknown id, command, state)
         self._refused = False
         self.boots = 0
+        # TOC requests (log and param), over every boot: a client with a valid TOC cache
+        # asks for the info (CRC) only; one without downloads every item again.
+        self.toc_info_requests = 0
+        self.toc_item_requests = 0
         self.outbox: deque[bytes] = deque(maxlen=256)  # log data and console text for the link peer
         self.streaming = False  # set by the server: is someone listening?
         self._boot(t)
@@ -598,9 +602,11 @@ class Crazyflie:
     def _log(self, channel: int, data: bytes, t: float) -> list[bytes] | None:
         if channel == 0:
             if data == b"\x03":
+                self.toc_info_requests += 1
                 info = struct.pack("<BHIBB", 3, len(self.log_toc), self.log_toc.crc, LOG_MAX_BLOCKS, LOG_MAX_OPS)
                 return self._reply(Port.LOGGING, 0, info)
             if len(data) == 3 and data[0] == 2:
+                self.toc_item_requests += 1
                 item = self.log_toc.item_reply(data[1] | data[2] << 8)
                 return None if item is None else self._reply(Port.LOGGING, 0, item)
             return None
@@ -694,8 +700,10 @@ class Crazyflie:
         toc = self.param_toc
         if channel == 0:
             if data == b"\x03":
+                self.toc_info_requests += 1
                 return self._reply(Port.PARAM, 0, struct.pack("<BHI", 3, len(toc), toc.crc))
             if len(data) == 3 and data[0] == 2:
+                self.toc_item_requests += 1
                 item = toc.item_reply(data[1] | data[2] << 8)
                 return None if item is None else self._reply(Port.PARAM, 0, item)
             return None

@@ -19,7 +19,7 @@ def examples() -> list[wire.Message]:
                   positions=positions, velocities=np.gradient(positions, times, axis=0), teb_m=(0.2, 0.2, 0.15),
                   body_radius_m=0.1, speed_limit_mps=0.4, goal=(5.0, 3.0, 0.0)),
         wire.Status(robot_id="cf1", t=now, mode="flying", position=(1.0, 1.0, 1.0), goal=(5.0, 3.0, 0.0),
-                    battery_v=3.9, link_quality=1.0, plan_ms=4.2, message_ages_ms={"cf2": 12.0},
+                    battery_v=3.9, link_quality=1.0, plan_ms=4.2, connect_s=0.35, message_ages_ms={"cf2": 12.0},
                     rejected={"schema": 2}, human_beta={"h1": 3.0}),
         wire.Command(target="all", action="estop", sender="operator", t=now),
         wire.Command(target="cf1", action="goto", sender="operator", t=now, goal=(2.0, 2.0, 1.0)),
