@@ -184,6 +184,12 @@ class ModelSettings:
     evidence_window_s: float | None = None
     # Tracking and body-sway noise added to the window displacement's spread (m).
     window_noise_m: float = 0.05
+    # A turn inside the evidence window (someone who reached a door and walks back): when the
+    # walk since the window's farthest point and the walk to it are both this long (m) and
+    # turn by more than 120 degrees, the window restarts at that point. Otherwise for a whole
+    # window the displacement is the round trip's remainder, which no goal explains (a 1.4 m/s
+    # turnaround kept the old goal at beta 9.7 for 1 s, then fell to beta 2 for 3 s).
+    turn_reset_m: float = 0.3
     # Spread the grids along the path by the speed the belief is unsure of (see speed_stretch).
     speed_stretch: bool = True
     # Persistent heading drift added to every prediction (rad per sqrt(s)); 0.106 is
@@ -457,6 +463,7 @@ class HumanPredictor:
         self._moments_sum = np.zeros(self._moments.shape[1:])
         self._spread_sum = np.zeros(self._spread.shape[1:])
         self._n_ticks = 0
+        self._window_from = 0  # the tick the evidence window may reach back to (a turn restarts it)
         self.n_observations = 0
         self.n_updates = 0
         self.n_track_restarts = 0
@@ -532,6 +539,7 @@ class HumanPredictor:
         self._ref_xy = np.array([x, y])
         self._ticks[0] = self._ref_xy
         self._n_ticks = 1
+        self._window_from = 0
         self.observed_speed = 0.0
         self._moments[:] = 0.0
         self._spread[:] = 0.0
@@ -549,13 +557,39 @@ class HumanPredictor:
             speed = max(speed, float(np.hypot(*(now - then))) / (n * dt))
         return speed
 
+    def _window_steps(self) -> int:
+        """Steps in this update's evidence window: the last evidence_steps, or since a turn in them."""
+        m = self.model
+        steps = min(self._n_ticks - 1 - self._window_from, m.evidence_steps)
+        if m.settings.evidence != "window" or steps < 2:
+            return max(steps, 0)
+        size = len(self._ticks)
+        path = self._ticks[(self._n_ticks - 1 - steps + np.arange(steps + 1)) % size]
+        out = path[1:] - path[0]
+        apex = int(np.argmax(np.einsum("ij,ij->i", out, out))) + 1
+        to_apex, back = path[apex] - path[0], path[-1] - path[apex]
+        legs = float(np.hypot(*to_apex)), float(np.hypot(*back))
+        reach = m.settings.turn_reset_m
+        if min(legs) > reach and float(to_apex @ back) < -0.5 * legs[0] * legs[1]:
+            self._window_from = self._n_ticks - 1 - steps + apex
+            return steps - apex
+        return steps
+
+    def _window_sums(self, steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """The heading moments and spreads summed over the window's last ``steps`` steps."""
+        m = self.model
+        if steps >= min(self._n_ticks - 1, m.evidence_steps):
+            return self._moments_sum, self._spread_sum  # the whole ring (unfilled slots are zero)
+        slots = (self._n_ticks - 2 - np.arange(steps)) % m.evidence_steps
+        return self._moments[slots].sum(axis=0), self._spread[slots].sum(axis=0)
+
     def _update(self, from_xy: np.ndarray, to_xy: np.ndarray) -> None:
         """One model step of evidence: the human went from ``from_xy`` to ``to_xy`` in dt."""
         m = self.model
         size = len(self._ticks)
         self._ticks[self._n_ticks % size] = to_xy
         self._n_ticks += 1
-        steps = min(self._n_ticks - 1, m.evidence_steps)
+        steps = self._window_steps()
         self.observed_speed = self._observed_speed(steps)
         i, j = m.grid.free_cell_of(from_xy)
         if m.settings.evidence == "window":
@@ -570,9 +604,10 @@ class HumanPredictor:
             self._spread_sum += spread - self._spread[slot]
             self._moments[slot] = moments
             self._spread[slot] = spread
+            moments_sum, spread_sum = self._window_sums(steps)
             start = self._ticks[(self._n_ticks - 1 - steps) % size]
             self.belief, self.unexplained = update_belief_window(
-                self.belief, m.prior, m.mixing_step, self._moments_sum, self._spread_sum, steps, m.speeds,
+                self.belief, m.prior, m.mixing_step, moments_sum, spread_sum, steps, m.speeds,
                 m.time_step, to_xy - start, m.settings.window_noise_m, m.settings.max_log_odds,
                 self.unexplained, m.prior_unexplained, m.settings.fit_threshold,
             )
