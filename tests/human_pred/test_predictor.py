@@ -101,6 +101,25 @@ def test_belief_recovers_when_the_human_changes_goal(room):
     assert p.predict(t).most_likely_goal == (6.0, 0.5)
 
 
+def test_a_turnaround_at_a_door_is_followed_at_once_and_stays_confident(room):
+    """Someone who reaches a door and walks straight back: the evidence window restarts at
+    the turn, so the old goal is dropped within a second and beta stays high (without the
+    restart, the old goal held 0.98 at +0.75 s, then E[beta] fell to 1.4, unexplained 0.59)."""
+    p = HumanPredictor(room)
+    t_turn = feed(p, straight((5.0, 6.5), (11.2, 6.5), 1.4, 6.2 / 1.4))
+    back = straight(p.predict(t_turn).position, (0.5, 7.5), 1.4, 3.0)
+    t, seen = t_turn, []
+    for k in range(0, len(back), 5):
+        t = feed(p, back[k:k + 5], t)
+        seen.append((t - t_turn, p.predict(t)))
+    at = {round(dt, 1): pred for dt, pred in seen}
+    assert at[0.8].goal_probabilities[0] < 0.2, at[0.8].goal_probabilities
+    assert at[0.8].most_likely_goal == (0.5, 7.5)
+    assert at[2.0].expected_beta > 7.0, at[2.0].expected_beta
+    assert max(pred.unexplained_probability for _, pred in seen) < 0.2
+    check_prediction(seen[-1][1], room)
+
+
 def test_standing_still_is_a_confident_tight_prediction(room):
     """A person standing away from every goal is explained by the standing class: high beta, a small set.
 
