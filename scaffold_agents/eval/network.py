@@ -228,7 +228,7 @@ class SimNetwork:
                 return
             mismatch = keys.payload_matches_key(parsed, message)
             if mismatch is not None:
-                rejections.reject("key_mismatch")
+                rejections.reject(mismatch[0])
                 return
         else:
             message = payload

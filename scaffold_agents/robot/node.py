@@ -167,8 +167,9 @@ class RobotNode:
         self.bus.subscribe(keys.mocap_all(name), self.on_mocap, expected=wire.Pose, impairment=imp,
                            min_interval_s=self.fleet.prediction.time_step_s / 2)
         self.bus.subscribe(keys.plans_all(name), self.on_plan, expected=wire.Plan, impairment=imp)
-        self.bus.subscribe(keys.command(name, self.robot.id), self.on_command, expected=wire.Command, impairment=imp)
-        self.bus.subscribe(keys.command(name, keys.ALL), self.on_command, expected=wire.Command, impairment=imp)
+        # Every operator's key (cmd/<target>/<sender>): the transport drops a command whose sender is not its key's.
+        self.bus.subscribe(keys.commands_to(name, self.robot.id), self.on_command, expected=wire.Command, impairment=imp)
+        self.bus.subscribe(keys.commands_to(name, keys.ALL), self.on_command, expected=wire.Command, impairment=imp)
         self.bus.watch_liveliness(keys.alive_all(name), self.on_liveliness)
         self.bus.declare_token(keys.alive(name, self.robot.id))
 

@@ -3,7 +3,8 @@
     scaffold/<fleet>/mocap/<body>          Pose       lab or mocap bridge
     scaffold/<fleet>/robot/<id>/plan       Plan       robot
     scaffold/<fleet>/robot/<id>/status     Status     robot
-    scaffold/<fleet>/cmd/<id>, cmd/all     Command    operator
+    scaffold/<fleet>/cmd/<id>/<sender>     Command    operator <sender> (to robot <id>)
+    scaffold/<fleet>/cmd/all/<sender>      Command    operator <sender> (to every robot)
     scaffold/<fleet>/alive/robot/<id>      liveliness token
     scaffold/<fleet>/truth/<name>          Truth      lab only
     scaffold/<fleet>/bridge/<name>/status  MocapStatus mocap bridge
@@ -65,13 +66,20 @@ def statuses_all(fleet: str) -> str:
     return f"{prefix(fleet)}/robot/*/status"
 
 
-def command(fleet: str, target: str) -> str:
-    """``target`` is a robot id or ``"all"``."""
-    return f"{prefix(fleet)}/cmd/{_check_id(target, 'target')}"
+def command(fleet: str, target: str, sender: str) -> str:
+    """``target`` is a robot id or ``"all"``; ``sender`` the operator's name. The sender is in the key
+    because the router's access control can only check keys: ``operator-<sender>`` may put on
+    ``cmd/*/<sender>`` alone, so on a TLS fleet the key's sender is proven (docs/deploy.md, Security)."""
+    return f"{prefix(fleet)}/cmd/{_check_id(target, 'target')}/{_check_id(sender, 'sender')}"
+
+
+def commands_to(fleet: str, target: str) -> str:
+    """Every operator's commands on ``target``'s key (a robot id or ``"all"``)."""
+    return f"{prefix(fleet)}/cmd/{_check_id(target, 'target')}/*"
 
 
 def commands_all(fleet: str) -> str:
-    return f"{prefix(fleet)}/cmd/*"
+    return f"{prefix(fleet)}/cmd/*/*"
 
 
 def alive(fleet: str, robot_id: str) -> str:
@@ -103,6 +111,7 @@ class ParsedKey:
     fleet: str
     kind: str  # "mocap" | "plan" | "status" | "cmd" | "alive" | "truth" | "bridge_status" | "alive_bridge"
     name: str  # body, robot id, command target, or truth stream
+    sender: str | None = None  # a command's operator, from its key
 
     @property
     def message_type(self) -> type[Message] | None:
@@ -122,8 +131,13 @@ def parse(key: str) -> ParsedKey:
         raise KeyLayoutError(f"{key!r} is not a scaffold key")
     fleet, rest = parts[1], parts[2:]
     shape = tuple(rest)
-    if len(rest) == 2 and rest[0] in ("mocap", "cmd", "truth"):
+    sender = None
+    if len(rest) == 2 and rest[0] in ("mocap", "truth"):
         kind, name = rest
+    elif len(rest) == 3 and rest[0] == "cmd":
+        kind, name, sender = rest
+        if not _ID.match(sender):
+            raise KeyLayoutError(f"{key!r}: sender {sender!r} is not a valid id")
     elif len(rest) == 3 and rest[0] == "robot" and rest[2] in ("plan", "status"):
         kind, name = rest[2], rest[1]
     elif len(rest) == 3 and rest[:2] == ["alive", "robot"]:
@@ -136,7 +150,7 @@ def parse(key: str) -> ParsedKey:
         raise KeyLayoutError(f"{key!r}: unknown key layout {'/'.join(shape)!r}")
     if not _ID.match(name):
         raise KeyLayoutError(f"{key!r}: {name!r} is not a valid id")
-    return ParsedKey(fleet, kind, name)
+    return ParsedKey(fleet, kind, name, sender)
 
 
 def key_for(fleet: str, message: Message) -> str:
@@ -148,7 +162,7 @@ def key_for(fleet: str, message: Message) -> str:
     if isinstance(message, Status):
         return status(fleet, message.robot_id)
     if isinstance(message, Command):
-        return command(fleet, message.target)
+        return command(fleet, message.target, message.sender)
     if isinstance(message, MocapStatus):
         return bridge_status(fleet, message.bridge)
     if isinstance(message, Truth):
@@ -156,12 +170,16 @@ def key_for(fleet: str, message: Message) -> str:
     raise KeyLayoutError(f"no key for a {type(message).__name__}")
 
 
-def payload_matches_key(parsed: ParsedKey, message: Message) -> str | None:
-    """Why ``message`` may not travel on ``parsed``'s key, or None if it may."""
+def payload_matches_key(parsed: ParsedKey, message: Message) -> tuple[str, str] | None:
+    """``(reason, why)`` if ``message`` may not travel on ``parsed``'s key, or None if it may."""
     want = parsed.message_type
     if want is None or not isinstance(message, want):
-        return f"a {message.TYPE} message on a {parsed.kind} key"
+        return "key_mismatch", f"a {message.TYPE} message on a {parsed.kind} key"
     field = message.OWNER_FIELD
     if field is not None and getattr(message, field) != parsed.name:
-        return f"key names {parsed.name!r} but the {message.TYPE} names {getattr(message, field)!r}"
+        return "key_mismatch", f"key names {parsed.name!r} but the {message.TYPE} names {getattr(message, field)!r}"
+    if isinstance(message, Command) and message.sender != parsed.sender:
+        # The key's sender is the one the router checked against the certificate; the payload's is a claim.
+        return "forged_sender", (f"the key is operator {parsed.sender!r}'s but the command claims sender "
+                                 f"{message.sender!r}: not executed")
     return None

@@ -302,7 +302,7 @@ class Subscription:
             return
         mismatch = keys.payload_matches_key(parsed, message)
         if mismatch is not None:
-            rejections.reject("key_mismatch", key, mismatch)
+            rejections.reject(mismatch[0], key, mismatch[1])
             return
         received = Received(key, parsed, message, time.time(), source_time)
         try:

@@ -29,7 +29,7 @@ MAX_TRAJECTORY_POINTS = 20_000
 MAX_BODIES = 1024
 MAX_MAP_ENTRIES = 256
 
-DECODE_REASONS = ("size", "msgpack", "envelope", "version", "type", "schema", "key_mismatch")
+DECODE_REASONS = ("size", "msgpack", "envelope", "version", "type", "schema", "key_mismatch", "forged_sender")
 
 Identifier = Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]

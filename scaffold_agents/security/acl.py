@@ -19,16 +19,18 @@ What each role may do (``P`` = ``scaffold/<fleet>``):
 
 | role | writes | liveliness token | reads |
 |---|---|---|---|
-| robot ``<id>`` | ``P/robot/<id>/**`` | ``P/alive/robot/<id>`` | ``P/mocap/**``, ``P/robot/*/plan``, ``P/cmd/<id>``, ``P/cmd/all``; tokens ``P/alive/**`` |
+| robot ``<id>`` | ``P/robot/<id>/**`` | ``P/alive/robot/<id>`` | ``P/mocap/**``, ``P/robot/*/plan``, ``P/cmd/<id>/*``, ``P/cmd/all/*``; tokens ``P/alive/**`` |
 | lab | ``P/mocap/**``, ``P/truth/**`` | — | — |
 | mocap | ``P/mocap/**``, ``P/bridge/*/status`` | ``P/alive/bridge/*`` | — |
 | recorder, monitor | — | — | ``P/**``; tokens ``P/alive/**`` |
-| operator | ``P/cmd/*`` | — | ``P/robot/**``, ``P/mocap/**``, ``P/bridge/**``; tokens ``P/alive/**`` |
+| operator ``<name>`` | ``P/cmd/*/<name>`` | — | ``P/robot/**``, ``P/mocap/**``, ``P/bridge/**``; tokens ``P/alive/**`` |
 | router | everything (router-to-router links) | everything | everything |
 
-So a robot cannot publish another robot's plan or any command, no one but the
-lab or the mocap bridge can publish a pose, and only the lab publishes ground
-truth. A valid certificate whose name the fleet does not know gets nothing.
+So a robot cannot publish another robot's plan or any command, an operator
+cannot publish a command on another operator's key (the key's last chunk is the
+sender, which the robot checks against the command's ``sender``: the claim is
+proven by the certificate), no one but the lab or the mocap bridge can publish
+a pose, and only the lab publishes ground truth. A valid certificate whose name the fleet does not know gets nothing.
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ def permissions(fleet: Fleet, identity: Identity) -> Permissions:
     if identity.role == "robot":
         rid = identity.robot_id
         return Permissions(writes=[f"{p}/robot/{rid}/**"], tokens=[f"{p}/alive/robot/{rid}"],
-                           reads=[f"{p}/mocap/**", f"{p}/robot/*/plan", f"{p}/cmd/{rid}", f"{p}/cmd/all"],
+                           reads=[f"{p}/mocap/**", f"{p}/robot/*/plan", f"{p}/cmd/{rid}/*", f"{p}/cmd/all/*"],
                            watches=[f"{p}/alive/**"])
     if identity.role == "lab":
         return Permissions(writes=[f"{p}/mocap/**", f"{p}/truth/**"])
@@ -67,7 +69,7 @@ def permissions(fleet: Fleet, identity: Identity) -> Permissions:
     if identity.role in ("recorder", "monitor"):
         return Permissions(reads=[f"{p}/**"], watches=[f"{p}/alive/**"])
     if identity.role == "operator":
-        return Permissions(writes=[f"{p}/cmd/*"], reads=[f"{p}/robot/**", f"{p}/mocap/**", f"{p}/bridge/**"],
+        return Permissions(writes=[f"{p}/cmd/*/{identity.operator}"], reads=[f"{p}/robot/**", f"{p}/mocap/**", f"{p}/bridge/**"],
                            watches=[f"{p}/alive/**"])
     if identity.role == "router":
         return Permissions(writes=["**"], tokens=["**"], reads=["**"], watches=["**"])

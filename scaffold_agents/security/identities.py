@@ -33,6 +33,7 @@ class Identity:
     name: str
     role: Role
     robot_id: str | None = None  # for role "robot"
+    operator: str | None = None  # for role "operator": the name its commands carry as sender
 
 
 def robot_identity(robot_id: str) -> str:
@@ -53,6 +54,6 @@ def fleet_identities(fleet: Fleet, extra_operators: list[str] = ()) -> list[Iden
     out = [Identity(name, role) for name, role in FIXED]
     out += [Identity(robot_identity(r.id), "robot", r.id) for r in fleet.robots]
     names = operators(fleet) + [n for n in extra_operators if n not in operators(fleet)]
-    out += [Identity(operator_identity(n), "operator") for n in names]
+    out += [Identity(operator_identity(n), "operator", operator=n) for n in names]
     return out
 

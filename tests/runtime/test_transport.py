@@ -70,12 +70,14 @@ def test_key_payload_mismatch_rejected(pair):
     a.publish(keys.mocap("lab", "cf9"), pose)  # pose names cf1
     a.publish(keys.plan("lab", "cf1"), plan)  # plan names cf2
     a.publish(keys.status("lab", "cf2"), plan)  # a plan on a status key
-    a.publish(keys.command("lab", "cf3"), examples()[3])  # command for all on cf3's key
+    a.publish(keys.command("lab", "cf3", "operator"), examples()[3])  # command for all on cf3's key
+    a.publish(keys.command("lab", "all", "mallory"), examples()[3])  # sent by "operator" on mallory's key
     a.publish("scaffold/lab/robot/cf1/teleport", pose)  # not a fleet key
-    assert wait_for(lambda: b.rejections.total == 5)
+    a.publish("scaffold/lab/cmd/all", examples()[3])  # a command without its sender in the key
+    assert wait_for(lambda: b.rejections.total == 7)
     assert len(inbox) == 0
     counts = b.rejections.snapshot()
-    assert counts.get("key_mismatch") == 3 and counts.get("type") == 1 and counts.get("key") == 1
+    assert counts == {"key_mismatch": 3, "type": 1, "key": 2, "forged_sender": 1}, counts
 
 
 def _hostile_payloads(n: int, seed: int = 1) -> list[bytes]:
@@ -105,7 +107,7 @@ def test_ten_thousand_hostile_payloads_on_a_live_subscription(pair, caplog):
     b.subscribe(keys.everything("lab"), inbox)
     time.sleep(0.3)
     payloads = _hostile_payloads(10_000)
-    key_names = [keys.mocap("lab", "cf1"), keys.plan("lab", "cf2"), keys.command("lab", "all"), keys.truth("lab")]
+    key_names = [keys.mocap("lab", "cf1"), keys.plan("lab", "cf2"), keys.command("lab", "all", "operator"), keys.truth("lab")]
     with caplog.at_level(logging.WARNING, logger="scaffold.transport"):
         for i, payload in enumerate(payloads):
             a.publish_raw(key_names[i % len(key_names)], payload)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,16 +17,16 @@ from tests.fleets import localized_fleet
 TLS_TABLE = """
 [zenoh.tls]
 keys_dir = "{keys}"
-operators = ["alice"]
+operators = {operators}
 {extra}
 """
 
 
-def tls_fleet(folder: Path, *, extra: str = "", name: str = "pair") -> Path:
+def tls_fleet(folder: Path, *, extra: str = "", name: str = "pair", operators: tuple[str, ...] = ("alice",)) -> Path:
     """deploy/<name>.toml on free ports with every endpoint tls/ and a [zenoh.tls] table (keys not made)."""
     path = localized_fleet(name, folder)
     text = path.read_text().replace("tcp/127.0.0.1:", "tls/127.0.0.1:")
-    path.write_text(text + TLS_TABLE.format(keys=folder / "keys", extra=extra))
+    path.write_text(text + TLS_TABLE.format(keys=folder / "keys", extra=extra, operators=json.dumps(list(operators))))
     return path
 
 
@@ -47,11 +48,12 @@ class SecureFleet:
         assert wait_tcp(host, int(port), 15, router), router.tail()
 
 
-def make_secure_fleet(folder: Path, extra: str = "", keys: Path | None = None) -> SecureFleet:
-    """A TLS pair fleet in ``folder`` with its router running; keys made by ``scaffold keys init``
-    (or ``keys``, an existing directory, reused)."""
+def make_secure_fleet(folder: Path, extra: str = "", keys: Path | None = None,
+                      operators: tuple[str, ...] = ("alice", "bob")) -> SecureFleet:
+    """A TLS pair fleet in ``folder`` (operators alice and bob) with its router running; keys made by
+    ``scaffold keys init`` (or ``keys``, an existing directory, reused)."""
     folder.mkdir(parents=True, exist_ok=True)
-    path = tls_fleet(folder, extra=extra)
+    path = tls_fleet(folder, extra=extra, operators=operators)
     if keys is None:
         keys = folder / "keys"
         assert scaffold(["keys", "init", "--fleet", str(path), "--out", str(keys)]) == 0

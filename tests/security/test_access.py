@@ -180,7 +180,7 @@ def _attack(fleet, sessions) -> dict:
     cf1 = sessions(open_as(fleet, "robot-cf1"))
     cf2 = sessions(open_as(fleet, "robot-cf2"))
     recorder = sessions(open_as(fleet, "recorder"))
-    cf2_inbox = Inbox(cf2, keys.plans_all(FLEET), keys.command(FLEET, "cf2"), keys.command(FLEET, "all"),
+    cf2_inbox = Inbox(cf2, keys.plans_all(FLEET), keys.commands_to(FLEET, "cf2"), keys.commands_to(FLEET, "all"),
                       keys.mocap_all(FLEET))
     recorder_inbox = Inbox(recorder, keys.everything(FLEET))
     alive: list[tuple[str, bool]] = []
@@ -188,12 +188,13 @@ def _attack(fleet, sessions) -> dict:
     cf1.declare_token(keys.alive(FLEET, "cf1"))
     cf1.declare_token(keys.alive(FLEET, "cf2"))
     time.sleep(0.5)
-    forged = [keys.plan(FLEET, "cf2"), keys.command(FLEET, "all"), keys.command(FLEET, "cf2"), keys.mocap(FLEET, "cf2")]
+    forged = [keys.plan(FLEET, "cf2"), keys.command(FLEET, "all", "cf1"), keys.command(FLEET, "cf2", "cf1"),
+              keys.mocap(FLEET, "cf2")]
     for round_ in range(5):
         # Each forgery is well formed (its payload matches its key), so only the router can stop it.
         cf1.publish(keys.plan(FLEET, "cf2"), plan("cf2", round_))
-        cf1.publish(keys.command(FLEET, "all"), estop("all", "cf1"))
-        cf1.publish(keys.command(FLEET, "cf2"), estop("cf2", "cf1"))
+        cf1.publish(keys.command(FLEET, "all", "cf1"), estop("all", "cf1"))
+        cf1.publish(keys.command(FLEET, "cf2", "cf1"), estop("cf2", "cf1"))
         cf1.publish(keys.mocap(FLEET, "cf2"), wire.Pose(body="cf2", t=time.time(), position=(4.0, 3.0, 1.0)))
         # The marker: cf1's own plan, sent after the forgeries on the same link.
         cf1.publish(keys.plan(FLEET, "cf1"), plan("cf1", round_))
@@ -236,15 +237,15 @@ def test_without_the_rules_the_same_forgeries_go_through(secure_fleet, sessions,
 def test_an_operator_can_estop_and_a_robot_sees_who(secure_fleet, sessions):
     fleet = secure_fleet
     cf2 = sessions(open_as(fleet, "robot-cf2"))
-    inbox = Inbox(cf2, keys.command(FLEET, "cf2"), keys.command(FLEET, "all"))
+    inbox = Inbox(cf2, keys.commands_to(FLEET, "cf2"), keys.commands_to(FLEET, "all"))
     alice = sessions(open_as(fleet, "operator-alice"))
     time.sleep(0.3)
     for _ in range(3):
-        alice.publish(keys.command(FLEET, "all"), estop("all", "alice"))
-        alice.publish(keys.command(FLEET, "cf2"), wire.Command(target="cf2", action="land", sender="alice",
-                                                               t=time.time()))
+        alice.publish(keys.command(FLEET, "all", "alice"), estop("all", "alice"))
+        alice.publish(keys.command(FLEET, "cf2", "alice"), wire.Command(target="cf2", action="land", sender="alice",
+                                                                        t=time.time()))
         time.sleep(0.05)
-    assert inbox.wait_for(keys.command(FLEET, "all")) and inbox.wait_for(keys.command(FLEET, "cf2"))
+    assert inbox.wait_for(keys.command(FLEET, "all", "alice")) and inbox.wait_for(keys.command(FLEET, "cf2", "alice"))
     assert {(m.action, m.sender) for m in inbox.messages} == {("estop", "alice"), ("land", "alice")}
 
 
@@ -264,17 +265,17 @@ def test_only_the_lab_publishes_truth_and_unknown_names_get_nothing(secure_fleet
 
     for _ in range(4):
         alice.publish(keys.truth(FLEET), truth("forged"))
-        stranger.publish(keys.command(FLEET, "all"), estop("all", "cf9"))
+        stranger.publish(keys.command(FLEET, "all", "cf9"), estop("all", "cf9"))
         lab.publish(keys.mocap(FLEET, "h1"), wire.Pose(body="h1", t=time.time(), position=(1.0, 1.0, 0.0)))
         lab.publish(keys.truth(FLEET), truth("cf1"))
         time.sleep(0.05)
     assert rec.wait_for(keys.truth(FLEET)) and rec.wait_for(keys.mocap(FLEET, "h1"))
     time.sleep(0.3)
-    assert rec.count(keys.command(FLEET, "all")) == 0
+    assert rec.count(keys.command(FLEET, "all", "cf9")) == 0
     truths = [m for m in rec.messages if isinstance(m, wire.Truth)]
     assert truths and all(m.ids == ["cf1"] for m in truths), [m.ids for m in truths]
     # The stranger hears nothing from the fleet (its own publications aside, which zenoh delivers locally).
-    assert all(key == keys.command(FLEET, "all") for key in stranger_inbox.keys), stranger_inbox.keys
+    assert all(key == keys.command(FLEET, "all", "cf9") for key in stranger_inbox.keys), stranger_inbox.keys
 
 
 def test_liveliness_of_a_closed_robot_goes_away_through_the_rules(secure_fleet, sessions):
@@ -306,15 +307,53 @@ def test_the_zenohd_config_is_the_same_router(secure_fleet, sessions, tmp_path, 
     try:
         cf1 = sessions(open_as(secure_fleet, "robot-cf1", connect=[endpoint]))
         cf2 = sessions(open_as(secure_fleet, "robot-cf2", connect=[endpoint]))
-        inbox = Inbox(cf2, keys.command(FLEET, "all"), keys.plans_all(FLEET))
+        inbox = Inbox(cf2, keys.commands_to(FLEET, "all"), keys.plans_all(FLEET))
         time.sleep(0.3)
         for _ in range(3):
-            cf1.publish(keys.command(FLEET, "all"), estop("all", "cf1"))
+            cf1.publish(keys.command(FLEET, "all", "cf1"), estop("all", "cf1"))
             cf1.publish(keys.plan(FLEET, "cf1"), plan("cf1"))
             time.sleep(0.05)
         assert inbox.wait_for(keys.plan(FLEET, "cf1"))
         time.sleep(0.2)
-        assert inbox.count(keys.command(FLEET, "all")) == 0
+        assert inbox.count(keys.command(FLEET, "all", "cf1")) == 0
     finally:
         sessions.close()
         router.close()
+
+
+def test_an_operator_cannot_send_as_another(secure_fleet, sessions, caplog):
+    """Two operator certificates: alice may not claim bob's name, whichever key she tries."""
+    fleet = secure_fleet
+    cf2 = sessions(open_as(fleet, "robot-cf2"))
+    inbox = Inbox(cf2, keys.commands_to(FLEET, "cf2"), keys.commands_to(FLEET, "all"))  # as RobotNode subscribes
+    alice = sessions(open_as(fleet, "operator-alice"))
+    bob = sessions(open_as(fleet, "operator-bob"))
+    time.sleep(0.3)
+    with caplog.at_level("WARNING", logger="scaffold.transport"):
+        for _ in range(3):
+            # On bob's key: the router's rules drop it (operator-alice may put on cmd/*/alice only).
+            alice.publish(keys.command(FLEET, "cf2", "bob"), estop("cf2", "bob"))
+            # On her own key, claiming bob: the robot's transport drops it (the key's sender is the proven one).
+            alice.publish(keys.command(FLEET, "all", "alice"), estop("all", "bob"))
+            time.sleep(0.05)
+        for _ in range(3):  # the genuine ones, after the forgeries on the same links
+            alice.publish(keys.command(FLEET, "cf2", "alice"), wire.Command(target="cf2", action="land",
+                                                                            sender="alice", t=time.time()))
+            bob.publish(keys.command(FLEET, "cf2", "bob"), wire.Command(target="cf2", action="takeoff",
+                                                                        sender="bob", t=time.time()))
+            time.sleep(0.05)
+        assert inbox.wait_for(keys.command(FLEET, "cf2", "alice")) and inbox.wait_for(keys.command(FLEET, "cf2", "bob"))
+        time.sleep(0.3)
+    assert {(m.action, m.sender) for m in inbox.messages} == {("land", "alice"), ("takeoff", "bob")}
+    assert inbox.count(keys.command(FLEET, "all", "alice")) == 0
+    assert cf2.rejections.snapshot() == {"forged_sender": 3}
+    assert "the key is operator 'alice''s but the command claims sender 'bob'" in caplog.text
+
+
+def test_scaffold_command_refuses_a_sender_its_certificate_does_not_name(secure_fleet, capsys):
+    from scaffold_agents.cli import main as scaffold
+
+    code = scaffold(["command", "--fleet", str(secure_fleet.path), "--identity", "operator-alice",
+                     "--sender", "bob", "cf1", "land"])
+    assert code == 2
+    assert "operator-bob" in capsys.readouterr().err

@@ -135,22 +135,23 @@ def test_the_rules_follow_the_role_table():
         "robot-cf1": [f"{p}/robot/cf1/plan", f"{p}/robot/cf1/status"],
         "lab": [f"{p}/mocap/h1", f"{p}/mocap/cf1", f"{p}/truth/bodies"],
         "mocap": [f"{p}/mocap/h1", f"{p}/mocap/cf1", f"{p}/bridge/mocap/status"],
-        "operator-alice": [f"{p}/cmd/all", f"{p}/cmd/cf2", f"{p}/cmd/cf1"],
+        "operator-alice": [f"{p}/cmd/all/alice", f"{p}/cmd/cf2/alice", f"{p}/cmd/cf1/alice"],
+        "operator-bob": [f"{p}/cmd/cf1/bob", f"{p}/cmd/cf2/bob", f"{p}/cmd/all/bob"],  # each operator only on its own name
         "recorder": [],
         "monitor": [],
     }
-    every_key = sorted({k for ks in writes.values() for k in ks} | {f"{p}/robot/cf2/plan", f"{p}/cmd/cf1"})
+    every_key = sorted({k for ks in writes.values() for k in ks} | {f"{p}/robot/cf2/plan"})
     for name, allowed in writes.items():
         for key in every_key:
             assert _allowed(by_subject[name], "ingress", "put", key) == (key in allowed), (name, key)
     # Reads: what each role's subscriptions need, and nothing a robot has no business with.
     robot = by_subject["robot-cf1"]
-    for key in (f"{p}/mocap/h1", f"{p}/robot/cf2/plan", f"{p}/cmd/cf1", f"{p}/cmd/all"):
+    for key in (f"{p}/mocap/h1", f"{p}/robot/cf2/plan", f"{p}/cmd/cf1/alice", f"{p}/cmd/all/bob"):
         assert _allowed(robot, "egress", "put", key), key
-    for key in (f"{p}/cmd/cf2", f"{p}/truth/bodies", f"{p}/robot/cf2/status"):
+    for key in (f"{p}/cmd/cf2/alice", f"{p}/truth/bodies", f"{p}/robot/cf2/status"):
         assert not _allowed(robot, "egress", "put", key), key
     assert _allowed(robot, "ingress", "liveliness_token", f"{p}/alive/robot/cf1")
     assert not _allowed(robot, "ingress", "liveliness_token", f"{p}/alive/robot/cf2")
     assert _allowed(by_subject["recorder"], "egress", "put", f"{p}/truth/bodies")
-    assert not _allowed(by_subject["lab"], "egress", "put", f"{p}/cmd/all")
+    assert not _allowed(by_subject["lab"], "egress", "put", f"{p}/cmd/all/alice")
     assert permissions(fleet, fleet_identities(fleet)[0]).writes == ["**"]  # the router, for router links

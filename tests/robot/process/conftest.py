@@ -98,7 +98,7 @@ class Lab:
 
     def command(self, target: str, action: str, goal=None) -> float:
         now = time.time()
-        self.transport.publish(keys.command(self.fleet.name, target),
+        self.transport.publish(keys.command(self.fleet.name, target, "test"),
                                wire.Command(target=target, action=action, sender="test", t=now, goal=goal))
         return now
 

@@ -72,10 +72,10 @@ def test_hostile_messages_are_rejected_and_flight_goes_on(lab_factory, tmp_path)
     forged = [
         (keys.plan(name, "cf2"), wire.encode(wire.Pose(body="cf2", t=now, position=(1.0, 1.0, 1.0)))),
         (keys.mocap(name, "cf1"), wire.encode(wire.Pose(body="cf2", t=now, position=(5.0, 5.0, 1.0)))),
-        (keys.command(name, "cf1"), wire.encode(wire.Command(target="all", action="estop", sender="x", t=now))),
+        (keys.command(name, "cf1", "x"), wire.encode(wire.Command(target="all", action="estop", sender="x", t=now))),
     ]
     for _ in range(300):
-        for key in (keys.plan(name, "cf2"), keys.mocap(name, "cf1"), keys.command(name, "cf1")):
+        for key in (keys.plan(name, "cf2"), keys.mocap(name, "cf1"), keys.command(name, "cf1", "x")):
             lab.transport.publish_raw(key, rng.randbytes(rng.randint(0, 200)))
     for key, payload in forged:
         lab.transport.publish_raw(key, payload)
