@@ -10,6 +10,7 @@ from pathlib import Path
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.launch.launcher import LaunchOptions, run_launch
+from scaffold_agents.launch.supervise import ON_FAILURE
 
 
 def add_common(parser: argparse.ArgumentParser) -> None:
@@ -20,6 +21,9 @@ def add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, metavar="S", help="give up after this many seconds")
     parser.add_argument("--json", action="store_true", help="print metrics.json as the last stdout line")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--on-failure", choices=ON_FAILURE, default="continue",
+                        help="a process dies: continue (report a dead robot, restart the router and the lab; "
+                             "default) or stop the run")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     options = LaunchOptions(
         fleet_path=args.fleet, out_dir=args.out, delay_ms=args.delay, jitter_ms=args.jitter, loss=args.loss,
-        timeout_s=args.timeout, progress=not args.quiet,
+        timeout_s=args.timeout, progress=not args.quiet, on_failure=args.on_failure,
     )
     try:
         result = run_launch(options, stop)
@@ -55,6 +59,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"outcome: {result.outcome}")
     if result.outcome != "completed":
         print(result.detail)
+    for failure in result.launch.get("failures", []):
+        print(f"died: {failure['process']} (pid {failure['pid']}, {failure['how']}) at {failure['t_s']:g} s")
+    if result.launch.get("restarts"):
+        print("restarted: " + ", ".join(f"{name} x{n}" for name, n in result.launch["restarts"].items()))
     for key in ("robots", "robots_at_goal", "collisions", "min_sep_robot_robot_m", "min_sep_robot_human_m",
                 "teb_violations", "mission_time_s", "plan_ms_p50", "replan_hz_min", "replan_hz_mean_min", "planning_cycles_missed",
                 "tracking_period_p99_ms_max", "tracking_period_max_ms", "message_age_ms_p99"):

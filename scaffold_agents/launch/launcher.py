@@ -3,12 +3,15 @@
 Order of start: the router (if the fleet file names one), delay proxies (one
 link per robot, if any delay is asked for), the recorder, the simulated lab, one
 robot process per drone. Then it watches: robot statuses for progress, every
-child for an unexpected death, the clock for the timeout. At the end it stops
-the robots first (they land), then the rest, by PID, and writes the report.
+child for an unexpected death (what then: :mod:`scaffold_agents.launch.supervise`),
+the clock for the timeout. The run ends when every robot whose process lives has
+finished, or at the timeout. At the end it stops the robots first (they land),
+then the rest, by PID, and writes ``launch.json`` and the report.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -20,12 +23,14 @@ from pathlib import Path
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.launch.processes import Child, ProcessGroup, scaffold_command, wait_crtp, wait_log_line, wait_tcp
+from scaffold_agents.launch.supervise import Supervisor
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet, LinkDelay, load_fleet
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Received, Transport
 
 TERMINAL_MODES = {"landed", "estopped", "failed"}
+LAUNCH_NAME = "launch.json"  # what the launcher saw: outcome, deaths, restarts (metrics.json's "launch")
 
 
 @dataclass
@@ -38,6 +43,7 @@ class LaunchOptions:
     timeout_s: float | None = None
     progress: bool = True
     robot_args: list[str] = field(default_factory=list)
+    on_failure: str = "continue"  # or "stop" (launch/supervise.py)
 
 
 @dataclass
@@ -46,6 +52,7 @@ class LaunchResult:
     outcome: str  # "completed" | "timeout" | "child_died" | "interrupted"
     detail: str
     metrics: dict | None
+    launch: dict = field(default_factory=dict)  # launch.json: failures, restarts, dead robots
 
 
 def _endpoint_host_port(endpoint: str) -> tuple[str, int]:
@@ -86,9 +93,12 @@ class Progress:
         self.started = time.monotonic()
         self._lock = threading.Lock()
 
+    def elapsed(self) -> float:
+        return time.monotonic() - self.started
+
     def say(self, text: str) -> None:
         if self.printing:
-            print(f"[{time.monotonic() - self.started:6.1f} s] {text}", file=sys.stderr, flush=True)
+            print(f"[{self.elapsed():6.1f} s] {text}", file=sys.stderr, flush=True)
 
     def on_status(self, received: Received) -> None:
         status: wire.Status = received.message
@@ -109,21 +119,126 @@ class Progress:
                     extra = f" ({status.detail})" if status.detail and milestone in ("estopped", "failed") else ""
                     self.say(f"{status.robot_id} {milestone}{extra}")
 
-    def done(self) -> bool:
+    def done(self, dead: set[str] = frozenset()) -> bool:
+        """Every robot whose process lives has finished (and at least one lived to)."""
         with self._lock:
-            return len(self.latest) == len(self.fleet.robots) and all(
-                s.mode in TERMINAL_MODES for s in self.latest.values())
+            live = [r.id for r in self.fleet.robots if r.id not in dead]
+            return bool(live) and all(rid in self.latest and self.latest[rid].mode in TERMINAL_MODES for rid in live)
 
-    def summary(self) -> str:
+    def summary(self, dead: set[str] = frozenset()) -> str:
         with self._lock:
             parts = []
             for robot in self.fleet.robots:
                 status = self.latest.get(robot.id)
-                parts.append(f"{robot.id}:{status.mode if status else '-'}{'*' if status and status.goal_reached else ''}")
+                mode = "dead" if robot.id in dead else status.mode if status else "-"
+                parts.append(f"{robot.id}:{mode}{'*' if status and status.goal_reached else ''}")
         return " ".join(parts)
 
 
-# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
+def _prepare(group: ProcessGroup, fleet_copy: Path, progress: Progress) -> None:
+    # Tables and compiled kernels first (minutes on a fresh machine, seconds once cached), so
+    # that the lab, whose humans start walking at once, starts only when the robots can follow.
+    prepare = group.start("prepare", [sys.executable, "-m", "scaffold_agents.robot.blocks", str(fleet_copy)])
+    prepare.expected_exit = True
+    progress.say("preparing FaSTrack tables and compiled kernels (cached after the first run)")
+    try:
+        prepare.proc.wait(timeout=900)
+    except subprocess.TimeoutExpired:
+        raise UserError("preparing the robots' tables took more than 15 minutes") from None
+    if prepare.returncode() != 0:
+        raise UserError(f"preparing the robots' blocks failed:\n{prepare.tail()}")
+
+
+def _router_starter(group: ProcessGroup, fleet_copy: Path, endpoint: str):
+    host, port = _endpoint_host_port(endpoint)
+
+    def start() -> Child:
+        router = group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router",
+                                        "--fleet", str(fleet_copy), "--listen", endpoint])
+        if not wait_tcp(host, port, 10.0, router):
+            raise UserError(f"the zenoh router did not come up on {endpoint}:\n{router.tail()}")
+        return router
+    return start
+
+
+def _lab_starter(group: ProcessGroup, fleet: Fleet, fleet_copy: Path):
+    def start() -> Child:
+        sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)), env={"SCAFFOLD_IDENTITY": "lab"})
+        for robot in fleet.robots:
+            if robot.simulated and not wait_crtp("127.0.0.1", robot.udp_port, 20.0, sim):
+                raise UserError(f"the simulated lab did not answer on {robot.uri}:\n{sim.tail()}")
+        return sim
+    return start
+
+
+def _start_delay_proxy(group: ProcessGroup, links: dict[str, LinkDelay], router_endpoint: str | None,
+                       progress: Progress) -> dict[str, str]:
+    """One delayed link per robot that asks for one; returns the endpoint each such robot dials."""
+    robot_connect: dict[str, str] = {}
+    delayed = {rid: link for rid, link in links.items() if link.delay_ms > 0}
+    if not delayed:
+        return robot_connect
+    if not router_endpoint:
+        raise UserError("delay injection needs a router endpoint in the fleet file ([zenoh] router)")
+    host, router_port = _endpoint_host_port(router_endpoint)
+    link_args = []
+    for rid, link in delayed.items():
+        port = free_port()
+        robot_connect[rid] = f"{router_endpoint.partition('/')[0]}/127.0.0.1:{port}"
+        link_args += ["--link", f"127.0.0.1:{port}={host}:{router_port},{link.delay_ms:g},{link.jitter_ms:g}"]
+    proxy = group.start("delay_proxy", [sys.executable, "-m", "scaffold_agents.launch.delay_proxy", *link_args])
+    for endpoint in robot_connect.values():
+        h, p = _endpoint_host_port(endpoint)
+        if not wait_tcp(h, p, 10.0, proxy):
+            raise UserError(f"the delay proxy did not come up:\n{proxy.tail()}")
+    progress.say("delay proxy: " + ", ".join(
+        f"{rid} {link.delay_ms:g}±{link.jitter_ms:g} ms" for rid, link in delayed.items()))
+    return robot_connect
+
+
+def _start_robots(group: ProcessGroup, fleet: Fleet, fleet_copy: Path, options: LaunchOptions,
+                  links: dict[str, LinkDelay], robot_connect: dict[str, str]) -> None:
+    for robot in sorted(fleet.robots, key=lambda r: r.priority):
+        args = ["robot", "--fleet", str(fleet_copy), "--id", robot.id, *options.robot_args]
+        if robot.id in robot_connect:
+            args += ["--connect", robot_connect[robot.id]]
+        if links[robot.id].loss > 0:
+            args += ["--loss", f"{links[robot.id].loss:g}"]
+        group.start(f"robot-{robot.id}", scaffold_command(*args), env={"SCAFFOLD_IDENTITY": f"robot-{robot.id}"})
+
+
+def _watch(supervisor: Supervisor, progress: Progress, stop: threading.Event, timeout_s: float) -> tuple[str, str]:
+    """Until every live robot has finished, the timeout, a death that ends the run, or the user."""
+    deadline = time.monotonic() + timeout_s
+    last_summary = time.monotonic()
+    while not stop.wait(0.1):
+        why = supervisor.check()
+        dead = supervisor.dead_robots
+        if why is not None:
+            return "child_died", why
+        if len(dead) == len(progress.fleet.robots):
+            return "child_died", "every robot process died"
+        if progress.done(dead):
+            return "completed", progress.summary(dead)
+        if time.monotonic() > deadline:
+            return "timeout", f"mission not done after {timeout_s:g} s: {progress.summary(dead)}"
+        if time.monotonic() - last_summary > 10.0:
+            last_summary = time.monotonic()
+            progress.say(progress.summary(dead))
+    return "interrupted", "stopped by the user"
+
+
+def _stop_everything(group: ProcessGroup) -> None:
+    robots = [c for c in group.children if c.name.startswith("robot-")]
+    for child in robots:  # robots first: SIGINT makes them land
+        child.expected_exit = True
+    _stop_in_parallel(group, robots, timeout_s=12.0)
+    for name in ("sim", "recorder", "delay_proxy", "router"):
+        for child in group.children:
+            if child.name == name:
+                group.stop(child, 8.0)
+
+
 def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> LaunchResult:
     fleet = load_fleet(options.fleet_path)
     stop = stop or threading.Event()
@@ -133,6 +248,7 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
     shutil.copyfile(options.fleet_path, fleet_copy)
     group = ProcessGroup(run_dir / "logs")
     progress = Progress(fleet, options.progress)
+    supervisor = Supervisor(group, options.on_failure, progress.say, progress.elapsed, stop)
     timeout_s = options.timeout_s or fleet.timing.mission_timeout_s
     links = link_settings(fleet, options)
     tls = fleet.zenoh.tls
@@ -142,105 +258,44 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
     monitor: Transport | None = None
     outcome, detail = "interrupted", "stopped by the user"
     try:
-        # Tables and compiled kernels first (minutes on a fresh machine, seconds once cached), so
-        # that the lab, whose humans start walking at once, starts only when the robots can follow.
-        prepare = group.start("prepare", [sys.executable, "-m", "scaffold_agents.robot.blocks", str(fleet_copy)])
-        prepare.expected_exit = True
-        progress.say("preparing FaSTrack tables and compiled kernels (cached after the first run)")
-        try:
-            prepare.proc.wait(timeout=900)
-        except subprocess.TimeoutExpired:
-            raise UserError("preparing the robots' tables took more than 15 minutes") from None
-        if prepare.returncode() != 0:
-            raise UserError(f"preparing the robots' blocks failed:\n{prepare.tail()}")
+        _prepare(group, fleet_copy, progress)
         router_endpoint = fleet.zenoh.router
         if router_endpoint:
             host, port = _endpoint_host_port(router_endpoint)
             if wait_tcp(host, port, 0.2):
                 raise UserError(f"something already listens on {router_endpoint}: another fleet running? "
                                 "stop it or give this fleet another [zenoh] router endpoint")
-            router = group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router",
-                                            "--fleet", str(fleet_copy), "--listen", router_endpoint])
-            if not wait_tcp(host, port, 10.0, router):
-                raise UserError(f"the zenoh router did not come up on {router_endpoint}:\n{router.tail()}")
+            supervisor.supervise("router", _router_starter(group, fleet_copy, router_endpoint))
             progress.say(f"router on {router_endpoint}")
-        robot_connect: dict[str, str] = {}
-        delayed = {rid: link for rid, link in links.items() if link.delay_ms > 0}
-        if delayed:
-            if not router_endpoint:
-                raise UserError("delay injection needs a router endpoint in the fleet file ([zenoh] router)")
-            link_args = []
-            for rid, link in delayed.items():
-                port = free_port()
-                robot_connect[rid] = f"{router_endpoint.partition('/')[0]}/127.0.0.1:{port}"
-                link_args += ["--link", f"127.0.0.1:{port}={host}:{port_of(router_endpoint)},"
-                                        f"{link.delay_ms:g},{link.jitter_ms:g}"]
-            proxy = group.start("delay_proxy", [sys.executable, "-m", "scaffold_agents.launch.delay_proxy", *link_args])
-            for rid, endpoint in robot_connect.items():
-                h, p = _endpoint_host_port(endpoint)
-                if not wait_tcp(h, p, 10.0, proxy):
-                    raise UserError(f"the delay proxy did not come up:\n{proxy.tail()}")
-            progress.say("delay proxy: " + ", ".join(
-                f"{rid} {link.delay_ms:g}±{link.jitter_ms:g} ms" for rid, link in delayed.items()))
+        robot_connect = _start_delay_proxy(group, links, router_endpoint, progress)
         recorder = group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)),
                                env={"SCAFFOLD_IDENTITY": "recorder"})
         if not wait_log_line(recorder, "recording", 20.0):
             raise UserError(f"the recorder did not start:\n{recorder.tail()}")
-        sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)), env={"SCAFFOLD_IDENTITY": "lab"})
-        for robot in fleet.robots:
-            if robot.simulated and not wait_crtp("127.0.0.1", robot.udp_port, 20.0, sim):
-                raise UserError(f"the simulated lab did not answer on {robot.uri}:\n{sim.tail()}")
+        supervisor.supervise("sim", _lab_starter(group, fleet, fleet_copy))
         progress.say(f"simulated lab up ({len(fleet.robots)} Crazyflies, {len(fleet.humans)} humans)")
         monitor = Transport.open(fleet.zenoh, identity="monitor")
         monitor.subscribe(keys.statuses_all(fleet.name), progress.on_status, expected=wire.Status)
-        for robot in sorted(fleet.robots, key=lambda r: r.priority):
-            args = ["robot", "--fleet", str(fleet_copy), "--id", robot.id, *options.robot_args]
-            if robot.id in robot_connect:
-                args += ["--connect", robot_connect[robot.id]]
-            if links[robot.id].loss > 0:
-                args += ["--loss", f"{links[robot.id].loss:g}"]
-            group.start(f"robot-{robot.id}", scaffold_command(*args), env={"SCAFFOLD_IDENTITY": f"robot-{robot.id}"})
-        progress.say(f"{len(fleet.robots)} robot processes started; mission timeout {timeout_s:g} s")
-        deadline = time.monotonic() + timeout_s
-        last_summary = time.monotonic()
-        while True:
-            if stop.wait(0.1):
-                break
-            dead = group.died_unexpectedly()
-            if dead is not None:
-                outcome = "child_died"
-                detail = f"{dead.name} (pid {dead.pid}) exited with code {dead.returncode()}:\n{dead.tail()}"
-                break
-            if progress.done():
-                outcome, detail = "completed", progress.summary()
-                break
-            if time.monotonic() > deadline:
-                outcome, detail = "timeout", f"mission not done after {timeout_s:g} s: {progress.summary()}"
-                break
-            if time.monotonic() - last_summary > 10.0:
-                last_summary = time.monotonic()
-                progress.say(progress.summary())
+        _start_robots(group, fleet, fleet_copy, options, links, robot_connect)
+        progress.say(f"{len(fleet.robots)} robot processes started; mission timeout {timeout_s:g} s; "
+                     f"on failure: {options.on_failure}")
+        outcome, detail = _watch(supervisor, progress, stop, timeout_s)
     except KeyboardInterrupt:
         outcome, detail = "interrupted", "interrupted"
     finally:
-        robots = [c for c in group.children if c.name.startswith("robot-")]
-        for child in robots:  # robots first: SIGINT makes them land
-            child.expected_exit = True
-        _stop_in_parallel(group, robots, timeout_s=12.0)
-        for name in ("sim", "recorder", "delay_proxy", "router"):
-            for child in group.children:
-                if child.name == name:
-                    group.stop(child, 8.0)
+        _stop_everything(group)
         if monitor is not None:
             monitor.close()
         group.stop_all(2.0)
     progress.say(f"{outcome}: {detail.splitlines()[0] if detail else ''}")
+    launch = {"outcome": outcome, **supervisor.report()}
+    (run_dir / LAUNCH_NAME).write_text(json.dumps(launch, indent=2) + "\n", encoding="utf-8")
     metrics = None
     if (run_dir / "log.mcap").exists():
         from scaffold_agents.record.report import write_report
 
         metrics = write_report(run_dir)
-    return LaunchResult(run_dir, outcome, detail, metrics)
+    return LaunchResult(run_dir, outcome, detail, metrics, launch)
 
 
 def port_of(endpoint: str) -> int:

@@ -312,11 +312,27 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     return metrics, score
 
 
+def _add_launch(run_dir: Path, metrics: dict) -> None:
+    """``scaffold launch``'s own account (deaths, restarts) as ``metrics["launch"]``, when it left one."""
+    path = run_dir / "launch.json"
+    if not path.exists():
+        return
+    try:
+        launch = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(launch, dict):
+            raise ValueError("not a JSON object")
+    except (OSError, ValueError) as exc:
+        metrics["notes"].append(f"launch.json unreadable ({exc}): the launch's failures are not in this report")
+        return
+    metrics["launch"] = launch
+
+
 def write_report(run_dir: str | Path, *, figures: bool = True) -> dict:
     """Score ``run_dir``, write ``metrics.json`` (and the figures) there, return the metrics."""
     run_dir = Path(run_dir)
     run = load_run(run_dir)
     metrics, score = compute_metrics(run)
+    _add_launch(run_dir, metrics)
     if figures:
         from scaffold_agents.record import figures as fig
 

@@ -1,10 +1,19 @@
 """The robot's mission as a small state machine: pure, time is an argument.
 
     starting -> connecting -> grounded -> taking_off -> flying -> landing -> landed
-                                  ^                        |  ^
-                                  |                        v  |
-                                  +----- (takeoff) ----  holding (own mocap stale)
+                                  ^  ^                     |  ^
+                                  |  |                     v  |
+                                  |  +-- blind landing --  holding (own mocap stale)
+                                  +----- (takeoff) -------+
     any -> estopped (latching)        any -> failed (link lost for good)
+
+A robot whose mocap stops (the router or the mocap system gone) holds on the
+onboard estimator, descends on it after ``mocap_land_after_s`` and lands; a
+landing that began blind ends in "grounded", not "landed": once the pose has
+been fresh again for ``resume_after_s`` (its standing plan on the floor has
+reached every peer, assumption A5) it takes off for its goal again, by itself
+with ``auto_start`` or on a takeoff command (docs/safety.md, "When the router
+or the mocap goes away").
 
 The plan covers the whole flight (climb, cruise, descent onto the pad), so
 "taking_off", "flying" and "landing" differ only in where the reference is;
@@ -54,6 +63,7 @@ class Mission:
     goal_tolerance_m: float
     mocap_land_after_s: float
     auto_start: bool = True
+    resume_after_s: float = 1.0  # fresh mocap this long after a blind landing before flying again
     mode: str = "starting"
     detail: str = ""
     goal_reached: bool = False
@@ -62,6 +72,9 @@ class Mission:
     _stale_since: float | None = None
     _airborne_seen: bool = False
     _takeoff_requested: bool = False
+    _blind_goal: tuple[float, float, float] | None = None  # the goal when a blind descent began
+    _resume_pending: bool = False  # landed blind: waiting for the mocap before flying again
+    _fresh_since: float | None = None
     events: list[str] = field(default_factory=list)
 
     # -- operator commands --------------------------------------------------------
@@ -83,10 +96,12 @@ class Mission:
                 return "ignored land: no pose"
             self.goal = (float(position[0]), float(position[1]), 0.0)
             self.goal_reached = False
+            self._blind_goal = None  # the operator's landing wins over resuming the mission
             return f"land at ({position[0]:.2f}, {position[1]:.2f})"
         if action == "goto" and goal is not None:
             self.goal = tuple(float(v) for v in goal)
             self.goal_reached = False
+            self._blind_goal = None
             if self.mode in ("grounded", "landed"):
                 self._takeoff_requested = True
             return f"goto ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f})"
@@ -96,7 +111,7 @@ class Mission:
         """Whether the planner should plan a flight now (rather than a standing promise to stay put)."""
         if self.mode in ("taking_off", "flying", "landing"):
             return True
-        if self.mode in ("grounded", "landed"):
+        if self.mode in ("grounded", "landed") and not self._resume_pending:
             return self._takeoff_requested or (self.auto_start and self.mode == "grounded" and not self.goal_reached)
         return False
 
@@ -106,7 +121,35 @@ class Mission:
 
     def onboard_descent_done(self) -> None:
         self._stale_since = None
-        self._enter("landed", "landed on the onboard estimator (no mocap)")
+        self._landed_blind("landed on the onboard estimator (no mocap)")
+
+    def _landed_blind(self, how: str) -> None:
+        """On the floor after a descent that began without mocap: wait for it, then carry on."""
+        if self._blind_goal is not None:
+            self.goal = self._blind_goal
+        self._blind_goal = None
+        self._resume_pending = True
+        self._fresh_since = None
+        self._enter("grounded", f"{how}: flies on after {self.resume_after_s:g} s of mocap")
+
+    def _waiting_to_resume(self, inputs: MissionInputs) -> bool:
+        """After a blind landing: True while the pose has not been fresh for ``resume_after_s``."""
+        if not self._resume_pending:
+            return False
+        if not inputs.pose_fresh:
+            self._fresh_since = None
+            return True
+        if self._fresh_since is None:
+            self._fresh_since = inputs.now
+        if inputs.now - self._fresh_since < self.resume_after_s:
+            return True
+        self._resume_pending = False
+        if self._at_goal(inputs):  # it came down on its pad after all
+            self.goal_reached = True
+            self._enter("landed", "on the pad (landed blind)")
+        else:
+            self.goal_reached = False
+        return False
 
     def fail(self, reason: str) -> None:
         if self.mode != "estopped":
@@ -127,6 +170,8 @@ class Mission:
             return Drive.MOTORS_OFF
         fresh = inputs.pose_fresh
         if mode in ("grounded", "landed"):
+            if self._waiting_to_resume(inputs):
+                return Drive.MOTORS_OFF
             wants = self._takeoff_requested or (self.auto_start and mode == "grounded")
             if wants and fresh and inputs.link_ok and inputs.reference_z is not None and not self._at_goal(inputs):
                 self._takeoff_requested = False
@@ -139,6 +184,8 @@ class Mission:
                 self._stale_since = inputs.now
             stale_for = inputs.now - self._stale_since
             if stale_for >= self.mocap_land_after_s:
+                if self._blind_goal is None:
+                    self._blind_goal = self.goal
                 self._enter("holding", f"no mocap for {stale_for:.1f} s: descending on the onboard estimator")
                 return Drive.DESCEND_ONBOARD
             self._enter("holding", "own mocap stale: holding on the onboard estimator")
@@ -161,7 +208,10 @@ class Mission:
         if self._airborne_seen and position is not None and position[2] < 0.05 \
                 and (inputs.reference_z is not None and inputs.reference_z <= 0.02):
             self._airborne_seen = False
-            self._enter("landed", self._where_landed(position))
+            if self._blind_goal is not None:  # the landing began blind: "land where we are"
+                self._landed_blind("landed where the mocap came back")
+            else:
+                self._enter("landed", self._where_landed(position))
             return Drive.MOTORS_OFF
         if inputs.reference_z is not None and position is not None:
             aim = self.landing_spot or self.goal[:2]

@@ -127,6 +127,8 @@ class RobotNode:
             goal_tolerance_m=fleet.planner.goal_tolerance_m,
             mocap_land_after_s=fleet.timing.mocap_land_after_s,
             auto_start=self.options.auto_start,
+            # A5 after a blind landing: our standing plan on the floor must reach every peer first.
+            resume_after_s=fleet.safety.delay_bound_s + 2.0 / fleet.timing.planning_rate_hz,
         )
         self.peers = PeerTable(robot_id, self.skew)
         self.human_ids = {h.id for h in fleet.humans}
