@@ -179,27 +179,9 @@ class Mission:
                 return Drive.TRACK
             return Drive.MOTORS_OFF
         # Airborne modes from here on.
-        if not fresh:
-            if self._stale_since is None:
-                self._stale_since = inputs.now
-            stale_for = inputs.now - self._stale_since
-            if stale_for >= self.mocap_land_after_s:
-                if self._blind_goal is None:
-                    self._blind_goal = self.goal
-                self._enter("holding", f"no mocap for {stale_for:.1f} s: descending on the onboard estimator")
-                return Drive.DESCEND_ONBOARD
-            self._enter("holding", "own mocap stale: holding on the onboard estimator")
-            return Drive.HOLD_ONBOARD
-        if self._stale_since is not None:
-            was_descending = inputs.now - self._stale_since >= self.mocap_land_after_s
-            self._stale_since = None
-            if was_descending:
-                # Mocap is back after we began an onboard descent: land where we are.
-                if inputs.position is not None:
-                    self.goal = (inputs.position[0], inputs.position[1], 0.0)
-                self._enter("landing", "mocap back: landing where we are")
-            else:
-                self._enter("flying", "mocap back")
+        blind = self._mocap_gap(inputs)
+        if blind is not None:
+            return blind
         position = inputs.position
         if position is not None and position[2] > 0.15:
             self._airborne_seen = True
@@ -222,6 +204,31 @@ class Mission:
                     and self.mode in ("flying", "holding"):
                 self._enter("landing", "")
         return Drive.TRACK
+
+    def _mocap_gap(self, inputs: MissionInputs) -> Drive | None:
+        """Airborne without fresh mocap: hold, then descend (on the onboard estimator); None with mocap."""
+        if not inputs.pose_fresh:
+            if self._stale_since is None:
+                self._stale_since = inputs.now
+            stale_for = inputs.now - self._stale_since
+            if stale_for >= self.mocap_land_after_s:
+                if self._blind_goal is None:
+                    self._blind_goal = self.goal
+                self._enter("holding", f"no mocap for {stale_for:.1f} s: descending on the onboard estimator")
+                return Drive.DESCEND_ONBOARD
+            self._enter("holding", "own mocap stale: holding on the onboard estimator")
+            return Drive.HOLD_ONBOARD
+        if self._stale_since is not None:
+            was_descending = inputs.now - self._stale_since >= self.mocap_land_after_s
+            self._stale_since = None
+            if was_descending:
+                # Mocap is back after we began an onboard descent: land where we are.
+                if inputs.position is not None:
+                    self.goal = (inputs.position[0], inputs.position[1], 0.0)
+                self._enter("landing", "mocap back: landing where we are")
+            else:
+                self._enter("flying", "mocap back")
+        return None
 
     def _where_landed(self, position) -> str:
         if self.goal_reached:
