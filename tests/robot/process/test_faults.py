@@ -96,10 +96,11 @@ def test_own_mocap_dropout_holds_then_lands(lab_factory, tmp_path):
     lab.watch.wait(lambda: lab.watch.mode("cf2") == "holding", 60, "cf2 holding")
     at_hold = lab.watch.truth_position("cf2").copy()
     blind_from = time.monotonic()
-    lab.watch.wait(lambda: lab.watch.mode("cf2") == "landed", 30, "cf2 landed on its onboard estimator")
+    # A landing that began blind ends grounded: it would fly on once the mocap is back (docs/safety.md).
+    lab.watch.wait(lambda: lab.watch.mode("cf2") == "grounded", 30, "cf2 landed on its onboard estimator")
     blind_s = time.monotonic() - blind_from
     status = lab.watch.last_status("cf2")
-    assert not status.goal_reached
+    assert not status.goal_reached and status.detail.startswith("landed on the onboard estimator"), status.detail
     final = lab.watch.truth_position("cf2")
     assert final[2] < 0.1
     # Blind, the IMU cannot feel the wind's velocity term: the drone may drift d_v per second,
