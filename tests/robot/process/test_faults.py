@@ -72,10 +72,10 @@ def test_hostile_messages_are_rejected_and_flight_goes_on(lab_factory, tmp_path)
     forged = [
         (keys.plan(name, "cf2"), wire.encode(wire.Pose(body="cf2", t=now, position=(1.0, 1.0, 1.0)))),
         (keys.mocap(name, "cf1"), wire.encode(wire.Pose(body="cf2", t=now, position=(5.0, 5.0, 1.0)))),
-        (keys.command(name, "cf1"), wire.encode(wire.Command(target="all", action="estop", sender="x", t=now))),
+        (keys.command(name, "cf1", "x"), wire.encode(wire.Command(target="all", action="estop", sender="x", t=now))),
     ]
     for _ in range(300):
-        for key in (keys.plan(name, "cf2"), keys.mocap(name, "cf1"), keys.command(name, "cf1")):
+        for key in (keys.plan(name, "cf2"), keys.mocap(name, "cf1"), keys.command(name, "cf1", "x")):
             lab.transport.publish_raw(key, rng.randbytes(rng.randint(0, 200)))
     for key, payload in forged:
         lab.transport.publish_raw(key, payload)
@@ -96,10 +96,11 @@ def test_own_mocap_dropout_holds_then_lands(lab_factory, tmp_path):
     lab.watch.wait(lambda: lab.watch.mode("cf2") == "holding", 60, "cf2 holding")
     at_hold = lab.watch.truth_position("cf2").copy()
     blind_from = time.monotonic()
-    lab.watch.wait(lambda: lab.watch.mode("cf2") == "landed", 30, "cf2 landed on its onboard estimator")
+    # A landing that began blind ends grounded: it would fly on once the mocap is back (docs/safety.md).
+    lab.watch.wait(lambda: lab.watch.mode("cf2") == "grounded", 30, "cf2 landed on its onboard estimator")
     blind_s = time.monotonic() - blind_from
     status = lab.watch.last_status("cf2")
-    assert not status.goal_reached
+    assert not status.goal_reached and status.detail.startswith("landed on the onboard estimator"), status.detail
     final = lab.watch.truth_position("cf2")
     assert final[2] < 0.1
     # Blind, the IMU cannot feel the wind's velocity term: the drone may drift d_v per second,
