@@ -1,7 +1,7 @@
 """One emulated Crazyflie's firmware: the CRTP services and the onboard logic.
 
 A :class:`Crazyflie` answers CRTP packets the way firmware 2024+ does for
-cflib 0.1.34 (protocol version 12; see ``shared/reference/crtp.md``) and
+cflib 0.1.34 (protocol version 12; docs/sim.md, from Bitcraze's CRTP docs) and
 runs, at 100 Hz, the parts of the stabilizer loop that are not vectorized:
 the high-level commander, the commander's priorities and watchdog, the
 supervisor (25 Hz) and the battery. Its numeric state lives in the shared

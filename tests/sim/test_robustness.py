@@ -18,8 +18,9 @@ from tests.sim.conftest import ExtposeFeeder, make_fleet, wait_until
 
 pytestmark = pytest.mark.timeout(90)
 
-# Payload lengths (command byte included) that the protocol reference (shared/reference/crtp.md)
-# allows, per (port, channel, first byte). Written from the reference, not from the firmware code,
+# Payload lengths (command byte included) that the CRTP protocol (Bitcraze's documentation of
+# firmware 2024+ and cflib 0.1.34) allows, per (port, channel, first byte). Written from the
+# protocol, not from the firmware code,
 # so that "every fuzzed datagram was rejected" is checked against the spec.
 _HL_LENGTHS = {0: 2, 1: 10, 2: 10, 3: 2, 4: 23, 5: 9, 6: 9, 7: 15, 8: 15, 9: 16, 10: 16, 11: 24, 12: 24, 13: 10}
 _GENERIC_LENGTHS = {0: {1}, 1: {17}, 2: {17}, 5: {17}, 6: {29}, 7: {17}, 8: {17}, 9: {17}, 10: {17}, 11: {16}}
