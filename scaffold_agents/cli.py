@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "launch": ("scaffold_agents.launch.launch_cmd", "run any fleet on localhost, one OS process per robot, with delay injection"),
     "robot": ("scaffold_agents.robot.process", "run one robot process (real or simulated Crazyflie, chosen by its URI)"),
     "sim": ("scaffold_agents.sim.lab_cmd", "run the simulated lab: Crazyflies over CRTP/UDP, humans, mocap on Zenoh"),
+    "router": ("scaffold_agents.launch.router", "run a zenoh router (the fleet's endpoint, TLS and access control)"),
     "mocap": ("scaffold_agents.mocap.bridge_cmd", "republish a real motion-capture system on Zenoh"),
     "teb": ("scaffold_agents.robot.fastrack.teb_cmd", "compute (or load from cache) the tracking error bound and controller"),
     "record": ("scaffold_agents.record.record_cmd", "log every fleet message to an MCAP file"),

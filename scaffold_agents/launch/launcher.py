@@ -153,8 +153,7 @@ def _router_starter(group: ProcessGroup, fleet_copy: Path, endpoint: str):
     host, port = _endpoint_host_port(endpoint)
 
     def start() -> Child:
-        router = group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router",
-                                        "--fleet", str(fleet_copy), "--listen", endpoint])
+        router = group.start("router", scaffold_command("router", "--fleet", str(fleet_copy), "--listen", endpoint))
         if not wait_tcp(host, port, 10.0, router):
             raise UserError(f"the zenoh router did not come up on {endpoint}:\n{router.tail()}")
         return router

@@ -1,4 +1,4 @@
-"""A zenoh router for a fleet: ``python -m scaffold_agents.launch.router --fleet F`` (or ``--listen ENDPOINT``).
+"""``scaffold router --fleet F`` (or ``--listen ENDPOINT``): a zenoh router for a fleet.
 
 The Python zenoh package ships no ``zenohd``; a session in router mode is a real
 router. It prints ``ready`` once listening and runs until SIGINT/SIGTERM.
@@ -18,19 +18,46 @@ import sys
 import threading
 
 import zenoh
+from pydantic import ValidationError
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime.config import Zenoh, is_loopback_endpoint, load_fleet
 from scaffold_agents.runtime.transport import zenoh_config
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__)
+def _positive_int(text: str) -> int:
+    # ArgumentTypeError: argparse prints this message after the flag's name and exits 2, no traceback.
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive whole number of milliseconds, got {text!r}")
+    return value
+
+
+def _flag_error(error: dict) -> str:
+    flag = "--" + str(error["loc"][0]).replace("_", "-") if error["loc"] else "--listen"
+    return f"{flag}: {error['msg'].removeprefix('Value error, ')}"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", action="append", help="endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)")
     parser.add_argument("--fleet", help="fleet file: its [zenoh] router endpoint, lease, TLS and access control")
-    parser.add_argument("--identity", default="router", help="certificate name when the fleet uses TLS (default router)")
-    parser.add_argument("--lease-ms", type=int, default=None)
-    args = parser.parse_args(argv)
+    parser.add_argument("--identity", default="router",
+                        help="certificate name when the fleet uses TLS (default router)")
+    parser.add_argument("--lease-ms", type=_positive_int, default=None,
+                        help="zenoh lease in ms (default: the fleet's, or 1000)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m scaffold_agents.launch.router``, kept so older service files keep working."""
+    parser = argparse.ArgumentParser(prog="scaffold router", description=__doc__)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())
@@ -53,18 +80,22 @@ def main(argv: list[str] | None = None) -> int:
                 raise UserError("give --listen ENDPOINT or --fleet FLEET.toml")
             listen = args.listen
             exposed = [e for e in listen if not is_loopback_endpoint(e)]
+            try:
+                settings = Zenoh(mode="router", listen=listen, lease_ms=args.lease_ms or 1000, insecure=bool(exposed))
+            except ValidationError as exc:
+                # A mistyped endpoint or lease is the user's mistake: one line, not pydantic's report.
+                raise UserError("; ".join(_flag_error(e) for e in exc.errors())) from None
             if exposed:
                 print(f"router: plain TCP on {', '.join(exposed)}: anyone who reaches it can publish to the "
                       f"fleet (use --fleet with a [zenoh.tls] table beyond a test network)", file=sys.stderr)
-            settings = Zenoh(mode="router", listen=listen, lease_ms=args.lease_ms or 1000, insecure=bool(exposed))
         config = zenoh_config(settings, mode="router", connect=[], listen=listen, identity=args.identity,
                               access_control=access_control)
         session = zenoh.open(config)
     except UserError as exc:
-        print(f"router: {exc}", file=sys.stderr)
+        print(f"scaffold router: error: {exc}", file=sys.stderr)
         return 2
     except zenoh.ZError as exc:
-        print(f"router: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr)
+        print(f"scaffold router: error: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr)
         return 2
     tls = "TLS, access control on" if access_control else ("TLS" if settings.tls else "plain TCP")
     print(f"ready ({', '.join(listen)}, {tls})", flush=True)

@@ -41,7 +41,7 @@ def nest(flat: dict[str, object]) -> dict:
 
 
 def zenohd_config(fleet: Fleet, keys_dir: str, listen: list[str] | None = None) -> dict:
-    """A Rust ``zenohd`` config equivalent to ``python -m scaffold_agents.launch.router --fleet``:
+    """A Rust ``zenohd`` config equivalent to ``scaffold router --fleet``:
     the same settings as the fleet's processes, the ``router`` certificate in ``keys_dir`` and,
     unless the fleet turns it off, the fleet's access-control rules."""
     from scaffold_agents.security.acl import access_control

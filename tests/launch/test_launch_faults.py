@@ -101,7 +101,7 @@ def test_a_killed_router_is_restarted_and_the_run_goes_on(tmp_path):
         launch.wait_line("cf1 airborne", 120)
         launch.wait_line("cf2 airborne", 30)
         time.sleep(1.0)
-        router = launch.pid_of("scaffold_agents.launch.router")
+        router = launch.pid_of("scaffold_agents.cli router ")
         os.kill(router, signal.SIGKILL)
         launch.wait_line("router back", 30)
         metrics = launch.result()

@@ -4,7 +4,6 @@ scenario against the lab and the router in the root namespace, only over veth li
 from __future__ import annotations
 
 import re
-import sys
 import threading
 import time
 
@@ -43,8 +42,7 @@ def test_pair_flies_with_each_robot_on_its_own_host(tmp_path):
         robots = []
         try:
             listen = [f"tcp/127.0.0.1:{port}"] + [f"tcp/{h.host_ip}:{port}" for h in hosts.namespaces]
-            router = group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router",
-                                            *sum((["--listen", e] for e in listen), [])])
+            router = group.start("router", scaffold_command("router", *sum((["--listen", e] for e in listen), [])))
             assert wait_tcp("127.0.0.1", port, 15, router), router.tail()
             sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_path)))
             for robot, host in zip(fleet.robots, hosts.namespaces):

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 from scaffold_agents.cli import main as scaffold
-from scaffold_agents.launch.processes import ProcessGroup, wait_tcp
+from scaffold_agents.launch.processes import ProcessGroup, scaffold_command, wait_tcp
 from scaffold_agents.runtime.config import Fleet, load_fleet
 from tests.fleets import localized_fleet
 
@@ -42,8 +41,7 @@ class SecureFleet:
         return self.fleet.zenoh.router
 
     def start_router(self) -> None:
-        router = self.group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router",
-                                             "--fleet", str(self.path)])
+        router = self.group.start("router", scaffold_command("router", "--fleet", str(self.path)))
         host, port = self.endpoint.split("/", 1)[1].rsplit(":", 1)
         assert wait_tcp(host, int(port), 15, router), router.tail()
 

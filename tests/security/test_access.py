@@ -1,6 +1,6 @@
 """Mutual TLS and the router's access control, end to end on localhost.
 
-The router is a real ``python -m scaffold_agents.launch.router --fleet F``
+The router is a real ``scaffold router --fleet F``
 process; every other party is its own zenoh client session holding one
 certificate made by ``scaffold keys init``.
 """

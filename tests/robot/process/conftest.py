@@ -7,7 +7,6 @@ same code as ``scaffold launch``; every process is stopped by PID at the end.
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -80,7 +79,7 @@ class Lab:
     def start(self) -> "Lab":
         endpoint = self.fleet.zenoh.router
         host, port = endpoint.split("/")[1].rsplit(":", 1)
-        router = self.group.start("router", [sys.executable, "-m", "scaffold_agents.launch.router", "--listen", endpoint])
+        router = self.group.start("router", scaffold_command("router", "--listen", endpoint))
         assert wait_tcp(host, int(port), 15, router), router.tail()
         sim = self.group.start("sim", scaffold_command("sim", "--fleet", str(self.fleet_path)))
         for robot in self.fleet.robots:
