@@ -48,7 +48,8 @@ log = logging.getLogger("scaffold.robot")
 
 ONBOARD_DESCENT_MPS = 0.25
 # A drone whose process is gone gets no setpoints: the firmware levels it out after 0.5 s and
-# cuts its motors after 2 s (crtp.md, setpoint watchdog); a margin for the fall on top.
+# cuts its motors after 2 s (the firmware supervisor's setpoint watchdog, which sim/supervisor.py
+# emulates); a margin for the fall on top.
 DEAD_DRONE_GROWTH_S = 2.5
 GROUND_Z_M = 0.05
 # A gone drone seen lying still on the floor this long after its loss has no motors left: it
@@ -322,7 +323,7 @@ class RobotNode:
         try:
             outputs = self.blocks.planning(inputs)
         except Exception as exc:
-            # Keep flying the last plan: it is committed and ends in a hover (DESIGN.md rule 5).
+            # Keep flying the last plan: it is committed and ends in a hover (docs/design.md section 4, rule 5).
             self.counters.plan_failures += 1
             log.error("planning cycle failed: %s", exc)
             return None

@@ -2,7 +2,7 @@
 
 Filled from zenoh callbacks, read by the planning loop, so every method takes
 the lock briefly and copies nothing large (messages are immutable).
-Ages follow DESIGN.md section 4: age = now - made_at + clock skew bound.
+Ages follow docs/design.md section 4: age = now - made_at + clock skew bound.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The fleet file: one TOML file describes a whole fleet (DESIGN.md sections 2-4).
+"""The fleet file: one TOML file describes a whole fleet (docs/design.md sections 2-4).
 
 Everything a process needs to know about the fleet comes from here, validated
 once, so a bad file fails at start-up with one clear line naming the field:

@@ -1,4 +1,4 @@
-"""Every key expression of the fleet (DESIGN.md section 3), built and parsed here only.
+"""Every key expression of the fleet (docs/design.md section 3), built and parsed here only.
 
     scaffold/<fleet>/mocap/<body>          Pose       lab or mocap bridge
     scaffold/<fleet>/robot/<id>/plan       Plan       robot

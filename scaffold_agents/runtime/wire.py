@@ -9,7 +9,7 @@ ndim little-endian uint32 dimensions, then the raw little-endian data, so a
 Decoding is strict and total: :func:`decode` takes any bytes and returns a
 valid message or raises :class:`DecodeError` with a ``reason`` from
 :data:`DECODE_REASONS`. Nothing else escapes (it is fuzzed in the tests).
-Times are absolute Unix seconds from the sender's clock (DESIGN.md section 4).
+Times are absolute Unix seconds from the sender's clock (docs/design.md section 4).
 """
 
 from __future__ import annotations
@@ -139,7 +139,7 @@ class Pose(Message):
 
 
 class Plan(Message):
-    """A robot's trajectory and tracking error bound (DESIGN.md sections 3-4).
+    """A robot's trajectory and tracking error bound (docs/design.md sections 3-4).
 
     The robot promises to track ``positions`` at ``times`` within ``teb_m`` and
     not to change the plan on ``[made_at, committed_until]``.

@@ -1,4 +1,4 @@
-"""``scaffold sim --fleet F``: the simulated lab (DESIGN.md section 2).
+"""``scaffold sim --fleet F``: the simulated lab (docs/design.md section 2).
 
 One process serves every ``udp://`` robot of the fleet as a Crazyflie that
 the real cflib connects to, simulates the humans, and publishes mocap and

@@ -1,6 +1,6 @@
 """Near-hover quadcopter physics for every drone of the lab at once, plus wind gusts.
 
-The model is the one the FaSTrack controller is designed for (DESIGN.md 1),
+The model is the one the FaSTrack controller is designed for (docs/design.md section 1),
 per drone, with world frame x, y, z (z up) and yaw held at 0:
 
     x'  = vx + dvx            vx' = g tan(pitch) + dax

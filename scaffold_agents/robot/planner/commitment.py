@@ -1,6 +1,6 @@
 """The commitment protocol's bookkeeping: where a new plan must start and what it promises.
 
-Rule 1 (DESIGN.md section 4). Plan k, published at ``s_k``, is a promise on
+Rule 1 (docs/design.md section 4). Plan k, published at ``s_k``, is a promise on
 ``[s_k, s_k + H_c]``. The next plan copies the previous one up to that
 promise's end ``c`` and searches only from ``(p(c), c)`` on; its own promise
 runs to ``max(c, t_now + H_c)`` (promises never shrink).

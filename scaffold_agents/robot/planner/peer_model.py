@@ -1,4 +1,4 @@
-"""What a peer's plan tells us about where it can be (DESIGN.md section 4, docs/safety.md).
+"""What a peer's plan tells us about where it can be (docs/design.md section 4, docs/safety.md).
 
 Peer j published plan m (trajectory ``p_m`` from its first time ``t0``,
 committed until ``c``), we hold it at our time ``s``; ``eps`` is the clock-skew

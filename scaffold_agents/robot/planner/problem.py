@@ -182,7 +182,7 @@ class PeerPlan:
         object.__setattr__(self, "teb_m", _vec3(self.teb_m))
 
     def age_s(self, t_now: float, clock_skew_bound_s: float) -> float:
-        """DESIGN.md section 4: now minus the time it was made, plus the skew bound."""
+        """docs/design.md section 4: now minus the time it was made, plus the skew bound."""
         return float(t_now - self.made_at + clock_skew_bound_s)
 
     def is_gone(self, t_now: float, config: PlannerConfig) -> bool:
@@ -280,7 +280,7 @@ class PlanResult:
       boxes and every peer's possible positions on the new piece always hold. It may
       stop short of the goal (``reaches_goal``).
     - "failed": no new plan; ``plan`` is the previous plan's committed part and a hover
-      at its end (DESIGN.md rule 5), with ``reason`` saying why.
+      at its end (docs/design.md section 4, rule 5), with ``reason`` saying why.
     """
 
     status: Status
