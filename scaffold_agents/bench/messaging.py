@@ -103,7 +103,7 @@ class _Router:
     def __init__(self, endpoint: str, fleet_file: Path | None) -> None:
         from scaffold_agents.launch.processes import wait_tcp
 
-        args = [sys.executable, "-m", "scaffold_agents.launch.router", "--listen", endpoint]
+        args = [sys.executable, "-m", "scaffold_agents.cli", "router", "--listen", endpoint]
         if fleet_file is not None:
             args += ["--fleet", str(fleet_file)]
         self.proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

@@ -82,12 +82,26 @@ def run(args: argparse.Namespace) -> dict:
             return proc
 
         try:
-            router = start([sys.executable, "-m", "scaffold_agents.launch.router", "--listen", endpoint],
+            router = start([sys.executable, "-m", "scaffold_agents.cli", "router", "--listen", endpoint],
                            stdout=subprocess.PIPE, text=True)
-            if router.stdout.readline().strip() != "ready":
+            # The router's first line is "ready (<endpoints>, <tls>)".
+            if not router.stdout.readline().startswith("ready"):
                 raise UserError("the zenoh router did not start")
             lab = start([sys.executable, "-m", "scaffold_agents.cli", "sim", "--fleet", str(fleet_path),
                          "--status-every", "0", *zenoh_args], stderr=subprocess.PIPE, text=True)
+            # Its "scaffold sim: ..." line says the drones' UDP ports are open: the load generator's
+            # cflib connects at once and fails on a port not yet bound (seen on a loaded machine).
+            lab_up = threading.Event()
+
+            def watch_lab() -> None:
+                for line in lab.stderr:
+                    if line.startswith("scaffold sim:"):
+                        lab_up.set()
+                        return
+
+            threading.Thread(target=watch_lab, daemon=True).start()
+            if not lab_up.wait(60.0):
+                raise UserError("the simulated lab did not come up within 60 s")
             observer = Transport.open(Zenoh(mode="client"), connect=[endpoint])
 
             def count(received) -> None:
