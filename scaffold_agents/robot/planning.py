@@ -23,7 +23,6 @@ Which plan a cycle makes depends on the mission:
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -192,7 +191,7 @@ class PlanningCycle:
             if keeper.may_land_near(t) and not _clean(result) and self._go_land_near(request):
                 return self._to_target(request)
             if keeper.stuck(t):
-                urgent = self._become_urgent(request, result)
+                urgent = self._become_urgent(request)
                 if urgent is not None:
                     return urgent, GOAL
                 self._choose_fallback(request)
@@ -202,7 +201,7 @@ class PlanningCycle:
             if _clean(result):
                 keeper.back_to_goal(t)
                 return result, GOAL
-            urgent = self._become_urgent(request, result)
+            urgent = self._become_urgent(request)
             if urgent is not None:
                 return urgent, GOAL
             self._choose_fallback(request)
@@ -212,17 +211,14 @@ class PlanningCycle:
         """A plan to the keeper's waiting place or landing spot."""
         return self.planner.plan(replace(request, goal=self.keeper.point)), self.keeper.kind
 
-    def _become_urgent(self, request: PlanRequest, plain: PlanResult) -> PlanResult | None:
+    def _become_urgent(self, request: PlanRequest) -> PlanResult | None:
         """Boxed in by priorities? If ranking above every non-urgent robot lets a plan reach the goal
-        cleanly, or at least ``urgent_gain_s`` sooner than ``plain`` (this cycle's plan at its own
-        rank) when both count on people moving on, take that rank (and that plan) and give it
-        ``urgent_max_s`` to make progress."""
+        cleanly, take that rank (and that plan) and give it ``urgent_max_s`` to make progress."""
         if self._urgent_since is not None or not request.peers or request.t_now < self._urgent_again_at:
             return None
         ranked = replace(request, priority=rank(self.spec.priority, True))
         result = self.planner.plan(ranked)
-        sooner = _arrival(result) + self.spec.target.urgent_gain_s <= _arrival(plain)
-        if not (_clean(result) or (math.isfinite(_arrival(result)) and sooner)):
+        if not _clean(result):
             return None
         self._urgent_since = request.t_now
         self.keeper.back_to_goal(request.t_now)
@@ -342,13 +338,6 @@ class PlanningCycle:
         t = inputs.t_now
         plan = Plan(Trajectory.hover(t, position), made_at=t, committed_until=t + self.spec.commit_horizon_s)
         return PlanningOutputs(plan, state, False, tuple(float(v) for v in teb), **common)
-
-
-def _arrival(result: PlanResult) -> float:
-    """When an "ok" plan reaches the goal (its last sample), inf for any other plan."""
-    if result.status != "ok" or not result.reaches_goal or result.plan is None:
-        return float("inf")
-    return float(result.plan.trajectory.times[-1])
 
 
 def _clean(result: PlanResult) -> bool:

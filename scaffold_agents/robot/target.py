@@ -49,10 +49,6 @@ class TargetSettings:
     waiting_detour_m: float = 1.0
     # An urgent robot (boxed in by higher-priority tubes) that makes no progress gives it up after this.
     urgent_max_s: float = 20.0
-    # Urgency also when both plans count on people moving on, if ranking first gets there this
-    # much sooner: the peers ahead, not the people, are what holds the robot (corridor seed 0:
-    # a higher-ranked robot postponing its pass through a corridor kept the others out of it).
-    urgent_gain_s: float = 5.0
 
 
 class TargetKeeper:

@@ -47,14 +47,12 @@ def _blocker(t: float) -> PeerPlan:
     return PeerPlan("cf1", 0, hover, np.full(3, 0.1), 0.05, 0.4, t, t + 0.6)
 
 
-def _fly(cycle, t_end: float, t: float = T0, previous=None, stander: tuple[float, float] | None = None):
-    """Fly the cycle against the blocker; ``stander``: a person standing there, observed every cycle."""
+def _fly(cycle, t_end: float, t: float = T0, previous=None):
     pose = OwnPose(T0, (6.0, 3.0, 1.0), (0.0, 0.0, 0.0))
     outputs = []
     while t < t_end:
-        seen = {"h1": [(t - 0.05, *stander), (t, *stander)]} if stander else {}
         inputs = PlanningInputs(t_now=t, mode="flying", wants_flight=True, goal=(1.0, 5.0, 0.0),
-                                pose=OwnPose(t, pose.position, pose.velocity), pose_age_s=0.01, observations=seen,
+                                pose=OwnPose(t, pose.position, pose.velocity), pose_age_s=0.01, observations={},
                                 peers=(_blocker(t),), previous=previous)
         out = cycle.run(inputs)
         previous = out.plan
@@ -80,21 +78,6 @@ def test_a_robot_boxed_in_by_a_higher_priority_tube_declares_itself_urgent_and_g
     t_first, first = urgent[0]
     assert t_first >= T0 + 3.0 - 1e-6
     assert first.status == "ok" and first.plan.trajectory.positions[-1][:2].tolist() == [1.0, 5.0]
-
-
-def test_boxed_in_while_a_person_stands_by_the_way_the_robot_still_turns_urgent(fleet):
-    """A person standing past the corridor makes every plan count on them moving on, so no plan is
-    ever "clean"; ranking first still gets the robot to its goal long before the blocker's hover
-    ends, and that is what urgency is for (corridor seed 0: robots held behind a higher-ranked one
-    that kept postponing its own pass)."""
-    cycle = build_planning_cycle(fleet, "cf2")
-    outputs = _fly(cycle, T0 + 5.0, stander=(2.3, 3.0))
-    urgent = [(t, o) for t, o in outputs if o.urgent]
-    assert urgent, "boxed in by the tube with a person by the way: the robot must still raise its rank"
-    t_first, first = urgent[0]
-    assert t_first >= T0 + 3.0 - 1e-6
-    assert first.status == "ok" and "assuming the humans near the way move on" in first.reason, first.reason
-    assert first.plan.trajectory.positions[-1][:2].tolist() == [1.0, 5.0]
 
 
 def test_an_urgent_robot_that_makes_no_progress_gives_its_rank_up(fleet):
