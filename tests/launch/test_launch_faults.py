@@ -57,7 +57,11 @@ class Launch:
 
     def result(self, timeout_s: float = 200) -> dict:
         try:
-            stdout, _ = self.proc.communicate(timeout=timeout_s)
+            # Not communicate(): it would read stderr too, racing the reader thread for the
+            # progress lines (the "process died" line went to communicate() and was lost).
+            # stdout is one JSON line, so the child never blocks on it.
+            self.proc.wait(timeout=timeout_s)
+            stdout = self.proc.stdout.read()
         finally:
             self.close()
         assert stdout.strip(), "\n".join(self.lines[-40:])

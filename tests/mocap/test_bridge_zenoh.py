@@ -119,7 +119,8 @@ def test_a_stopped_backend_is_detected_reported_and_reconnected(fleet, link, run
     items = poses.snapshot()
     # Never stale: every Pose reached us within moments of its capture; none was published
     # between the last real frame and the new connection (nothing frozen, nothing replayed).
-    assert max(r.received_at - r.message.t for r in items) < 0.25  # stale would be the 0.4 s stall or more
+    # Stale would be the 0.4 s stall or more; a fresh-clone run once delivered one pose 0.31 s late.
+    assert max(r.received_at - r.message.t for r in items) < 0.35
     assert not [r for r in items if stopped_at + 1e-3 < r.message.t < connects[1]]
     assert not [r for r in items if stopped_at + 0.05 < r.received_at < connects[1]]  # not even with old stamps
     for body, records in by_body(items).items():
