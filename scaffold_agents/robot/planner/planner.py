@@ -85,6 +85,17 @@ def _hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb
 
 
 @njit(cache=True)
+def _hovers_free(points, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
+    """(N,) uint8: 1 where holding the point from t_from on never meets an obstacle."""
+    scratch = np.zeros((4, 3))
+    out = np.zeros(points.shape[0], dtype=np.uint8)
+    for i in range(points.shape[0]):
+        if hover_free(points[i], t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+            out[i] = 1
+    return out
+
+
+@njit(cache=True)
 def _longest_free_hover(points, t_from, horizons_s, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
     """(index, horizon): the first point whose hover from t_from is free for the longest of the horizons.
 
@@ -642,9 +653,17 @@ class TrajectoryPlanner:
         if wave.status == FOUND:
             return self._assemble(s, parents, wave)
         k1 = s.layers.k1
+        t_end = s.layers.t_layers[k1]
         candidates = order[np.argsort(unsafe[order], kind="stable")]
-        i, h = _longest_free_hover(s.graph.pos[candidates], s.layers.t_layers[k1], HOLD_FREE_S,
-                                   *hold_obs.kernel_args())
+        horizons = HOLD_FREE_S
+        if hold_obs is not s.moving.hard:
+            # Only the priority tubes may give way past the window: the hard rules (a gone
+            # peer's possible positions) hold for the whole hover.
+            hard_free = _hovers_free(s.graph.pos[candidates], t_end, *s.moving.hard.kernel_args())
+            candidates = candidates[hard_free.astype(bool)]
+        else:
+            horizons = HOLD_FREE_S[:1]
+        i, h = _longest_free_hover(s.graph.pos[candidates], t_end, horizons, *hold_obs.kernel_args())
         if i < 0:
             return None
         path = self._window_path(int(candidates[i]), parents, s.graph.e_src, k1)
