@@ -27,6 +27,7 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Callable
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime import keys
@@ -60,6 +61,39 @@ def _say(text: str) -> None:
     print(f"bench sim: {text}", file=sys.stderr, flush=True)
 
 
+def _line_seen(stream, prefix: str) -> threading.Event:
+    """An event set once a line of ``stream`` starts with ``prefix`` (read on a daemon thread)."""
+    seen = threading.Event()
+
+    def watch() -> None:
+        for line in stream:
+            if line.startswith(prefix):
+                seen.set()
+                return
+
+    threading.Thread(target=watch, daemon=True).start()
+    return seen
+
+
+def _start_router(start: Callable[..., subprocess.Popen], endpoint: str) -> subprocess.Popen:
+    router = start([sys.executable, "-m", "scaffold_agents.cli", "router", "--listen", endpoint],
+                   stdout=subprocess.PIPE, text=True)
+    # The router's first line is "ready (<endpoints>, <tls>)".
+    if not router.stdout.readline().startswith("ready"):
+        raise UserError("the zenoh router did not start")
+    return router
+
+
+def _start_lab(start: Callable[..., subprocess.Popen], fleet_path: Path, zenoh_args: list[str]) -> subprocess.Popen:
+    """The lab, once its drones' UDP ports are open (its "scaffold sim: ..." line): the load
+    generator's cflib connects at once and fails on a port not yet bound (seen on a loaded machine)."""
+    lab = start([sys.executable, "-m", "scaffold_agents.cli", "sim", "--fleet", str(fleet_path),
+                 "--status-every", "0", *zenoh_args], stderr=subprocess.PIPE, text=True)
+    if not _line_seen(lab.stderr, "scaffold sim:").wait(60.0):
+        raise UserError("the simulated lab did not come up within 60 s")
+    return lab
+
+
 def run(args: argparse.Namespace) -> dict:
     fleet = load_fleet(args.fleet)
     text = Path(args.fleet).read_text()
@@ -82,26 +116,8 @@ def run(args: argparse.Namespace) -> dict:
             return proc
 
         try:
-            router = start([sys.executable, "-m", "scaffold_agents.cli", "router", "--listen", endpoint],
-                           stdout=subprocess.PIPE, text=True)
-            # The router's first line is "ready (<endpoints>, <tls>)".
-            if not router.stdout.readline().startswith("ready"):
-                raise UserError("the zenoh router did not start")
-            lab = start([sys.executable, "-m", "scaffold_agents.cli", "sim", "--fleet", str(fleet_path),
-                         "--status-every", "0", *zenoh_args], stderr=subprocess.PIPE, text=True)
-            # Its "scaffold sim: ..." line says the drones' UDP ports are open: the load generator's
-            # cflib connects at once and fails on a port not yet bound (seen on a loaded machine).
-            lab_up = threading.Event()
-
-            def watch_lab() -> None:
-                for line in lab.stderr:
-                    if line.startswith("scaffold sim:"):
-                        lab_up.set()
-                        return
-
-            threading.Thread(target=watch_lab, daemon=True).start()
-            if not lab_up.wait(60.0):
-                raise UserError("the simulated lab did not come up within 60 s")
+            _start_router(start, endpoint)
+            lab = _start_lab(start, fleet_path, zenoh_args)
             observer = Transport.open(Zenoh(mode="client"), connect=[endpoint])
 
             def count(received) -> None:
@@ -113,9 +129,7 @@ def run(args: argparse.Namespace) -> dict:
             load = start([sys.executable, "-m", "scaffold_agents.sim.loadgen", "--fleet", str(fleet_path),
                           *zenoh_args], stdout=subprocess.PIPE, text=True)
             _say(f"{len(fleet.robots)} drones, {len(fleet.humans)} humans: waiting for the load generator to hover")
-            flying = threading.Event()
-            threading.Thread(target=lambda: load.stdout.readline().strip() == "flying" and flying.set(),
-                             daemon=True).start()
+            flying = _line_seen(load.stdout, "flying")
             deadline = time.monotonic() + 60.0
             while not flying.wait(0.2):
                 for name, proc in (("lab", lab), ("load generator", load)):

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import subprocess
 from pathlib import Path
 
@@ -100,15 +99,10 @@ def test_a_cache_dir_that_cannot_be_written_is_a_clear_error(tmp_path):
             prepare_toc_cache(bad)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only directory")
-def test_a_read_only_cache_dir_is_a_clear_error(tmp_path):
-    read_only = tmp_path / "ro"
-    read_only.mkdir(mode=0o500)
-    try:
-        with pytest.raises(TocCacheError, match="Permission denied"):
-            prepare_toc_cache(read_only)
-    finally:
-        read_only.chmod(0o700)
+def test_a_cache_dir_nobody_may_write_is_a_clear_error():
+    # /proc/self is a directory that not even root can create files in (a permission bit would not stop root).
+    with pytest.raises(TocCacheError, match="TOC cache directory /proc/self is not a writable directory"):
+        prepare_toc_cache("/proc/self")
 
 
 def test_scaffold_robot_refuses_an_unwritable_cache_in_one_line(tmp_path, spawn):
