@@ -80,11 +80,6 @@ def _edges_static_free(p0, p1, exempt, half_width, arena_lo, arena_hi, boxes):
 
 
 @njit(cache=True)
-def _hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
-    return hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, np.zeros((4, 3)))
-
-
-@njit(cache=True)
 def _hovers_free(points, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
     """(N,) uint8: 1 where holding the point from t_from on never meets an obstacle."""
     scratch = np.zeros((4, 3))
@@ -316,7 +311,9 @@ def _ending(found: _Found) -> str:
     """How an escape or a yield ends, for its reason."""
     if found.reaches_goal:
         return "then the goal"
-    return "holding there" if np.isinf(found.hold_free_s) else f"holding there (clear of peers' plans for {found.hold_free_s:g} s)"
+    if np.isinf(found.hold_free_s):
+        return "holding there"
+    return f"holding there (clear of peers' plans for {found.hold_free_s:g} s)"
 
 
 def _risk_error(exc: Exception) -> str:
@@ -655,14 +652,13 @@ class TrajectoryPlanner:
         k1 = s.layers.k1
         t_end = s.layers.t_layers[k1]
         candidates = order[np.argsort(unsafe[order], kind="stable")]
-        horizons = HOLD_FREE_S
-        if hold_obs is not s.moving.hard:
+        relax_tubes = hold_obs is not s.moving.hard
+        if relax_tubes:
             # Only the priority tubes may give way past the window: the hard rules (a gone
             # peer's possible positions) hold for the whole hover.
             hard_free = _hovers_free(s.graph.pos[candidates], t_end, *s.moving.hard.kernel_args())
             candidates = candidates[hard_free.astype(bool)]
-        else:
-            horizons = HOLD_FREE_S[:1]
+        horizons = HOLD_FREE_S if relax_tubes else HOLD_FREE_S[:1]
         i, h = _longest_free_hover(s.graph.pos[candidates], t_end, horizons, *hold_obs.kernel_args())
         if i < 0:
             return None
@@ -929,7 +925,7 @@ class TrajectoryPlanner:
                      for box in peer_obstacles(peer, request.priority, request.half_width, cfg, t_now, commit_end,
                                                commit_end)
                      if box.kind == "commit"]
-            if not boxes or _hover_free(sp.p0, sp.t0 - t_now, *pack_obstacles(boxes, t_now).kernel_args()):
+            if not boxes or _hovers_free(sp.p0[None], sp.t0 - t_now, *pack_obstacles(boxes, t_now).kernel_args())[0]:
                 return cfg.commit_horizon_s
         except Exception:  # a bad request or peer plan: the plain hold (the cycle failed anyway); never raise
             return cfg.commit_horizon_s
