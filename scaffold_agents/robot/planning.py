@@ -225,13 +225,14 @@ class PlanningCycle:
         return result
 
     def _release_urgency(self, t: float) -> None:
-        """Urgency ends with progress toward the goal, or after ``urgent_max_s`` without any (then rests as long)."""
+        """Urgency lasts while it brings progress toward the goal: it ends after ``urgent_max_s``
+        without any (then rests as long)."""
         since = self._urgent_since
         if since is None:
             return
-        if self.keeper.progressed_since(since):
-            self._urgent_since = None
-        elif t - since > self.spec.target.urgent_max_s:
+        # Not at the first progress: corridor seed 1 gave the rank back one step into a corridor a
+        # higher robot was in, which then came on while this one backed out, and again (10 s lost).
+        if t - self.keeper.last_progress(since) > self.spec.target.urgent_max_s:
             # It did not help (the robots ahead may be stuck themselves): wait as long before trying again.
             self._urgent_since = None
             self._urgent_again_at = t + self.spec.target.urgent_max_s

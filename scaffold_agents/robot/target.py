@@ -89,9 +89,9 @@ class TargetKeeper:
         """Aiming at the goal but no progress for ``stuck_after_s``."""
         return self.kind == GOAL and t - self._progress_t >= self.settings.stuck_after_s
 
-    def progressed_since(self, t0: float) -> bool:
-        """Whether the robot got ``progress_m`` closer to its goal after ``t0``."""
-        return self._gain_t > t0
+    def last_progress(self, t0: float) -> float:
+        """When the robot last got ``progress_m`` closer to its goal, or ``t0`` if not since ``t0``."""
+        return max(t0, self._gain_t)
 
     def may_land_near(self, t: float) -> bool:
         """The pad has been blocked by a person for ``land_near_after_s`` (gaps shorter than

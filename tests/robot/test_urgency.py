@@ -87,6 +87,33 @@ def test_an_urgent_robot_that_makes_no_progress_gives_its_rank_up(fleet):
     assert any(flags) and not flags[-1]
 
 
+def _yielding_blocker(t: float, yields: bool) -> PeerPlan:
+    """cf1 as it answers ranks: out of the corridor, aside, while cf2 outranks it; back in otherwise."""
+    if not yields:
+        return _blocker(t)
+    aside = Trajectory.from_waypoints(np.array([t, t + 60.0]), np.array([[6.5, 0.8, 1.0], [6.5, 0.8, 1.0]]))
+    return PeerPlan("cf1", 0, aside, np.full(3, 0.1), 0.05, 0.4, t, t + 0.6)
+
+
+def test_an_urgent_robot_keeps_its_rank_while_it_gains_ground_and_gets_through(fleet):
+    # Corridor seed 1 (2026-12-21): urgency given back at the first 0.5 m of progress left the
+    # robot one step into a corridor the higher robot still needed; each backed out for the other.
+    cycle = build_planning_cycle(fleet, "cf2")
+    t, previous, position, flags = T0, None, np.array([6.0, 3.0, 1.0]), [False]
+    while t < T0 + 40.0 and position[0] > 2.0:
+        inputs = PlanningInputs(t_now=t, mode="flying", wants_flight=True, goal=(1.0, 5.0, 0.0),
+                                pose=OwnPose(t, tuple(position), (0.0, 0.0, 0.0)), pose_age_s=0.01,
+                                observations={}, peers=(_yielding_blocker(t, flags[-1]),), previous=previous)
+        out = cycle.run(inputs)
+        previous = out.plan
+        flags.append(out.urgent)
+        t += 0.1
+        position = np.asarray(previous.trajectory.position_at(t))  # the drone tracks its plan
+    first = flags.index(True)
+    assert position[0] <= 2.0, f"still at {position} after 40 s: the robot did not get through"
+    assert all(flags[first:]), "the rank went back while the robot was still gaining ground"
+
+
 def test_a_robot_on_its_pad_promises_to_stay_before_its_first_flight_plan(fleet):
     # The agreement test's TEB violation (2026-12-20): the first cycle took 0.95 s, and its
     # flight plan, spliced from nothing, had climbed 0.38 m by the time the drone got it.
