@@ -21,7 +21,8 @@ BENCHMARKS: dict[str, str] = {
     "planning": "planner: plan time per robot on a snapshot of the paper's scenario",
     "scale": "per-robot cycle time as humans and robots grow",
     "delay": "delay sweep: collision-free rate vs one-way delay, with and without age-aware inflation",
-    "scenes": "generated rooms (open, two rooms, corridor, plaza) at several delays: success, stuck time, timeout causes",
+    "scenes": "generated rooms (open, two rooms, corridor, plaza) at several delays: success, stuck time, "
+              "timeout causes",
     "mocap": "mocap bridge: pose age and rate from the mock backend through zenoh",
     "record": "flight recorder: messages per second recorded, drops and CPU",
     "sim": "simulated lab: CPU use with the paper's fleet under a cflib load generator",
@@ -31,7 +32,8 @@ BENCHMARKS: dict[str, str] = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=sorted(BENCHMARKS), help="; ".join(f"{k}: {v}" for k, v in BENCHMARKS.items()))
-    parser.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own options (see scaffold bench NAME --help)")
+    parser.add_argument("rest", nargs=argparse.REMAINDER,
+                        help="the benchmark's own options (see scaffold bench NAME --help)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -42,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"benchmark {args.name!r} is not built yet") from None
         raise
     parser = argparse.ArgumentParser(prog=f"scaffold bench {args.name}", description=BENCHMARKS[args.name])
-    parser.add_argument("--json", action="store_true", help="print the result as one JSON object on the last stdout line")
+    parser.add_argument("--json", action="store_true",
+                        help="print the result as one JSON object on the last stdout line")
     module.add_arguments(parser)
     bench_args = parser.parse_args(args.rest)
     result = module.run(bench_args)

@@ -24,8 +24,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from scaffold_agents.bench.sweep import (compute_charge, compute_label, delay_options, parse_delays, ratio_to_first,
-                                         run_timed, sweep_stats)
+from scaffold_agents.bench.sweep import (
+    compute_charge,
+    compute_label,
+    delay_options,
+    parse_delays,
+    ratio_to_first,
+    run_timed,
+    sweep_stats,
+)
 from scaffold_agents.errors import UserError
 
 DEFAULT_DELAYS_MS = (0, 50, 100, 200, 300)
@@ -43,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "end, sensing on time; links: the launcher's topology, every message to and from a "
                              "robot crosses its delayed link (mocap one hop, plans two)")
     parser.add_argument("--loss", type=float, default=0.0, help="message loss probability per hop (default 0)")
-    parser.add_argument("--fleet", default=str(DEFAULT_FLEET), help="scenario fleet file (default deploy/eval_swap.toml)")
+    parser.add_argument("--fleet", default=str(DEFAULT_FLEET),
+                        help="scenario fleet file (default deploy/eval_swap.toml)")
     parser.add_argument("--seed", type=int, default=0, help="first episode seed (default 0)")
     parser.add_argument("--rows", default=None, metavar="FILE",
                         help="append every episode's summary to FILE (JSON lines) and skip episodes already in it")

@@ -43,7 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="measure plain TCP and mutual TLS side by side (through the router: TLS + access control)")
     parser.add_argument("--topology", choices=["peer", "router", "both"], default=None,
                         help="peer to peer, through a router process, or both (default: peer; both with --tls)")
-    parser.add_argument("--rounds", type=int, default=1, help="repeat every case this many times, interleaved (default 1)")
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="repeat every case this many times, interleaved (default 1)")
 
 
 def _stats(latencies_s: list[float], sent: int, rejected: int) -> dict:

@@ -61,7 +61,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"seconds the humans walk (and are observed) before take-off (default {PREROLL_S})")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a PlannerConfig field (e.g. human_hold_margin_m=0.5), repeatable")
-    parser.add_argument("--no-cold-compile", action="store_true", help="skip measuring the JIT compile time from an empty cache")
+    parser.add_argument("--no-cold-compile", action="store_true",
+                        help="skip measuring the JIT compile time from an empty cache")
 
 
 def _log(message: str) -> None:
@@ -83,7 +84,8 @@ def _teb(robot_type) -> tuple[np.ndarray, str]:
         if np.isfinite(teb).all() and (teb > 0).all():
             return teb, "fastrack"
     except Exception as exc:  # the FaSTrack block may not be there yet: say so in the output
-        _log(f"bench planning: FaSTrack TEB unavailable ({type(exc).__name__}: {exc}); using 1.25 x the closed-form bound")
+        _log(f"bench planning: FaSTrack TEB unavailable ({type(exc).__name__}: {exc}); "
+             "using 1.25 x the closed-form bound")
     g = 9.81
     a_xy = g * math.tan(robot_type.max_tilt_rad)
     a_z = min(robot_type.thrust_max_mps2 - g, g - robot_type.thrust_min_mps2)
@@ -250,7 +252,8 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
                          plan.committed_until)
                 for other, plan in published.items() if other != robot.id
             )
-            request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64), np.asarray(robot.goal, dtype=np.float64),
+            request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64),
+                                  np.asarray(robot.goal, dtype=np.float64),
                                   rt.planner_speed_mps, tebs[robot.id], robot.body_radius_m, robot.priority,
                                   peers=peers, risk=risk.probability, risk_per_human=risk.per_human,
                                   previous=flying[robot.id])

@@ -66,10 +66,12 @@ def _progress(message: str) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", action="append", metavar="FILE", help="a pedestrian file (frame id x y); repeatable. "
                         "Default: every *.txt in the repository's data/pedestrians")
-    parser.add_argument("--fleet", default=str(DEFAULT_FLEET), help="fleet file for the simulated runs (default: deploy/paper.toml)")
+    parser.add_argument("--fleet", default=str(DEFAULT_FLEET),
+                        help="fleet file for the simulated runs (default: deploy/paper.toml)")
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds per simulated population")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--fixed-beta", type=float, default=None, help="beta of the fixed-beta predictor (default: the largest)")
+    parser.add_argument("--fixed-beta", type=float, default=None,
+                        help="beta of the fixed-beta predictor (default: the largest)")
     parser.add_argument("--no-sim", action="store_true", help="skip the simulated populations (and the timing)")
     parser.add_argument("--no-data", action="store_true", help="skip the real pedestrian files")
     parser.add_argument("--time-scale", type=float, default=1.0, metavar="K",
@@ -131,7 +133,8 @@ def simulate_interacting(fleet, duration_s: float, seed: int) -> tuple[np.ndarra
     """Truth (T,), (T, H, 2) at 100 Hz: the fleet's humans crossing back and forth, among moving robots."""
     from scaffold_agents.sim.humans import Crowd, SimHuman
 
-    humans = [SimHuman(h.id, h.start, (tuple(h.goals[-1]), tuple(h.start)), h.speed_mps, h.radius_m, "loop") for h in fleet.humans]
+    humans = [SimHuman(h.id, h.start, (tuple(h.goals[-1]), tuple(h.start)), h.speed_mps, h.radius_m, "loop")
+              for h in fleet.humans]
     arena = ((fleet.arena.min[0], fleet.arena.min[1]), (fleet.arena.max[0], fleet.arena.max[1]))
     obstacles = [((o.min[0], o.min[1]), (o.max[0], o.max[1])) for o in fleet.obstacles]
     crowd = Crowd(humans, arena, obstacles, seed)
@@ -151,7 +154,8 @@ def simulate_interacting(fleet, duration_s: float, seed: int) -> tuple[np.ndarra
     return times, xy
 
 
-def simulate_model_walkers(model: PredictionModel, n_humans: int, duration_s: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def simulate_model_walkers(model: PredictionModel, n_humans: int, duration_s: float,
+                           seed: int) -> tuple[np.ndarray, np.ndarray]:
     """Truth at 100 Hz for humans that follow the model: every dt a Boltzmann action at the
     current (continuous) position, at the hidden speed, with (speed, beta, goal) redrawn from
     the prior with the model's mixing probability per step. A walker within half a step of
@@ -264,7 +268,8 @@ def run_sim_population(
                 predict_ms_p50=round(float(np.percentile(predict_ms, 50)), 3),
                 predict_ms_p99=round(float(np.percentile(predict_ms, 99)), 3),
                 observe_us_p50=round(float(np.percentile(observe_us, 50)), 2),
-                observations_per_cycle=round(len(observe_us) and float(sum(len(s) for s in streams) / len(cycle_ms)), 2),
+                observations_per_cycle=round(
+                    len(observe_us) and float(sum(len(s) for s in streams) / len(cycle_ms)), 2),
                 n_cycles=len(cycle_ms),
             )
             timing.update(_risk_timing(last_predictions))
@@ -341,7 +346,8 @@ def run_pedestrians(path: Path, fleet, fixed_beta: float, time_scale: float = 1.
         "fixed_beta": PredictionModel(betas=[fixed_beta], settings=FIXED_SETTINGS, **common),
     }
     order = np.lexsort((rows[:, 1], rows[:, 0]))
-    out = {"pedestrians": len(tracks), "observations": len(rows), "time_scale": time_scale, "goals": [[round(float(x), 2), round(float(y), 2)] for x, y in goals]}
+    out = {"pedestrians": len(tracks), "observations": len(rows), "time_scale": time_scale,
+           "goals": [[round(float(x), 2), round(float(y), 2)] for x, y in goals]}
     for name, model in models.items():
         predictors: dict = {}
         tally = CoverageTally(LOOKAHEADS)
@@ -421,13 +427,15 @@ def run(args: argparse.Namespace) -> dict:
         t_int, xy_int = simulate_interacting(fleet, args.duration, args.seed)
         _progress("predicting the interacting humans (timed)")
         load_before = os.getloadavg()[0]
-        interacting = run_sim_population(models, t_int, xy_int, np.random.default_rng(args.seed + 1), fleet.mocap.noise_m, timing)
+        interacting = run_sim_population(models, t_int, xy_int, np.random.default_rng(args.seed + 1),
+                                         fleet.mocap.noise_m, timing)
         timing["load_average_1min"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
         timing["cpus"] = os.cpu_count()
         result.update(timing)
         _progress("simulating and predicting model-following humans")
         t_mod, xy_mod = simulate_model_walkers(adaptive, max(1, len(fleet.humans)), args.duration, args.seed + 2)
-        model_following = run_sim_population(models, t_mod, xy_mod, np.random.default_rng(args.seed + 3), fleet.mocap.noise_m)
+        model_following = run_sim_population(models, t_mod, xy_mod, np.random.default_rng(args.seed + 3),
+                                             fleet.mocap.noise_m)
         result["calibration"] = {"sim_model": model_following, "sim_interacting": interacting, "pedestrians": {}}
     else:
         result["calibration"] = {"pedestrians": {}}

@@ -107,7 +107,8 @@ def scale_fleet(base, robots: int, humans: int, seed: int):
                     "start": start, "goal": goal}))
     if len(placed) < robots:
         raise UserError(f"cannot place {robots} robots on rings in this room")
-    fleet = base.model_copy(update={"robots": placed, "links": [], "mocap": base.mocap.model_copy(update={"occlusions": []})})
+    fleet = base.model_copy(update={"robots": placed, "links": [],
+                                    "mocap": base.mocap.model_copy(update={"occlusions": []})})
     walkers = random_walkers(fleet.model_copy(update={"humans": base.humans[:1]}), seed, count=humans)
     walkers = [w.model_copy(update={"goals": w.goals[:1]}) for w in walkers]
     return Fleet.model_validate(fleet.model_copy(update={"humans": walkers}).model_dump())

@@ -23,8 +23,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from scaffold_agents.bench.sweep import (JITTER_FRACTION, compute_charge, compute_label, delay_options, parse_delays,
-                                         ratio_to_first, run_timed, sweep_stats)
+from scaffold_agents.bench.sweep import (
+    JITTER_FRACTION,
+    compute_charge,
+    compute_label,
+    delay_options,
+    parse_delays,
+    ratio_to_first,
+    run_timed,
+    sweep_stats,
+)
 from scaffold_agents.errors import UserError
 
 DEFAULT_DELAYS_MS = (0, 100, 300)

@@ -18,7 +18,8 @@ DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--fleet", metavar="FILE", default=None, help=f"fleet file (default {DEFAULT_FLEET.name} in deploy/)")
+    parser.add_argument("--fleet", metavar="FILE", default=None,
+                        help=f"fleet file (default {DEFAULT_FLEET.name} in deploy/)")
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--robot", metavar="ID", help="use this robot's type")
     which.add_argument("--type", metavar="NAME", help="use this robot type (default: the first robot's)")
@@ -26,8 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=5.0, help="seconds per episode (default 5)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--lag-model", choices=("angle", "accel"), default="angle",
-                        help="plant attitude lag on the angle (default; the controller models g tan(angle)) or exactly as modelled")
-    parser.add_argument("--skip-pde", action="store_true", help="skip the continuous-time game on the upwind PDE solver")
+                        help="plant attitude lag on the angle (default; the controller models g tan(angle)) "
+                             "or exactly as modelled")
+    parser.add_argument("--skip-pde", action="store_true",
+                        help="skip the continuous-time game on the upwind PDE solver")
 
 
 def _robot_type(args: argparse.Namespace):
@@ -54,7 +57,8 @@ def _controller_call_us(solution, actuator, rng: np.random.Generator, calls: int
     inputs = []
     for _ in range(200):
         ref = rng.uniform(-5, 5, 3)
-        inputs.append((tuple(ref + rng.uniform(-1, 1, 3) * teb), tuple(rng.uniform(-0.5, 0.5, 3)), tuple(ref), tuple(rng.uniform(-0.4, 0.4, 3))))
+        inputs.append((tuple(ref + rng.uniform(-1, 1, 3) * teb), tuple(rng.uniform(-0.5, 0.5, 3)), tuple(ref),
+                       tuple(rng.uniform(-0.4, 0.4, 3))))
     controller.control(*inputs[0])  # compile / load the kernel outside the timing
     batches = []
     per_batch = len(inputs)
@@ -87,7 +91,8 @@ def run(args: argparse.Namespace) -> dict:
         start = time.perf_counter()
         reloaded = load_or_compute(params, cache_dir=empty_cache, margin_m=robot_type.teb_margin_m)
         load_s = time.perf_counter() - start
-        if not reloaded.loaded_from_cache or not np.array_equal(reloaded.tracking_error_bound_m, solution.tracking_error_bound_m):
+        if not reloaded.loaded_from_cache or not np.array_equal(reloaded.tracking_error_bound_m,
+                                                                solution.tracking_error_bound_m):
             raise RuntimeError("the cache did not give back the same solution")
     rng = np.random.default_rng(args.seed)
     print("timing the controller...", file=sys.stderr, flush=True)
@@ -106,7 +111,8 @@ def run(args: argparse.Namespace) -> dict:
         "cache_load_s": round(load_s, 4),
         "max_error_ratio": [round(float(x), 4) for x in mc.max_error_ratio],
         "max_error_m": [round(float(x), 5) for x in mc.max_error_m],
-        "max_error_ratio_by_adversary": {k: [round(float(x), 4) for x in v] for k, v in mc.max_error_ratio_by_adversary.items()},
+        "max_error_ratio_by_adversary": {k: [round(float(x), 4) for x in v]
+                                         for k, v in mc.max_error_ratio_by_adversary.items()},
         "mc_control_steps": mc.control_steps,
         "mc_episodes": mc.episodes,
         "mc_episode_s": round(mc.duration_s, 3),
@@ -116,10 +122,12 @@ def run(args: argparse.Namespace) -> dict:
         "mc_max_value_over_level_m": [round(float(x), 6) for x in mc.max_value_over_level],
         "controller_call_us_p50": round(call_us["p50"], 2),
         "controller_call_us_p99": round(call_us["p99"], 2),
-        "bound_terms_m": {GROUPS[g]: {k: round(v, 5) for k, v in solution.axes[g].bound_terms.items()} for g in range(2)},
+        "bound_terms_m": {GROUPS[g]: {k: round(v, 5) for k, v in solution.axes[g].bound_terms.items()}
+                          for g in range(2)},
         "last_period_rise_m": {GROUPS[g]: round(solution.axes[g].last_period_rise_m, 6) for g in range(2)},
         "grid_points": solution.settings.grid_points,
-        "horizon_periods": {GROUPS[g]: round(solution.axes[g].horizon_s / solution.axes[g].game.worst_case_period(), 2) for g in range(2)},
+        "horizon_periods": {GROUPS[g]: round(solution.axes[g].horizon_s / solution.axes[g].game.worst_case_period(), 2)
+                            for g in range(2)},
         "converged": all(axis.converged for axis in solution.axes),
     }
     if not args.skip_pde:

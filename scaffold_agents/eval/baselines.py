@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     parser.add_argument("--runs", type=int, default=20, help="seeded episodes per variant and delay (default 20)")
     parser.add_argument("--delays", default="0", help="one-way delays in ms, comma separated (default 0)")
-    parser.add_argument("--scope", choices=("peers", "links"), default="peers", help="what the delay acts on (see bench delay)")
+    parser.add_argument("--scope", choices=("peers", "links"), default="peers",
+                        help="what the delay acts on (see bench delay)")
     parser.add_argument("--variants", default=",".join(v for v in VARIANTS if v != "no_inflation"),
                         help="comma separated (default: every variant but the delay ablation)")
     parser.add_argument("--fleet", default=str(DEFAULT_FLEET))
@@ -77,7 +78,8 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.eval.baselines", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.eval.baselines",
+                                     description=__doc__.splitlines()[0])
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:

@@ -21,8 +21,9 @@ its plan leaves the robot when the computation would have ended: after the
 cycle's measured CPU time (``compute="cpu"``, the default: what it costs on this
 machine, not inflated by other jobs sharing the cores), its wall time
 (``"wall"``, what a loaded machine would add) or a fixed number of seconds
-(``compute=0.005``: then an episode is reproducible to the bit from its seed). As in ``scaffold robot``, a cycle that overruns its period
-delays the next one (no catching up). The tracker switches to a new plan at
+(``compute=0.005``: then an episode is reproducible to the bit from its seed).
+As in ``scaffold robot``, a cycle that overruns its period delays the next one
+(no catching up). The tracker switches to a new plan at
 the cycle's start rather than ~5 ms later; the new plan agrees with the old one
 on its committed part (rule 1), so that changes nothing it flies.
 
@@ -271,8 +272,9 @@ def reference_conflicts(run: RunData, airborne: np.ndarray) -> dict:
     return {"episodes": count, "min_gap_m": None if min_gap is None else round(min_gap, 4)}
 
 
-# Over 80 lines. Not yet split into steps: it shares the robot loop schedule with robot/process.py, which the refactoring issue unifies (issue 19).
-def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOptions()) -> EpisodeResult:
+# Over 80 lines. Not yet split into steps: it shares the robot loop schedule with robot/process.py, which the
+# refactoring issue unifies (issue 19).
+def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOptions()) -> EpisodeResult:  # noqa: C901
     """Fly ``fleet`` once in simulated time; ``seed`` draws the network, the loop phases and (via the
     fleet's ``sim.seed``) the lab's randomness."""
     started = time.perf_counter()
@@ -388,7 +390,8 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
                     next_plan[i] = t + spent
         if t >= done_check:
             done_check = t + 0.1
-            if all(node_started) and all(node.mission.mode in TERMINAL_MODES for node in nodes) and t > max(starts) + 1.0:
+            if all(node_started) and all(node.mission.mode in TERMINAL_MODES for node in nodes) \
+                    and t > max(starts) + 1.0:
                 outcome = "completed"
                 # Let the last commands take effect (a landed drone's motors cut) before the truth ends.
                 core.advance(t + SETTLE_S)

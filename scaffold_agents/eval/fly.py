@@ -36,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jitter", type=float, default=None, help="jitter in ms (default a quarter of the delay)")
     parser.add_argument("--scope", choices=("links", "peers"), default="links",
                         help="links (default, as scaffold launch --delay) or peers (only robot-to-robot plans)")
-    parser.add_argument("--timeout", type=float, default=None, help="simulated seconds (default the fleet's mission timeout)")
+    parser.add_argument("--timeout", type=float, default=None,
+                        help="simulated seconds (default the fleet's mission timeout)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)

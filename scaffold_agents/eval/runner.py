@@ -54,7 +54,8 @@ def run_job(item: Job) -> dict:
     summary = result.summary()
     summary["cpu_time_s"] = round(time.process_time() - cpu, 3)
     summary["tag"] = item.tag
-    summary["plan_compute_ms_p50"] = float(np.percentile(result.plan_compute_ms, 50)) if result.plan_compute_ms else None
+    summary["plan_compute_ms_p50"] = (float(np.percentile(result.plan_compute_ms, 50))
+                                      if result.plan_compute_ms else None)
     return summary
 
 

@@ -247,7 +247,8 @@ def _plaza(rng: random.Random, s: PlazaSettings) -> Layout:
     c = (_u(rng, (w / 2 - 2, w / 2 + 2)), _u(rng, (h / 2 - 2, h / 2 + 2)))
     features = [("fountain", (round(c[0] - side / 2, 2), round(c[1] - side / 2, 2)),
                  (round(c[0] + side / 2, 2), round(c[1] + side / 2, 2)))]
-    sizes = [("planter", (2.0, 3.0), (0.8, 1.2)) for _ in range(rng.randint(*s.planters))] + [("kiosk", (1.2, 1.8), None)]
+    sizes = ([("planter", (2.0, 3.0), (0.8, 1.2)) for _ in range(rng.randint(*s.planters))]
+             + [("kiosk", (1.2, 1.8), None)])
     for k, (name, a, b) in enumerate(sizes):
         for _ in range(50):
             dx = _u(rng, a)
@@ -287,7 +288,8 @@ def _pads(layout: Layout, s: SceneSettings) -> list[tuple[Point, int]]:
     """Pad places in every room's corners and along its walls, clear of doors and obstacles."""
     pads: list[tuple[Point, int]] = []
     for r, room in enumerate(layout.rooms):
-        lo_x, lo_y, hi_x, hi_y = room.x0 + s.pad_inset_m, room.y0 + s.pad_inset_m, room.x1 - s.pad_inset_m, room.y1 - s.pad_inset_m
+        lo_x, lo_y = room.x0 + s.pad_inset_m, room.y0 + s.pad_inset_m
+        hi_x, hi_y = room.x1 - s.pad_inset_m, room.y1 - s.pad_inset_m
         xs = [lo_x + k * s.pad_step_m for k in range(int((hi_x - lo_x) / s.pad_step_m) + 1)] + [hi_x]
         ys = [lo_y + k * s.pad_step_m for k in range(int((hi_y - lo_y) / s.pad_step_m) + 1)] + [hi_y]
         ring = [(x, y) for x in xs for y in (lo_y, hi_y)] + [(x, y) for y in ys[1:-1] for x in (lo_x, hi_x)]

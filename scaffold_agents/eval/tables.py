@@ -26,11 +26,13 @@ def _kinds(counts: dict) -> str:
 
 def delay_table(result: dict) -> str:
     lines = [
-        "| one-way delay (ms) | jitter (ms) | plan age p99 (ms) | episodes | collision-free % | collision-free %, inflation off "
+        "| one-way delay (ms) | jitter (ms) | plan age p99 (ms) | episodes | collision-free % "
+        "| collision-free %, inflation off "
         "| episodes with contact r-r/r-h/r-static | same, inflation off "
         "| episodes with reference-box overlap | same, inflation off | min reference-box gap (m) | same, inflation off "
         "| min sep robot-robot (m) | same, inflation off "
-        "| min sep robot-human (m) | success % | timeouts | time to goal (s) | x 0 ms | time to goal, inflation off (s) |",
+        "| min sep robot-human (m) | success % | timeouts | time to goal (s) | x 0 ms "
+        "| time to goal, inflation off (s) |",
         "|" + "---|" * 20,
     ]
     main = result["table"][result["variant"]]
@@ -44,7 +46,8 @@ def delay_table(result: dict) -> str:
             _kinds(row["episodes_with_collision_by_kind"]),
             _kinds(row_off["episodes_with_collision_by_kind"]) if row_off else "-",
             f"{row.get('reference_conflict_episodes', '-')} of {row.get('reference_conflicts_measured_on', '-')}",
-            f"{row_off.get('reference_conflict_episodes', '-')} of {row_off.get('reference_conflicts_measured_on', '-')}",
+            f"{row_off.get('reference_conflict_episodes', '-')} of "
+            f"{row_off.get('reference_conflicts_measured_on', '-')}",
             _fmt(row.get("reference_min_gap_m"), 3), _fmt(row_off.get("reference_min_gap_m"), 3),
             _fmt(row["min_sep_robot_robot_m"]), _fmt(row_off.get("min_sep_robot_robot_m")),
             _fmt(row["min_sep_robot_human_m"]), _fmt(row["success_pct"], 0), str(row["timeouts"]),
@@ -65,7 +68,8 @@ def baselines_table(result: dict) -> str:
         for delay, row in per_delay.items():
             rate = 100.0 - row["collision_free_pct"] if row["collision_free_pct"] is not None else None
             lines.append("| " + " | ".join([
-                variant, delay, _fmt(row["success_pct"], 0), _fmt(rate, 0), _kinds(row["episodes_with_collision_by_kind"]),
+                variant, delay, _fmt(row["success_pct"], 0), _fmt(rate, 0),
+                _kinds(row["episodes_with_collision_by_kind"]),
                 _fmt(row["robots_at_goal_pct"], 0), _fmt(row["time_to_goal_s"], 1), _fmt(row["path_length_m"], 1),
                 _fmt(row["min_sep_robot_robot_m"]), _fmt(row["min_sep_robot_human_m"]),
                 _fmt(row["min_clearance_robot_static_m"]), str(row["timeouts"]),
@@ -79,7 +83,8 @@ def scale_table(result: dict) -> str:
              "|" + "---|" * (len(robots) + 2)]
     for k, humans in enumerate(result["humans"]):
         cells = [f"{p50:.1f} ({p99:.1f})" for p50, p99 in zip(result["cycle_ms"][k], result["cycle_ms_p99"][k])]
-        lines.append(f"| {humans} | " + " | ".join(cells) + f" | {result['max_realtime_robots_by_humans'][str(humans)]} |")
+        most = result["max_realtime_robots_by_humans"][str(humans)]
+        lines.append(f"| {humans} | " + " | ".join(cells) + f" | {most} |")
     return "\n".join(lines)
 
 

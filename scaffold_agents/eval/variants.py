@@ -18,7 +18,7 @@ Building the predictor's model takes about a second per fleet, and a robot proce
 builds its own; the harness builds one per fleet *structure* (everything but the
 humans' routes and the seed) and worker process, and shares it between robots and
 episodes. It is read-only: every robot still has its own predictors and planner.
-"""
+"""  # noqa: E501 (the table's rows cannot be wrapped)
 
 from __future__ import annotations
 

@@ -80,7 +80,8 @@ def bayes_update(belief: np.ndarray, lik: np.ndarray) -> np.ndarray:
     return post / post.sum()
 
 
-def marginals(belief: np.ndarray, n_speeds: int, n_betas: int, n_goals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def marginals(belief: np.ndarray, n_speeds: int, n_betas: int,
+              n_goals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(speed, beta, goal) marginals of a belief over chains ``(v * B + b) * G + g``."""
     cube = belief.reshape(n_speeds, n_betas, n_goals)
     return cube.sum(axis=(1, 2)), cube.sum(axis=(0, 2)), cube.sum(axis=(0, 1))

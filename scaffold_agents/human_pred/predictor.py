@@ -379,7 +379,8 @@ class PredictionModel:
     def n_chains(self) -> int:
         return int(np.prod(self.shape))
 
-    def select_chains(self, belief: np.ndarray, unexplained: float = 0.0, observed_speed: float = math.inf) -> ChainSelection:
+    def select_chains(self, belief: np.ndarray, unexplained: float = 0.0,
+                      observed_speed: float = math.inf) -> ChainSelection:
         """(beta, theta) chains to propagate, their weights and speed mixtures, and the mass left over.
 
         The heaviest pairs, until they (and the standing chain) hold ``chain_mass`` of
@@ -437,7 +438,8 @@ class PredictionModel:
             share = np.cumsum(left[order_v]) / left.sum()
             reach = float(self.speeds[order_v[min(int(np.searchsorted(share, s.chain_mass)), len(share) - 1)]])
         reach = max(reach, float(self.speeds[self.speeds > 0].min()))
-        return ChainSelection(keep.astype(np.int64), weights, np.ascontiguousarray(mix), stand, max(radius, 1), rest, reach)
+        return ChainSelection(keep.astype(np.int64), weights, np.ascontiguousarray(mix), stand, max(radius, 1), rest,
+                              reach)
 
 
 class HumanPredictor:
@@ -737,7 +739,8 @@ class HumanPredictor:
         excess = max(self.observed_speed - mean, 0.0)
         return min(math.sqrt((var + excess * excess) / (mean * mean)), 1.0 / math.sqrt(3.0))
 
-    def _prediction(self, occupancy, leaked, origin, reach: float, sel: ChainSelection, n_steps: int) -> HumanPrediction:
+    def _prediction(self, occupancy, leaked, origin, reach: float, sel: ChainSelection,
+                    n_steps: int) -> HumanPrediction:
         """The prediction record, with the belief's summaries (the unexplained state as the lowest beta)."""
         m = self.model
         u = self.unexplained

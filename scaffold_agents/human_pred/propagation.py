@@ -303,7 +303,8 @@ def summed_area_tables(occupancy):
 
 
 @njit(cache=True)
-def add_reach_disc(occupancy, leaked, free, i0, j0, centre_a, centre_b, reach_cells_per_step, mass, fallback_a, fallback_b):
+def add_reach_disc(occupancy, leaked, free, i0, j0, centre_a, centre_b, reach_cells_per_step, mass, fallback_a,
+                   fallback_b):
     """Add ``mass`` over the free cells the human can reach by each step; the part off the window to ``leaked``.
 
     What a walker we know nothing about can do: any heading, any speed up to the

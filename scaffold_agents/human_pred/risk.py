@@ -162,7 +162,8 @@ class CollisionRisk:
         shape = first.summed_area.shape[1:]
         for p in predictions:
             if p.summed_area.shape[1:] != shape or p.resolution != first.resolution or p.time_step != first.time_step:
-                raise ValueError("all predictions must come from one PredictionModel (same window, resolution, time step)")
+                raise ValueError("all predictions must come from one PredictionModel "
+                                 "(same window, resolution, time step)")
         steps = max(p.summed_area.shape[0] for p in predictions)
         self._tables = np.empty((self.n_humans, steps) + shape, dtype=np.float64)
         self._leaked = np.empty((self.n_humans, steps), dtype=np.float64)
@@ -203,7 +204,8 @@ class CollisionRisk:
         if (hw < 0).any():
             raise ValueError("half widths must be >= 0")
         return _human_probabilities(
-            xy, t, hw, self._tables, self._leaked, self._n_steps, self._t0, self._dt, self._origins, self._res, self._reach
+            xy, t, hw, self._tables, self._leaked, self._n_steps, self._t0, self._dt, self._origins, self._res,
+            self._reach
         )
 
     def probability(self, xy: np.ndarray, t: np.ndarray, half_width: np.ndarray) -> np.ndarray:
@@ -214,5 +216,6 @@ class CollisionRisk:
         """
         xy, t, hw = self._queries(xy, t, half_width)
         return _probability(
-            xy, t, hw, self._tables, self._leaked, self._n_steps, self._t0, self._dt, self._origins, self._res, self._reach
+            xy, t, hw, self._tables, self._leaked, self._n_steps, self._t0, self._dt, self._origins, self._res,
+            self._reach
         )

@@ -14,7 +14,8 @@ from scaffold_agents.launch.supervise import ON_FAILURE
 
 
 def add_common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--delay", type=float, metavar="MS", help="added delay on every robot's link, each direction (ms)")
+    parser.add_argument("--delay", type=float, metavar="MS",
+                        help="added delay on every robot's link, each direction (ms)")
     parser.add_argument("--jitter", type=float, metavar="MS", help="uniform jitter on that delay, +/- (ms)")
     parser.add_argument("--loss", type=float, metavar="P", help="probability that a message to a robot is lost")
     parser.add_argument("--out", type=Path, metavar="DIR", help="run folder (default runs/<time>-<fleet>)")
@@ -64,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
     if result.launch.get("restarts"):
         print("restarted: " + ", ".join(f"{name} x{n}" for name, n in result.launch["restarts"].items()))
     for key in ("robots", "robots_at_goal", "collisions", "min_sep_robot_robot_m", "min_sep_robot_human_m",
-                "teb_violations", "mission_time_s", "plan_ms_p50", "replan_hz_min", "replan_hz_mean_min", "planning_cycles_missed",
+                "teb_violations", "mission_time_s", "plan_ms_p50", "replan_hz_min", "replan_hz_mean_min",
+                "planning_cycles_missed",
                 "tracking_period_p99_ms_max", "tracking_period_max_ms", "message_age_ms_p99"):
         if key in metrics:
             print(f"{key}: {metrics[key]}")

@@ -267,7 +267,8 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
             supervisor.supervise("router", _router_starter(group, fleet_copy, router_endpoint))
             progress.say(f"router on {router_endpoint}")
         robot_connect = _start_delay_proxy(group, links, router_endpoint, progress)
-        recorder = group.start("recorder", scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)),
+        recorder = group.start("recorder",
+                               scaffold_command("record", "--fleet", str(fleet_copy), "--out", str(run_dir)),
                                env={"SCAFFOLD_IDENTITY": "recorder"})
         if not wait_log_line(recorder, "recording", 20.0):
             raise UserError(f"the recorder did not start:\n{recorder.tail()}")

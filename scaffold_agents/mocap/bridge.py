@@ -95,7 +95,8 @@ class _Reader:
                 return
             self.connected_at = time.monotonic()
             bridge._on_connected(self)
-            processor, transport, pose_keys, stats = bridge.processor, bridge.transport, bridge._pose_keys, bridge._stats
+            processor, transport = bridge.processor, bridge.transport
+            pose_keys, stats = bridge._pose_keys, bridge._stats
             while self.current:
                 backend.waitForNextFrame()
                 wall = time.time()
@@ -291,7 +292,8 @@ class Bridge:
         stuck = [r for r in self._abandoned if r.thread.is_alive()]
         self._abandoned = stuck
         if len(stuck) >= self.settings.max_stuck_calls:
-            self.detail = f"{len(stuck)} calls into the {self.settings.system} library never returned: exiting for a restart"
+            self.detail = (f"{len(stuck)} calls into the {self.settings.system} library never returned: "
+                           "exiting for a restart")
             log.error("%d calls into the %s library never returned; exiting so that the service manager "
                       "restarts the bridge", len(stuck), self.settings.system)
             return EXIT_STUCK

@@ -31,7 +31,6 @@ from collections import deque
 from enum import Enum
 
 
-
 class Verdict(Enum):
     PUBLISH = "publish"  # live: stamp it with its arrival time
     WARMUP = "warmup"  # the interval looks live, but the rhythm is not yet re-established
@@ -45,7 +44,8 @@ class FrameClock:
                  live_factor: float = 0.5, resync_frames: int = 3, relearn_after_s: float = 2.0,
                  history: int = 64) -> None:
         if not (0 < burst_factor < live_factor < 1 < gap_factor) or learn_frames < 3 or resync_frames < 1:
-            raise ValueError("need 0 < burst_factor < live_factor < 1 < gap_factor, learn_frames >= 3, resync_frames >= 1")
+            raise ValueError("need 0 < burst_factor < live_factor < 1 < gap_factor, learn_frames >= 3, "
+                             "resync_frames >= 1")
         self.learn_frames = learn_frames
         self.gap_factor = gap_factor
         self.burst_factor = burst_factor

@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def quat_multiply(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+def quat_multiply(a: tuple[float, float, float, float],
+                  b: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
     """Hamilton product a * b of (w, x, y, z) quaternions."""
     aw, ax, ay, az = a
     bw, bx, by, bz = b

@@ -169,7 +169,8 @@ class FrameProcessor:
                 self.counters.poses += len(out)
             return out
 
-    def _read(self, fid: str, rigid_body: Any) -> tuple[tuple[float, float, float], tuple[float, float, float, float]] | None:
+    def _read(self, fid: str,
+              rigid_body: Any) -> tuple[tuple[float, float, float], tuple[float, float, float, float]] | None:
         try:
             p = rigid_body.position
             x, y, z = p.tolist() if hasattr(p, "tolist") else p

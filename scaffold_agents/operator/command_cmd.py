@@ -7,8 +7,8 @@
 from __future__ import annotations
 
 import argparse
-import os
 import getpass
+import os
 import re
 import time
 

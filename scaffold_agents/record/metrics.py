@@ -119,7 +119,8 @@ def point_box_distance(points: np.ndarray, box_min: np.ndarray, box_max: np.ndar
     return np.linalg.norm(gap, axis=-1)
 
 
-def robot_static(positions: np.ndarray, radii: np.ndarray, boxes: Sequence[tuple[Sequence[float], Sequence[float]]]) -> dict:
+def robot_static(positions: np.ndarray, radii: np.ndarray,
+                 boxes: Sequence[tuple[Sequence[float], Sequence[float]]]) -> dict:
     """Robot-static contact: the robot's body sphere intersects an obstacle box.
 
     ``boxes`` is a list of (min, max) corners. ``min_clearance_m`` is the

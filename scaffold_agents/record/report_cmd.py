@@ -50,8 +50,8 @@ def run(args: argparse.Namespace) -> int:
     metrics = write_report(run_dir, figures=not args.no_figures)
     for line in summary_lines(metrics):
         print(line, file=sys.stderr)
-    print(f"wrote {run_dir / METRICS_NAME}" + (f" and {', '.join(metrics.get('figures', []))}" if metrics.get("figures") else ""),
-          file=sys.stderr)
+    figures = f" and {', '.join(metrics.get('figures', []))}" if metrics.get("figures") else ""
+    print(f"wrote {run_dir / METRICS_NAME}" + figures, file=sys.stderr)
     if args.json:
         print(json.dumps(metrics, separators=(",", ":")), flush=True)
     return 0

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from scaffold_agents.errors import UserError
-from scaffold_agents.record.mcap_log import LOG_NAME, LIVELINESS_SCHEMA_NAME, STATS_TOPIC, LogContents, read_log
+from scaffold_agents.record.mcap_log import LIVELINESS_SCHEMA_NAME, LOG_NAME, STATS_TOPIC, LogContents, read_log
 from scaffold_agents.record.recorder import FLEET_COPY_NAME
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet, load_fleet, parse_fleet

@@ -9,12 +9,12 @@ from __future__ import annotations
 import numpy as np
 
 from scaffold_agents.human_pred.fleet import model_from_fleet
+from scaffold_agents.human_pred.predictor import PredictionModel
 from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.controller import ActuatorMap, TrackingController
 from scaffold_agents.robot.fastrack.latency import blind_drift_m, latency_growth_m
 from scaffold_agents.robot.fastrack.params import FastrackParams
 from scaffold_agents.robot.node import Blocks, PlanningFn
-from scaffold_agents.human_pred.predictor import PredictionModel
 from scaffold_agents.robot.planner.fallback import WaitingMap, people_traffic
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
 from scaffold_agents.robot.planner.problem import PlannerConfig

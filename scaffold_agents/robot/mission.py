@@ -29,7 +29,6 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass, field
 
-
 # The landed detail of a robot that landed next to its pad because a person stood on it.
 LANDED_NEAR_GOAL = "landed_near_goal"
 
@@ -234,7 +233,8 @@ class Mission:
         if self.goal_reached:
             return "on the pad"
         spot = self.landing_spot
-        if spot is not None and max(abs(position[0] - spot[0]), abs(position[1] - spot[1])) <= 2 * self.goal_tolerance_m:
+        if spot is not None and max(abs(position[0] - spot[0]),
+                                    abs(position[1] - spot[1])) <= 2 * self.goal_tolerance_m:
             return f"{LANDED_NEAR_GOAL} at ({spot[0]:.2f}, {spot[1]:.2f}): a person blocked the pad"
         return "on the ground"
 

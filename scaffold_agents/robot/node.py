@@ -24,12 +24,10 @@ import logging
 import math
 import threading
 from collections import deque
-from dataclasses import dataclass, field
-from typing import Protocol
+from dataclasses import dataclass
+from typing import Callable, Protocol
 
 import numpy as np
-
-from typing import Callable
 
 from scaffold_agents.robot.mission import Drive, Mission, MissionInputs
 from scaffold_agents.robot.peers import PeerState, PeerTable
@@ -171,7 +169,8 @@ class RobotNode:
                            min_interval_s=self.fleet.prediction.time_step_s / 2)
         self.bus.subscribe(keys.plans_all(name), self.on_plan, expected=wire.Plan, impairment=imp)
         # Every operator's key (cmd/<target>/<sender>): the transport drops a command whose sender is not its key's.
-        self.bus.subscribe(keys.commands_to(name, self.robot.id), self.on_command, expected=wire.Command, impairment=imp)
+        self.bus.subscribe(keys.commands_to(name, self.robot.id), self.on_command, expected=wire.Command,
+                           impairment=imp)
         self.bus.subscribe(keys.commands_to(name, keys.ALL), self.on_command, expected=wire.Command, impairment=imp)
         self.bus.watch_liveliness(keys.alive_all(name), self.on_liveliness)
         self.bus.declare_token(keys.alive(name, self.robot.id))
@@ -230,7 +229,8 @@ class RobotNode:
             silence = now - self._pose_received_at
         pose_age = now - pose.t + self.skew if pose is not None else math.inf
         timing = self.fleet.timing
-        pose_fresh = silence <= timing.mocap_timeout_s and pose_age <= self.fleet.safety.delay_bound_s + timing.mocap_timeout_s
+        pose_fresh = silence <= timing.mocap_timeout_s \
+            and pose_age <= self.fleet.safety.delay_bound_s + timing.mocap_timeout_s
         plan = self._plan
         ref_position = ref_velocity = None
         if plan is not None:

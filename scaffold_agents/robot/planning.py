@@ -33,7 +33,7 @@ from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionError
 from scaffold_agents.human_pred.risk import CollisionRisk
 from scaffold_agents.robot.planner.fallback import WaitingMap, landing_candidates, landing_spot, near_any, waiting_place
 from scaffold_agents.robot.planner.planner import ASSUMING_MOVE_ON, TrajectoryPlanner
-from scaffold_agents.robot.planner.problem import Plan, PeerPlan, PlanRequest, PlanResult, rank
+from scaffold_agents.robot.planner.problem import PeerPlan, Plan, PlanRequest, PlanResult, rank
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.target import GOAL, LAND_NEAR, WAIT, TargetKeeper, TargetSettings
 
@@ -320,7 +320,8 @@ class PlanningCycle:
         here = None if inputs.pose is None else np.asarray(inputs.pose.position[:2])
         for human_id, predictor in self._predictors.items():
             last = self._last_seen.get(human_id)
-            if here is not None and last is not None and np.hypot(*(np.asarray(last) - here)) > self.spec.relevance_radius_m:
+            if here is not None and last is not None \
+                    and np.hypot(*(np.asarray(last) - here)) > self.spec.relevance_radius_m:
                 continue
             try:
                 predictions.append(predictor.predict(inputs.t_now))

@@ -28,8 +28,8 @@ from scaffold_agents.robot.crazyflie_link import (
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.runtime.bus import WallClock
-from scaffold_agents.runtime.realtime import make_realtime
 from scaffold_agents.runtime.config import load_fleet
+from scaffold_agents.runtime.realtime import make_realtime
 from scaffold_agents.runtime.transport import Impairment, Transport
 
 log = logging.getLogger("scaffold.robot")

@@ -24,7 +24,8 @@ def summary(fleet: Fleet) -> str:
             f"start {list(robot.start)} -> goal {list(robot.goal)}  v_p {rt.planner_speed_mps} m/s"
         )
     for human in fleet.humans:
-        lines.append(f"  human {human.id:<6} start {list(human.start)} -> {len(human.goals)} goal(s) at {human.speed_mps} m/s")
+        lines.append(f"  human {human.id:<6} start {list(human.start)} -> {len(human.goals)} goal(s) "
+                     f"at {human.speed_mps} m/s")
     p, pl, t, z = fleet.prediction, fleet.planner, fleet.timing, fleet.zenoh
     lines += [
         f"  safety: P_th {fleet.safety.p_th}, clock skew bound {fleet.safety.clock_skew_bound_s} s, "
@@ -37,7 +38,8 @@ def summary(fleet: Fleet) -> str:
         f"multicast {'on' if z.multicast_scouting else 'off'}, lease {z.lease_ms} ms",
         (f"  security: mutual TLS, keys in {z.tls.keys_dir}, operators {z.tls.operators}, access control "
          f"{'on' if z.tls.access_control else 'off'}") if z.tls else
-        f"  security: plain TCP{' (insecure = true: reachable beyond this machine)' if z.insecure else ', loopback only'}",
+        "  security: plain TCP" + (" (insecure = true: reachable beyond this machine)" if z.insecure
+                                   else ", loopback only"),
     ]
     return "\n".join(lines)
 

@@ -95,7 +95,8 @@ class RobotType(_Strict):
     def _thrust(self) -> "RobotType":
         g = 9.81
         if not self.thrust_min_mps2 < g < self.thrust_max_mps2:
-            raise ValueError(f"thrust range [{self.thrust_min_mps2}, {self.thrust_max_mps2}] m/s^2 must contain g = {g}")
+            raise ValueError(f"thrust range [{self.thrust_min_mps2}, {self.thrust_max_mps2}] m/s^2 "
+                             f"must contain g = {g}")
         a_xy = g * math.tan(self.max_tilt_rad)
         a_z = min(self.thrust_max_mps2 - g, g - self.thrust_min_mps2)
         if min(a_xy, a_z) <= self.disturbance_accel_mps2:
@@ -412,7 +413,8 @@ class Fleet(_Strict):
         unique([o.name for o in self.obstacles], "obstacle name")
         for i, robot in enumerate(self.robots):
             if robot.type not in self.robot_types:
-                raise ValueError(f"robots[{i}].type: {robot.type!r} is not in robot_types ({', '.join(self.robot_types)})")
+                raise ValueError(f"robots[{i}].type: {robot.type!r} is not in robot_types "
+                                 f"({', '.join(self.robot_types)})")
             for field in ("start", "goal"):
                 point = getattr(robot, field)
                 self._check_free(point, f"robots[{i}].{field}", robot.body_radius_m)
@@ -423,6 +425,11 @@ class Fleet(_Strict):
         for j, goal in enumerate(self.prediction.goals or []):
             if not self.arena.contains(goal):
                 raise ValueError(f"prediction.goals[{j}]: {list(goal)} must be inside the arena")
+        self._check_references()
+        return self
+
+    def _check_references(self) -> None:
+        """Every id one entry names (a companion, an occluded body, a delayed link) is one of this fleet's."""
         human_ids = {h.id for h in self.humans}
         for i, human in enumerate(self.humans):
             if human.companion is None:
@@ -435,11 +442,11 @@ class Fleet(_Strict):
         body_ids = robot_ids | {h.id for h in self.humans}
         for i, occlusion in enumerate(self.mocap.occlusions):
             if occlusion.body not in body_ids:
-                raise ValueError(f"mocap.occlusions[{i}].body: {occlusion.body!r} is not a robot or human of this fleet")
+                raise ValueError(f"mocap.occlusions[{i}].body: {occlusion.body!r} "
+                                 "is not a robot or human of this fleet")
         for i, link in enumerate(self.links):
             if link.robot not in robot_ids:
                 raise ValueError(f"links[{i}].robot: {link.robot!r} is not a robot of this fleet")
-        return self
 
     def _check_free(self, point: tuple[float, ...], where: str, radius: float) -> None:
         lo, hi = self.arena.min, self.arena.max

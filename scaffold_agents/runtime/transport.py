@@ -63,7 +63,7 @@ def tls_settings(settings: ZenohSettings, identity: str | None) -> dict[str, obj
     tls = settings.tls
     if tls is None:
         return {}
-    from scaffold_agents.security.certs import KeyStore, KeysError
+    from scaffold_agents.security.certs import KeysError, KeyStore
 
     name = identity or os.environ.get(ENV_IDENTITY)
     keys_dir = os.environ.get(ENV_KEYS_DIR) or tls.keys_dir
@@ -351,7 +351,8 @@ class Transport:
                     hint = ("; TLS: is the router up, and this process's certificate signed by the fleet's CA "
                             "and the router's valid for the host dialled?") if settings.tls is not None else ""
                     raise TransportError(f"cannot open a zenoh session (mode {mode or settings.mode}, "
-                                         f"connect {endpoints}, listen {listen or settings.listen}): {exc}{hint}") from None
+                                         f"connect {endpoints}, listen {listen or settings.listen}): "
+                                         f"{exc}{hint}") from None
                 time.sleep(delay)
                 delay = min(delay * 2, 0.5)
 

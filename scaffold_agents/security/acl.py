@@ -31,7 +31,7 @@ cannot publish a command on another operator's key (the key's last chunk is the
 sender, which the robot checks against the command's ``sender``: the claim is
 proven by the certificate), no one but the lab or the mocap bridge can publish
 a pose, and only the lab publishes ground truth. A valid certificate whose name the fleet does not know gets nothing.
-"""
+"""  # noqa: E501 (the table's rows cannot be wrapped)
 
 from __future__ import annotations
 
@@ -69,7 +69,8 @@ def permissions(fleet: Fleet, identity: Identity) -> Permissions:
     if identity.role in ("recorder", "monitor"):
         return Permissions(reads=[f"{p}/**"], watches=[f"{p}/alive/**"])
     if identity.role == "operator":
-        return Permissions(writes=[f"{p}/cmd/*/{identity.operator}"], reads=[f"{p}/robot/**", f"{p}/mocap/**", f"{p}/bridge/**"],
+        return Permissions(writes=[f"{p}/cmd/*/{identity.operator}"],
+                           reads=[f"{p}/robot/**", f"{p}/mocap/**", f"{p}/bridge/**"],
                            watches=[f"{p}/alive/**"])
     if identity.role == "router":
         return Permissions(writes=["**"], tokens=["**"], reads=["**"], watches=["**"])

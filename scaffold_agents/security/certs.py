@@ -62,7 +62,8 @@ def _openssl(*args: str, cwd: Path | None = None) -> str:
     finally:
         os.umask(old_umask)
     if proc.returncode != 0:
-        raise KeysError(f"openssl {args[0]} failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
+        why = proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode
+        raise KeysError(f"openssl {args[0]} failed: {why}")
     return proc.stdout
 
 
@@ -172,7 +173,8 @@ class KeyStore:
         paths = (self.trust_bundle, self.cert(name), self.key(name))
         for path in paths:
             if not path.is_file():
-                hint = "" if self.root.is_dir() else f" (no directory {self.root}: scaffold keys init --fleet F --out {self.root})"
+                hint = ("" if self.root.is_dir()
+                        else f" (no directory {self.root}: scaffold keys init --fleet F --out {self.root})")
                 raise KeysError(f"TLS: {path} is missing{hint}; the certificate of {name!r} is made by "
                                 f"`scaffold keys init` or `scaffold keys issue --keys {self.root} --name {name}`")
         mode = stat.S_IMODE(paths[2].stat().st_mode)

@@ -54,10 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     export.add_argument("--name", required=True)
     export.add_argument("--out", required=True)
 
-    zenohd = sub.add_parser("zenohd", help="print a Rust zenohd config (JSON) for the fleet's router: TLS and access control")
+    zenohd = sub.add_parser("zenohd",
+                            help="print a Rust zenohd config (JSON) for the fleet's router: TLS and access control")
     zenohd.add_argument("--fleet", required=True, help="fleet file (TOML) with a [zenoh.tls] table")
     zenohd.add_argument("--keys-dir", default=None,
-                        help="where ca.crt and router.crt/.key are on the router's machine (default: the fleet's keys_dir)")
+                        help="where ca.crt and router.crt/.key are on the router's machine "
+                             "(default: the fleet's keys_dir)")
     zenohd.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                         help="listen here instead of the fleet's [zenoh] router endpoint (repeatable)")
 
@@ -99,7 +101,8 @@ def _check_days(args: argparse.Namespace, new_ca: bool = True) -> None:
 
 def _summary(store: KeyStore, names: list[str]) -> None:
     ca = read_certificate(store.ca_cert)
-    print(f"CA: {ca.subject_cn}, valid until {ca.not_after:%Y-%m-%d} ({store.ca_key}: keep it off the fleet's machines)")
+    print(f"CA: {ca.subject_cn}, valid until {ca.not_after:%Y-%m-%d} "
+          f"({store.ca_key}: keep it off the fleet's machines)")
     for name in names:
         cert = read_certificate(store.cert(name))
         sans = f" [{', '.join(cert.sans)}]" if name == "router" else ""

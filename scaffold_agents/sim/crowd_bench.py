@@ -82,7 +82,8 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.sim.crowd_bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.sim.crowd_bench",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
     add_arguments(parser)
     args = parser.parse_args(argv)

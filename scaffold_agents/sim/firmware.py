@@ -382,7 +382,8 @@ class Crazyflie:
             ("cpu", "flash", U16 | RO, 1024, None),
             ("system", "selftestPassed", U8 | RO, 1, None),
         ]
-        return [Parameter(k, group, name, code, default, on_set) for k, (group, name, code, default, on_set) in enumerate(rows)]
+        return [Parameter(k, group, name, code, default, on_set)
+                for k, (group, name, code, default, on_set) in enumerate(rows)]
 
     def _apply_all_params(self) -> None:
         for p in self.param_toc.items:
@@ -614,7 +615,8 @@ class Crazyflie:
             return self._log_control(data, t)
         return None
 
-    def _log_control(self, data: bytes, t: float) -> list[bytes] | None:
+    # One branch per CRTP logging control command (create/append/start/stop/reset), as the firmware's log.c.
+    def _log_control(self, data: bytes, t: float) -> list[bytes] | None:  # noqa: C901
         command = data[0]
 
         def answer(block_id: int, err: int) -> list[bytes]:
@@ -943,7 +945,8 @@ class Crazyflie:
     def _in_group(self, group: int) -> bool:
         return group == 0 or (group & self.hl_group_mask) != 0
 
-    def _high_level_command(self, v: tuple, t: float) -> int:
+    # One branch per high-level commander packet type, as the firmware's crtp_commander_high_level.c.
+    def _high_level_command(self, v: tuple, t: float) -> int:  # noqa: C901
         command = v[0]
         planner = self.planner
         if command == 0:

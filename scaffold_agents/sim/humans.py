@@ -268,7 +268,8 @@ class Crowd:
         self.side = np.where(clear, np.where(left_of > 0, -1.0, 1.0), self.side)
 
     @classmethod
-    def from_fleet(cls, fleet: "Fleet", seed: int | None = None, params: SocialForceParams = SocialForceParams()) -> "Crowd":
+    def from_fleet(cls, fleet: "Fleet", seed: int | None = None,
+                   params: SocialForceParams = SocialForceParams()) -> "Crowd":
         humans = [
             SimHuman(h.id, tuple(h.start), tuple(tuple(g) for g in h.goals), h.speed_mps, h.radius_m,
                      h.after_last_goal, tuple(h.wait_s or ()), h.companion)
@@ -484,7 +485,8 @@ class Crowd:
         # A new goal, an unreachable one, or a yield under way: no verdict yet.
         fresh = (rows != self._route_row) | ~np.isfinite(rate) | (self.time < self.yield_until) | (self._last_dt == 0)
         rate = np.where(fresh, self.speed, rate)
-        self.progress = np.where(fresh, self.speed, self.progress + min(1.0, dt / p.progress_s) * (rate - self.progress))
+        self.progress = np.where(fresh, self.speed,
+                                 self.progress + min(1.0, dt / p.progress_s) * (rate - self.progress))
         self._route_left, self._route_row = left, rows
 
     def _start_yielding(self, e: np.ndarray, walking: np.ndarray) -> None:

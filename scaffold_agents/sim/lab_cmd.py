@@ -28,12 +28,17 @@ log = logging.getLogger("scaffold.sim")
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fleet", required=True, metavar="FILE", help="the fleet file (TOML)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds (default: run until interrupted)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S seconds (default: run until interrupted)")
     parser.add_argument("--no-zenoh", action="store_true", help="serve the Crazyflies only: no mocap or truth on Zenoh")
-    parser.add_argument("--mode", choices=["peer", "client", "router"], default=None, help="override the fleet's zenoh mode")
-    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT", help="zenoh endpoint to connect to (repeatable; overrides the fleet file)")
-    parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT", help="zenoh endpoint to listen on (repeatable; overrides the fleet file)")
-    parser.add_argument("--status-every", type=float, default=10.0, metavar="S", help="seconds between status lines on stderr (0: none)")
+    parser.add_argument("--mode", choices=["peer", "client", "router"], default=None,
+                        help="override the fleet's zenoh mode")
+    parser.add_argument("--connect", action="append", default=None, metavar="ENDPOINT",
+                        help="zenoh endpoint to connect to (repeatable; overrides the fleet file)")
+    parser.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                        help="zenoh endpoint to listen on (repeatable; overrides the fleet file)")
+    parser.add_argument("--status-every", type=float, default=10.0, metavar="S",
+                        help="seconds between status lines on stderr (0: none)")
     parser.add_argument("--log-level", default="warning", choices=["debug", "info", "warning", "error"])
 
 

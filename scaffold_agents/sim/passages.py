@@ -82,7 +82,8 @@ class Passages:
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         standable, index = self._standable, self._standable_index
         if len(points) and taken is not None and len(taken):
-            gap = np.linalg.norm(self._centres[:, :, None, :] - np.asarray(taken, float)[None, None], axis=-1).min(axis=2)
+            gap = np.linalg.norm(self._centres[:, :, None, :] - np.asarray(taken, float)[None, None],
+                                 axis=-1).min(axis=2)
             free = standable & (gap >= gap_m)
             if free.any():
                 standable = free

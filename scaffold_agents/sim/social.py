@@ -67,8 +67,10 @@ def _walls(i, pos, radius, boxes, arena_min, arena_max, strength, scale):
         magnitude = strength * math.exp((r - d) / scale)
         ax += magnitude * dx / norm
         ay += magnitude * dy / norm
-    ax += strength * (math.exp((r - (pos[i, 0] - arena_min[0])) / scale) - math.exp((r - (arena_max[0] - pos[i, 0])) / scale))
-    ay += strength * (math.exp((r - (pos[i, 1] - arena_min[1])) / scale) - math.exp((r - (arena_max[1] - pos[i, 1])) / scale))
+    ax += strength * (math.exp((r - (pos[i, 0] - arena_min[0])) / scale)
+                      - math.exp((r - (arena_max[0] - pos[i, 0])) / scale))
+    ay += strength * (math.exp((r - (pos[i, 1] - arena_min[1])) / scale)
+                      - math.exp((r - (arena_max[1] - pos[i, 1])) / scale))
     return ax, ay
 
 
@@ -81,7 +83,8 @@ def social_accel(pos, radius, e, walking, same_group, robots, robot_strength, ro
     n = pos.shape[0]
     out = np.zeros((n, 2))
     for i in range(n):
-        px, py, p_ahead = _people(i, pos, radius, e, same_group, human_strength, human_scale, companion_scale, anisotropy)
+        px, py, p_ahead = _people(i, pos, radius, e, same_group, human_strength, human_scale, companion_scale,
+                                  anisotropy)
         dx, dy, d_ahead = _drones(i, pos, radius, e, robots, robot_strength, robot_scale, robot_radius)
         wx, wy = _walls(i, pos, radius, boxes, arena_min, arena_max, wall_strength, wall_scale)
         side = side_step * (p_ahead + d_ahead) if walking[i] else 0.0

@@ -125,7 +125,8 @@ class Supervisor:
             return True
         return self.keepalive_time is not None and t > self.keepalive_time + ESTOP_KEEPALIVE_TIMEOUT_S
 
-    def update(self, t: float, setpoint_age_s: float, motors_running: bool) -> State:
+    # One branch per supervisor state, as the firmware's supervisor.c transition table.
+    def update(self, t: float, setpoint_age_s: float, motors_running: bool) -> State:  # noqa: C901
         """One supervisor step at time t; returns the new state."""
         if motors_running:
             self._latest_thrust_time = t

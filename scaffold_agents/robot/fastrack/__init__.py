@@ -14,10 +14,14 @@ or, in one go, ``solution, controller = for_robot_type(robot_type)``. See docs/f
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from scaffold_agents.robot.fastrack.cache import default_cache_dir, load_or_compute
 from scaffold_agents.robot.fastrack.params import GRAVITY_MPS2, AxisGame, FastrackParams
 from scaffold_agents.robot.fastrack.tracking_error_bound import FastrackSolution, SolverSettings
+
+if TYPE_CHECKING:  # the controller pulls in numba: imported lazily, below
+    from scaffold_agents.robot.fastrack.controller import TrackingController
 
 __all__ = [
     "GRAVITY_MPS2",

@@ -76,7 +76,8 @@ def _to_arrays(solution: FastrackSolution, key: str) -> dict[str, np.ndarray]:
     return arrays
 
 
-def _from_arrays(arrays, params: FastrackParams, settings: SolverSettings, key: str) -> tuple[tuple[AxisSolution, ...], float]:
+def _from_arrays(arrays, params: FastrackParams, settings: SolverSettings,
+                 key: str) -> tuple[tuple[AxisSolution, ...], float]:
     meta = json.loads(bytes(arrays["meta"]).decode())
     if meta.get("key") != key or meta.get("version") != TABLE_VERSION:
         raise ValueError("cache file is for other parameters or another table version")

@@ -101,9 +101,11 @@ class MonteCarloResult:
             "control_steps": self.control_steps,
             "max_error_m": [round(float(x), 5) for x in self.max_error_m],
             "max_error_ratio": [round(float(x), 4) for x in self.max_error_ratio],
-            "max_error_ratio_by_adversary": {k: [round(float(x), 4) for x in v] for k, v in self.max_error_ratio_by_adversary.items()},
+            "max_error_ratio_by_adversary": {k: [round(float(x), 4) for x in v]
+                                             for k, v in self.max_error_ratio_by_adversary.items()},
             "mode_fractions": {k: round(v, 4) for k, v in self.mode_fractions.items()},
-            "max_value_over_level_m": None if self.max_value_over_level is None else [round(float(x), 5) for x in self.max_value_over_level],
+            "max_value_over_level_m": (None if self.max_value_over_level is None
+                                       else [round(float(x), 5) for x in self.max_value_over_level]),
             "wall_s": round(self.wall_s, 3),
         }
 
@@ -134,7 +136,8 @@ class _Lookup:
         return out
 
 
-def _sample_initial_states(solution: FastrackSolution, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _sample_initial_states(solution: FastrackSolution, rng: np.random.Generator,
+                           n: int) -> tuple[np.ndarray, np.ndarray]:
     """(zeta_r, zeta_v), shape (n, 3), drawn from grid nodes inside each axis' invariant level set."""
     zeta_r = np.empty((n, 3))
     zeta_v = np.empty((n, 3))
@@ -294,6 +297,7 @@ def run_monte_carlo(
         max_error_ratio=max_ratio.max(axis=0),
         max_error_ratio_by_adversary=by_adversary,
         max_value_over_level=max_value - np.array([solution.axis(i).level for i in range(3)]),
-        mode_fractions={"smooth": mode_counts[0] / total, "optimal": mode_counts[1] / total, "outside": mode_counts[2] / total},
+        mode_fractions={"smooth": mode_counts[0] / total, "optimal": mode_counts[1] / total,
+                        "outside": mode_counts[2] / total},
         wall_s=time.perf_counter() - started,
     )

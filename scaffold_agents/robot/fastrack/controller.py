@@ -94,7 +94,7 @@ def _propagate(p, v, alpha, u, h, lag):
 
 # Over 80 lines. One compiled kernel called every tracking tick (100 Hz), not yet split into inlined helpers (issue 19).
 @njit(cache=True)
-def control_kernel(
+def control_kernel(  # noqa: C901 (see above)
     state_in,  # (N, 4, 3): position, velocity, reference position, reference velocity
     now,  # time of this call (s)
     pose_age,  # age of position/velocity (s)
@@ -220,7 +220,8 @@ def control_kernel(
                 # Round to the nearest PWM step that stays inside [u_lo, u_hi] (and the PWM range):
                 # the game never sees more authority than it was given.
                 pwm = float(round(mass * (u + g) * pwm_per_n))
-                pwm = min(max(pwm, math.ceil(mass * (u_lo + g) * pwm_per_n - 1e-9)), math.floor(mass * (u_hi + g) * pwm_per_n + 1e-9))
+                pwm = min(max(pwm, math.ceil(mass * (u_lo + g) * pwm_per_n - 1e-9)),
+                          math.floor(mass * (u_hi + g) * pwm_per_n + 1e-9))
                 pwm = min(max(pwm, 0.0), pwm_max)
                 out_cmd[n, 2] = pwm
                 applied[axis] = pwm / pwm_per_n / mass - g
@@ -304,7 +305,8 @@ class BatchTrackingController:
     def reset(self, now_s: float | None = None, acceleration_mps2: np.ndarray | None = None) -> None:
         """Forget the command history: assume ``acceleration_mps2`` (default 0: hover) was
         commanded, and reached, for as long as the history reaches back."""
-        accel = np.zeros((self.batch, 3)) if acceleration_mps2 is None else np.broadcast_to(acceleration_mps2, (self.batch, 3))
+        accel = (np.zeros((self.batch, 3)) if acceleration_mps2 is None
+                 else np.broadcast_to(acceleration_mps2, (self.batch, 3)))
         self._hist_u[:] = accel[:, None, :]
         self._hist_alpha[:] = accel[:, None, :]
         self._hist_t[:] = -np.inf
@@ -365,7 +367,8 @@ class TrackingController:
     def reset(self, now_s: float | None = None) -> None:
         self._batch.reset(now_s)
 
-    def control(self, position, velocity, ref_position, ref_velocity, pose_age_s: float | None = None, now_s: float | None = None) -> tuple[float, float, int]:
+    def control(self, position, velocity, ref_position, ref_velocity, pose_age_s: float | None = None,
+                now_s: float | None = None) -> tuple[float, float, int]:
         s = self._state
         s[0, 0], s[0, 1], s[0, 2] = position
         s[1, 0], s[1, 1], s[1, 2] = velocity

@@ -95,4 +95,5 @@ class Grid2D:
         return corners.max(axis=0) - corners.min(axis=0)
 
     def as_dict(self) -> dict:
-        return {"r_min": self.r_min, "r_max": self.r_max, "n_r": self.n_r, "v_min": self.v_min, "v_max": self.v_max, "n_v": self.n_v}
+        return {"r_min": self.r_min, "r_max": self.r_max, "n_r": self.n_r, "v_min": self.v_min, "v_max": self.v_max,
+                "n_v": self.n_v}

@@ -87,7 +87,8 @@ def build_transitions(
             next_r = zeta_r + (zeta_v - beta) * hold_s + 0.5 * accel * hold_s * hold_s
             next_v = zeta_v + accel * hold_s
             running = running_max_abs_quadratic(
-                zeta_r - system.lag_s * zeta_v, zeta_v - beta - system.lag_s * accel, np.full_like(zeta_r, accel), hold_s
+                zeta_r - system.lag_s * zeta_v, zeta_v - beta - system.lag_s * accel, np.full_like(zeta_r, accel),
+                hold_s
             ).ravel()
             matrix, outside_cells = grid.interpolation_matrix(next_r, next_v)
             outside = outside_cells > 0

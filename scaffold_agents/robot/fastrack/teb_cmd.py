@@ -18,7 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--robot", metavar="ID", help="only this robot's type")
     which.add_argument("--type", metavar="NAME", help="only this robot type")
-    parser.add_argument("--cache-dir", metavar="DIR", help="cache directory (default $SCAFFOLD_CACHE_DIR/fastrack or ~/.cache/scaffold-agents/fastrack)")
+    parser.add_argument("--cache-dir", metavar="DIR",
+                        help="cache directory "
+                             "(default $SCAFFOLD_CACHE_DIR/fastrack or ~/.cache/scaffold-agents/fastrack)")
     parser.add_argument("--json", action="store_true", help="also print one JSON object as the last stdout line")
 
 
@@ -38,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
         params = FastrackParams.from_robot_type(robot_type)
         path = cache_path(params, SolverSettings(), args.cache_dir)
         if not path.exists():
-            print(f"computing the FaSTrack tables for robot type {name!r} (a few seconds)...", file=sys.stderr, flush=True)
+            print(f"computing the FaSTrack tables for robot type {name!r} (a few seconds)...", file=sys.stderr,
+                  flush=True)
         try:
             solution = load_or_compute(params, cache_dir=args.cache_dir, margin_m=robot_type.teb_margin_m)
         except OSError as exc:
@@ -51,9 +54,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"  analytic bound    x {analytic[0]:.4f} m   y {analytic[1]:.4f} m   z {analytic[2]:.4f} m"
               "   (continuous time, no sampling or latency)")
         if solution.loaded_from_cache:
-            print(f"  loaded from cache in {solution.extra['load_s'] * 1e3:.1f} ms (computed in {solution.compute_s:.2f} s)")
+            print(f"  loaded from cache in {solution.extra['load_s'] * 1e3:.1f} ms "
+                  f"(computed in {solution.compute_s:.2f} s)")
         else:
-            note = " (the cached file was unreadable and was replaced)" if solution.extra.get("cache") == "corrupt" else ""
+            corrupt = solution.extra.get("cache") == "corrupt"
+            note = " (the cached file was unreadable and was replaced)" if corrupt else ""
             print(f"  computed in {solution.compute_s:.2f} s{note}")
         print(f"  cache {solution.cache_path}")
         report[name] = {

@@ -204,7 +204,8 @@ def continuous_game_bound(game: AxisGame, grid_points: int = 121, horizon_period
         grid, system.hamiltonian(grid), system.cost(grid), horizon_periods * game.worst_case_period(), mode="max"
     )
     return ContinuousGameBound(
-        bound_m=float(result.values.min()), grid=grid, values=result.values, horizon_s=result.horizon_s, steps=result.steps
+        bound_m=float(result.values.min()), grid=grid, values=result.values, horizon_s=result.horizon_s,
+        steps=result.steps
     )
 
 
@@ -254,7 +255,8 @@ class FastrackSolution:
         }
 
 
-def compute_solution(params: FastrackParams, settings: SolverSettings | None = None, margin_m: float = 0.0) -> FastrackSolution:
+def compute_solution(params: FastrackParams, settings: SolverSettings | None = None,
+                     margin_m: float = 0.0) -> FastrackSolution:
     settings = settings or SolverSettings()
     start = time.perf_counter()
     axes = tuple(solve_axis(game, settings) for game in params.games())

@@ -57,7 +57,8 @@ def _committed_box(peer: PeerPlan, sample_dt: float) -> tuple[np.ndarray, np.nda
     trajectory = peer.trajectory
     t0 = trajectory.times[0]
     c = max(peer.committed_until, t0)
-    times = np.concatenate([np.arange(t0, c, sample_dt), [c], trajectory.times[(trajectory.times >= t0) & (trajectory.times <= c)]])
+    times = np.concatenate([np.arange(t0, c, sample_dt), [c],
+                            trajectory.times[(trajectory.times >= t0) & (trajectory.times <= c)]])
     points = trajectory.position_at(times)
     return points.min(axis=0), points.max(axis=0)
 
@@ -90,15 +91,16 @@ def check_plan(
     # The contract is "no overlap": zero clearance by default. The planner keeps
     # config.clearance_m on top, which covers this checker's sampling margins.
     clearance = 0.0 if clearance_m is None else clearance_m
-    h = request.teb_m + request.body_radius_m
     previous = request.previous
 
     # -- shape
     if abs(trajectory.start_time - t_now) > 1e-6:
-        out.append(Violation("start", trajectory.start_time, f"plan starts at {trajectory.start_time}, not t_now {t_now}"))
+        out.append(Violation("start", trajectory.start_time,
+                             f"plan starts at {trajectory.start_time}, not t_now {t_now}"))
     expected_start = previous.trajectory.position_at(t_now) if previous is not None else request.position
     if np.abs(trajectory.positions[0] - expected_start).max() > 1e-5:
-        out.append(Violation("start", t_now, f"plan starts at {trajectory.positions[0]}, the reference is at {expected_start}"))
+        out.append(Violation("start", t_now,
+                             f"plan starts at {trajectory.positions[0]}, the reference is at {expected_start}"))
     if len(trajectory) > 1:
         speeds = np.abs(np.diff(trajectory.positions, axis=0)) / np.diff(trajectory.times)[:, None]
         worst = int(np.argmax(speeds.max(axis=1)))
@@ -229,7 +231,8 @@ def check_samples(
 
     # humans
     if check_humans and request.risk is not None:
-        window_end = request.human_window_end if request.human_window_end is not None else t_now + config.human_horizon_s
+        window_end = (request.human_window_end if request.human_window_end is not None
+                      else t_now + config.human_horizon_s)
         inside = (times >= t_new - 1e-9) & (times <= window_end) & (p[:, 2] - h[2] < config.human_height_m)
         if inside.any():
             footprint = h[:2] + config.human_radius_m

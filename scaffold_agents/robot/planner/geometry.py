@@ -222,6 +222,7 @@ def segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, o
                 break
         if separate:
             continue
-        if segment_hits_moving_box(t0, t1, p0, p1, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+        if segment_hits_moving_box(t0, t1, p0, p1, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H,
+                                   scratch):
             return True
     return False

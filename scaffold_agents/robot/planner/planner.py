@@ -772,7 +772,8 @@ class TrajectoryPlanner:
         unsafe = np.zeros(points.shape[0], dtype=bool)
         if low.any():
             half = own_h[:2] + cfg.human_radius_m + lattice.resolution / 2.0 + margin
-            values = np.asarray(request.risk(points[low, :2], np.full(int(low.sum()), t_freeze), half), dtype=np.float64)
+            values = np.asarray(request.risk(points[low, :2], np.full(int(low.sum()), t_freeze), half),
+                                dtype=np.float64)
             unsafe[low] = ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
         blocked = np.nonzero(unsafe[: lattice.size])[0]
         level, rest = np.divmod(blocked, lattice.nx * lattice.ny)
@@ -784,7 +785,8 @@ class TrajectoryPlanner:
     def _nearest_level(self, z: float, half_width: np.ndarray) -> float:
         """The flight level nearest z among those whose box clears the floor and the ceiling."""
         levels = self.lattice.levels
-        usable = (levels - half_width[2] >= self._arena_lo[2] - _TOL) & (levels + half_width[2] <= self._arena_hi[2] + _TOL)
+        usable = ((levels - half_width[2] >= self._arena_lo[2] - _TOL)
+                  & (levels + half_width[2] <= self._arena_hi[2] + _TOL))
         candidates = levels[usable] if usable.any() else levels
         return float(candidates[np.argmin(np.abs(candidates - z))])
 
@@ -857,7 +859,8 @@ class TrajectoryPlanner:
         dst_a = np.asarray(dst, dtype=np.int64)
         p0 = nodes.positions(src_a)
         p1 = nodes.positions(dst_a)
-        free = _edges_static_free(p0, p1, self._exempt(p0, p1, pads), h_static, self._arena_lo, self._arena_hi, self._boxes)
+        free = _edges_static_free(p0, p1, self._exempt(p0, p1, pads), h_static, self._arena_lo, self._arena_hi,
+                                  self._boxes)
         keep = free.astype(bool)
         return src_a[keep], dst_a[keep]
 
@@ -965,7 +968,8 @@ def warm_up(config: PlannerConfig | None = None) -> float:
     from scaffold_agents.robot.planner.problem import PeerPlan
 
     started = time.perf_counter()
-    cfg = config or PlannerConfig(arena_min=(0.0, 0.0, 0.0), arena_max=(6.0, 5.0, 3.0), obstacles=(((2.5, 2.0, 0.0), (3.0, 3.0, 3.0)),))
+    cfg = config or PlannerConfig(arena_min=(0.0, 0.0, 0.0), arena_max=(6.0, 5.0, 3.0),
+                                  obstacles=(((2.5, 2.0, 0.0), (3.0, 3.0, 3.0)),))
     planner = TrajectoryPlanner(cfg)
     peer_traj = Trajectory.from_waypoints(np.array([0.0, 10.0]), np.array([[5.0, 1.0, 1.0], [1.0, 4.0, 1.0]]))
     peer = PeerPlan("warm", 0, peer_traj, np.full(3, 0.2), 0.1, 0.5, 0.0, 0.6)

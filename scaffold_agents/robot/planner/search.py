@@ -65,7 +65,8 @@ def hover_free_until(p, t_from, t_until, ob_ts, ob_lo, ob_hi, ob_start, ob_count
         last = ob_ts[ob_start[o] + ob_count[o] - 1]
         u_end = max(last, ob_ta[o], t_from) + 1.0
         u_end = min(u_end, ob_tb[o], t_until)
-        if segment_hits_moving_box(t_from, u_end, p, p, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+        if segment_hits_moving_box(t_from, u_end, p, p, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H,
+                                   scratch):
             return False
     return True
 
@@ -195,9 +196,10 @@ def _mark_zones(Z, active, bb, x0, y0, levels, res, nx, ny):
                     Z[l, iy, ix // 64] |= _ONE << np.uint64(ix % 64)
 
 
-# Over 80 lines. One compiled search loop over the time layers, not yet split into inlined helpers; its 30 arguments are to be packed into a record (issue 19).
+# Over 80 lines. One compiled search loop over the time layers, not yet split into inlined helpers; its 30 arguments
+# are to be packed into a record (issue 19).
 @njit(cache=True)
-def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
+def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,  # noqa: C901 (see above)
               sp_pos, e_src, e_dst,
               ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, t_static,
               goal_id, R_lat, R_sp, lat_block, sp_block):
@@ -221,7 +223,8 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
     _position(goal_id, nx, ny, n_lat, x0, y0, levels, res, sp_pos, goal)
     for k in range(k1, k_max + 1):
         t0 = tg0 + k * dt
-        if _is_set(R_lat, R_sp, k, goal_id, nx, ny, n_lat) and not _blocked(lat_block, sp_block, goal_id, nx, ny, n_lat):
+        if (_is_set(R_lat, R_sp, k, goal_id, nx, ny, n_lat)
+                and not _blocked(lat_block, sp_block, goal_id, nx, ny, n_lat)):
             if hover_free(goal, t0, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
                 return FOUND, k
         if k == k_max:
@@ -391,7 +394,8 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
                 if not _is_set(R_lat, R_sp, k, pred, nx, ny, n_lat):
                     continue
                 _position(pred, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
-                score = _score(p0, p1, last_move, have_move, start_pos) - _kept(p0, previous, k) - _kept(p0, previous, k)
+                score = (_score(p0, p1, last_move, have_move, start_pos)
+                         - _kept(p0, previous, k) - _kept(p0, previous, k))
                 if score >= best_score:
                     continue
                 if segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,

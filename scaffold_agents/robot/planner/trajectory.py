@@ -41,7 +41,8 @@ class Trajectory:
         if n < 1:
             raise ValueError("a trajectory needs at least one state")
         if positions.shape != (n, 3) or velocities.shape != (n, 3):
-            raise ValueError(f"positions and velocities must have shape ({n}, 3), got {positions.shape} and {velocities.shape}")
+            raise ValueError(f"positions and velocities must have shape ({n}, 3), "
+                             f"got {positions.shape} and {velocities.shape}")
         if not (np.isfinite(times).all() and np.isfinite(positions).all() and np.isfinite(velocities).all()):
             raise ValueError("trajectory values must be finite")
         if n > 1 and not np.all(np.diff(times) > 0):
