@@ -1,15 +1,16 @@
 # Two commands for a new user: `make demo` and `make test`. Each sets itself up.
+# For development: `make lint` (ruff + mypy) and `make test-fast` (the unit tier, no OS processes).
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test install clean
+.PHONY: demo test test-fast lint install clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[test,lint]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -19,6 +20,14 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+# Unit tests only: those marked `process` (they start OS processes or zenoh sessions) are left out.
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not process"
+
+lint: $(STAMP)
+	$(BIN)/ruff check scaffold_agents
+	$(BIN)/mypy
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -24,11 +24,12 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from scaffold_agents.errors import UserError
-from scaffold_agents.runtime import keys
+from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Tls, Zenoh
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Received, Transport
@@ -147,7 +148,8 @@ def _case(args: argparse.Namespace, topology: str, keys_dir: Path | None, acl: b
 
     def on_pose(received: Received) -> None:
         with lock:
-            latencies.append(received.received_at - received.message.t)
+            pose = cast(wire.Pose, received.message)  # a mocap key carries a Pose (the transport checks)
+            latencies.append(received.received_at - pose.t)
 
     try:
         transport.subscribe(keys.mocap_all(FLEET), on_pose)

@@ -43,6 +43,7 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -216,18 +217,18 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
     for k in range(int(round(humans_ahead_s / cycle))):
         observe(walk_start + k * cycle)
 
-    flying = {r.id: None for r in robots}
-    published: dict[str, object] = {}
+    flying: dict[str, Any] = {r.id: None for r in robots}  # each robot's last plan (None before its first)
+    published: dict[str, Any] = {}
     plan_ms = []
     cpu_ms = []  # the same interval in this thread's CPU time: what other processes' load cannot inflate
     by_rank: list[list[float]] = [[] for _ in robots]
-    parts = {"map": [], "risk": [], "search": []}
+    parts: dict[str, list[float]] = {"map": [], "risk": [], "search": []}
     predict_ms = []
-    statuses = Counter()
-    reasons = Counter()
-    relaxed = Counter()
+    statuses: Counter[str] = Counter()
+    reasons: Counter[str] = Counter()
+    relaxed: Counter[str] = Counter()
     checked = violations = 0
-    violation_kinds = Counter()
+    violation_kinds: Counter[str] = Counter()
     arrived_at = {}
     min_rr = math.inf
     min_rh = math.inf
@@ -270,7 +271,7 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
             if result.status != "ok":
                 reasons[result.reason.split(":")[0]] += 1
                 relaxed.update(result.relaxed)
-            if n_plans % check_every == 0 and result.status != "failed":
+            if n_plans % check_every == 0 and result.status != "failed" and result.plan is not None:
                 checked += 1
                 found = check_plan(request, result.plan, cfg, check_humans="humans" not in result.relaxed,
                                    check_priority="priority" not in result.relaxed)

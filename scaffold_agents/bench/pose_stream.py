@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         next_time = time.monotonic()
         for seq in range(args.count):
             position[0] = seq * 1e-3
-            transport.publish(key, wire.Pose(body="cf1", t=time.time(), position=position, seq=seq))
+            transport.publish(key, wire.Pose(body="cf1", t=time.time(), position=wire.vector3(position), seq=seq))
             next_time += period
             delay = next_time - time.monotonic()
             if delay > 0:

@@ -163,7 +163,7 @@ def simulate_model_walkers(model: PredictionModel, n_humans: int, duration_s: fl
     rng = np.random.default_rng(seed)
     grid = model.grid
     free_cells = np.argwhere(grid.free)
-    starts = []
+    starts: list[list[float]] = []
     while len(starts) < n_humans:
         i, j = free_cells[rng.integers(len(free_cells))]
         starts.append([grid.cell_centres_x[i], grid.cell_centres_y[j]])
@@ -217,7 +217,7 @@ def run_sim_population(
         cursor = [0] * n_h
         cycle_ms, cpu_ms, predict_ms, observe_us = [], [], [], []
         betas, chains, unexplained = [], [], []
-        last_predictions = []
+        last_predictions: list = []
         n_cycles = int((truth_t[-1] - 2.0) / model.time_step)
         for c in range(1, n_cycles):
             t_now = c * model.time_step

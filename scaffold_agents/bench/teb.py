@@ -119,7 +119,8 @@ def run(args: argparse.Namespace) -> dict:
         "mc_wall_s": round(mc.wall_s, 2),
         "mc_lag_model": args.lag_model,
         "mc_mode_fractions": {k: round(float(v), 4) for k, v in mc.mode_fractions.items()},
-        "mc_max_value_over_level_m": [round(float(x), 6) for x in mc.max_value_over_level],
+        "mc_max_value_over_level_m": [round(float(x), 6) for x in mc.max_value_over_level]
+                                     if mc.max_value_over_level is not None else None,
         "controller_call_us_p50": round(call_us["p50"], 2),
         "controller_call_us_p99": round(call_us["p99"], 2),
         "bound_terms_m": {GROUPS[g]: {k: round(v, 5) for k, v in solution.axes[g].bound_terms.items()}

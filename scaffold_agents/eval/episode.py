@@ -159,8 +159,8 @@ class _Recorder:
     def __init__(self) -> None:
         self.plans: dict[str, list[PlanRecord]] = defaultdict(list)
         self.statuses: dict[str, StatusSeries] = defaultdict(StatusSeries)
-        self.first = None
-        self.last = None
+        self.first: float | None = None
+        self.last: float | None = None
 
     def tap(self, endpoint: str, key: str, message, t: float) -> None:
         self.first = t if self.first is None else self.first
@@ -242,6 +242,7 @@ def reference_conflicts(run: RunData, airborne: np.ndarray) -> dict:
     from scaffold_agents.record import metrics as m
 
     truth = run.truth
+    assert truth is not None  # the harness always samples the truth
     t = truth.t
     robots = run.fleet.robots
     refs = np.full((t.size, len(robots), 3), np.nan)
@@ -337,8 +338,8 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
     end = T0 + max_time
     outcome = "timeout"
     done_check = T0
-    cost = defaultdict(float)  # CPU seconds by part: lab (sim + mocap), network, tracking, planning
-    ticks = defaultdict(int)
+    cost: defaultdict[str, float] = defaultdict(float)  # CPU seconds by part: lab (sim + mocap), network, ...
+    ticks: defaultdict[str, int] = defaultdict(int)
     while True:
         t = min(min(next_track), min(next_plan), network.next_due, mocap.next_delivery)
         if t > end:

@@ -28,6 +28,7 @@ checks, as the real transport does, so validation is exercised.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import random
@@ -145,8 +146,8 @@ class SimNetwork:
         self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
         self.wire_kinds = wire_kinds
         self.rejections: dict[str, RejectionCounts] = {}
-        self.sent = Counter()
-        self.delivered = Counter()
+        self.sent: Counter[str] = Counter()
+        self.delivered: Counter[str] = Counter()
         self.taps: list[Callable[[str, str, wire.Message, float], None]] = []
 
     # -- the event queue ---------------------------------------------------------------
@@ -205,11 +206,11 @@ class SimNetwork:
         for sub in self._subscribers(key):
             down = self._hop(self._down, sub.endpoint) if delayed else None
             if down is None:
-                self._push(t, lambda s=sub: self._deliver(s, key, payload, t))
+                self._push(t, functools.partial(self._deliver, sub, key, payload, t))
                 continue
             due = down.due(t)
             if due is not None:
-                self._push(due, lambda s=sub, d=due: self._deliver(s, key, payload, d))
+                self._push(due, functools.partial(self._deliver, sub, key, payload, due))
 
     def _deliver(self, sub: _Subscription, key: str, payload, t: float) -> None:
         if sub.min_interval_s > 0:

@@ -31,6 +31,7 @@ import pyrvo
 from scaffold_agents.robot.planner.problem import Plan
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.planning import PlanningInputs, PlanningOutputs
+from scaffold_agents.runtime import wire
 from scaffold_agents.runtime.config import Fleet
 
 NEIGHBOUR_DIST_M = 5.0
@@ -87,7 +88,7 @@ class OrcaCycle:
     def run(self, inputs: PlanningInputs) -> PlanningOutputs:
         started = time.perf_counter()
         self._observe(inputs.observations)
-        teb = tuple(float(v) for v in self.bound(inputs.pose_age_s, inputs.mode == "holding"))
+        teb = wire.vector3(self.bound(inputs.pose_age_s, inputs.mode == "holding"))
         pose = inputs.pose
         if pose is None:
             return PlanningOutputs(None, "grounded", False, teb)
@@ -95,7 +96,8 @@ class OrcaCycle:
         if inputs.mode in ("estopped", "failed", "holding") or not inputs.wants_flight:
             self._last = None
             self._descending = False
-            state = {"estopped": "estopped", "holding": "fallback"}.get(inputs.mode, "grounded")
+            state: wire.PlanState = ("estopped" if inputs.mode == "estopped"
+                                     else "fallback" if inputs.mode == "holding" else "grounded")
             plan = Plan(Trajectory.hover(t, np.asarray(pose.position)), made_at=t, committed_until=t + self.commit_s)
             return PlanningOutputs(plan, state, False, teb)
         ref = self._last.trajectory.position_at(t) if self._last is not None else np.asarray(pose.position, float)

@@ -18,18 +18,21 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 
 from scaffold_agents.runtime.config import Fleet
+
+if TYPE_CHECKING:  # the episode module loads in the workers only
+    from scaffold_agents.eval.episode import EpisodeOptions
 
 
 @dataclass(frozen=True)
 class Job:
     fleet_json: str
     seed: int
-    options: object  # EpisodeOptions
+    options: EpisodeOptions
     humans: str = "random"  # scenario.episode: new walkers per seed, or the file's own
     tag: str = ""
 

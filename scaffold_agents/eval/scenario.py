@@ -47,7 +47,7 @@ def _side(point: tuple[float, float], lo: tuple[float, float], hi: tuple[float, 
 def random_walkers(fleet: Fleet, seed: int, count: int | None = None) -> list[Human]:
     """``count`` humans (default: as many as the file has) crossing between candidate goals on different walls."""
     rng = random.Random(seed)
-    goals = [tuple(g) for g in fleet.candidate_goals()]
+    goals = [(float(g[0]), float(g[1])) for g in fleet.candidate_goals()]
     lo, hi = (fleet.arena.min[0], fleet.arena.min[1]), (fleet.arena.max[0], fleet.arena.max[1])
     count = len(fleet.humans) if count is None else count
     radius = fleet.humans[0].radius_m if fleet.humans else 0.25

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 from pydantic import ValidationError
 
@@ -267,7 +267,7 @@ def _plaza(rng: random.Random, s: PlazaSettings) -> Layout:
     return Layout((w, h), 3.0, tuple(features), (room,), tuple(doors), stand)
 
 
-KINDS: dict[str, tuple[Callable, object]] = {
+KINDS: dict[str, tuple[Callable, Any]] = {
     "open": (_open, OpenSettings()),
     "two_rooms": (_two_rooms, TwoRoomsSettings()),
     "corridor": (_corridor, CorridorSettings()),

@@ -24,11 +24,16 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, replace
-from typing import Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner
 from scaffold_agents.robot.planning import PlanningCycle, RobotPlanningSpec
 from scaffold_agents.runtime.config import Fleet
+
+if TYPE_CHECKING:
+    from scaffold_agents.human_pred.predictor import PredictionModel
+    from scaffold_agents.robot.planner.fallback import WaitingMap
+    from scaffold_agents.robot.planner.problem import PlannerConfig
 
 VARIANTS = ("scaffold", "no_inflation", "constant_velocity", "fixed_beta", "no_priorities", "orca")
 
@@ -39,14 +44,14 @@ TOP_PRIORITY = -1
 @dataclass
 class _Template:
     spec: RobotPlanningSpec
-    planner_config: object
+    planner_config: PlannerConfig
     bound: Callable
-    model: object
-    waiting: object = None
+    model: PredictionModel
+    waiting: WaitingMap | None = None
 
 
 _templates: dict[tuple, dict[str, _Template]] = {}
-_models: dict[tuple, object] = {}
+_models: dict[tuple, PredictionModel] = {}
 
 
 def structure_key(fleet: Fleet) -> str:
@@ -68,7 +73,7 @@ def _robot_templates(fleet: Fleet) -> dict[str, _Template]:
         from scaffold_agents.robot.blocks import build_planning_cycle, other_pads
 
         found = {}
-        by_type: dict[str, object] = {}
+        by_type: dict[str, PlanningCycle] = {}
         model = None
         for robot in fleet.robots:
             cycle = by_type.get(robot.type)
@@ -122,5 +127,5 @@ def planning_for(fleet: Fleet, robot_id: str, variant: str):
         model = _fixed_beta_model(fleet)
     elif variant == "no_priorities":
         spec = replace(spec, priority=TOP_PRIORITY)
-    kwargs = {"predictor_factory": factory} if factory is not None else {}
+    kwargs: dict[str, Any] = {"predictor_factory": factory} if factory is not None else {}
     return PlanningCycle(spec, TrajectoryPlanner(config), model, bound, waiting=template.waiting, **kwargs).run

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from scaffold_agents.human_pred.grid import Box2
 from scaffold_agents.human_pred.predictor import ModelSettings, PredictionModel
@@ -27,7 +27,7 @@ def model_from_fleet(fleet: "Fleet", settings: ModelSettings = ModelSettings(), 
     """
     p = fleet.prediction
     lo, hi = arena_xy(fleet)
-    kwargs = dict(
+    kwargs: dict[str, Any] = dict(
         arena_min=lo,
         arena_max=hi,
         obstacles=obstacles_xy(fleet),

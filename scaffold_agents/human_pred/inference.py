@@ -48,9 +48,12 @@ speed at least the observed one, and counts it as the lowest beta.
 from __future__ import annotations
 
 import math
+from typing import TypeVar
 
 import numpy as np
 from numba import njit
+
+_Belief = TypeVar("_Belief", np.ndarray, float)
 
 
 def mixing_fraction(mixing_per_s: float, elapsed_s: float) -> float:
@@ -58,7 +61,7 @@ def mixing_fraction(mixing_per_s: float, elapsed_s: float) -> float:
     return float(-math.expm1(-mixing_per_s * max(elapsed_s, 0.0)))
 
 
-def mix(belief: np.ndarray, prior: np.ndarray, eps: float) -> np.ndarray:
+def mix(belief: _Belief, prior: _Belief, eps: float) -> _Belief:
     """HMM transition toward the prior."""
     return (1.0 - eps) * belief + eps * prior
 

@@ -750,6 +750,7 @@ class HumanPredictor:
         goals = goals / max(goals.sum(), 1e-300)
         best_goal = int(np.argmax(goals))
         n_chains = len(sel.pairs) + int(sel.stand > 0.0) + int(m.settings.switch_in_prediction and m.mixing_step > 0)
+        assert self._last_t is not None  # predict() needs an observation first
         return HumanPrediction(
             human_id=self.human_id,
             times=self._last_t + m.time_step * np.arange(n_steps + 1),

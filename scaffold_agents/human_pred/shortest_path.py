@@ -161,7 +161,7 @@ class VisibilityGraph:
         """Shortest walking distance (P,) from each point to the goal of ``routes``."""
         return self._costs(points, routes).min(axis=1)
 
-    def distances(self, points: np.ndarray, goals: Sequence[tuple[float, float]]) -> np.ndarray:
+    def distances(self, points: np.ndarray, goals: Sequence[tuple[float, float]] | np.ndarray) -> np.ndarray:
         """(G, P) shortest walking distances from points to each goal.
 
         Visibility from the points to the corners is shared by all goals, so it is

@@ -295,7 +295,7 @@ class DelayProxy:
         def main() -> None:
             loop = asyncio.new_event_loop()
             self._loop = loop
-            self._stopped = asyncio.Event()
+            self._stopped = stopped = asyncio.Event()
 
             async def body() -> None:
                 try:
@@ -305,7 +305,7 @@ class DelayProxy:
                     ready.set()
                     return
                 ready.set()
-                await self._stopped.wait()
+                await stopped.wait()
                 await self.aclose()
 
             try:

@@ -17,9 +17,11 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+from typing import cast
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.launch.processes import Child, ProcessGroup, scaffold_command, wait_crtp, wait_log_line, wait_tcp
@@ -101,7 +103,7 @@ class Progress:
             print(f"[{self.elapsed():6.1f} s] {text}", file=sys.stderr, flush=True)
 
     def on_status(self, received: Received) -> None:
-        status: wire.Status = received.message
+        status = cast(wire.Status, received.message)  # subscribed with expected=wire.Status
         if status.robot_id not in self.milestones:
             return
         with self._lock:
@@ -119,13 +121,13 @@ class Progress:
                     extra = f" ({status.detail})" if status.detail and milestone in ("estopped", "failed") else ""
                     self.say(f"{status.robot_id} {milestone}{extra}")
 
-    def done(self, dead: set[str] = frozenset()) -> bool:
+    def done(self, dead: AbstractSet[str] = frozenset()) -> bool:
         """Every robot whose process lives has finished (and at least one lived to)."""
         with self._lock:
             live = [r.id for r in self.fleet.robots if r.id not in dead]
             return bool(live) and all(rid in self.latest and self.latest[rid].mode in TERMINAL_MODES for rid in live)
 
-    def summary(self, dead: set[str] = frozenset()) -> str:
+    def summary(self, dead: AbstractSet[str] = frozenset()) -> str:
         with self._lock:
             parts = []
             for robot in self.fleet.robots:
@@ -141,6 +143,7 @@ def _prepare(group: ProcessGroup, fleet_copy: Path, progress: Progress) -> None:
     prepare = group.start("prepare", [sys.executable, "-m", "scaffold_agents.robot.blocks", str(fleet_copy)])
     prepare.expected_exit = True
     progress.say("preparing FaSTrack tables and compiled kernels (cached after the first run)")
+    assert prepare.proc is not None  # group.start() sets it
     try:
         prepare.proc.wait(timeout=900)
     except subprocess.TimeoutExpired:
@@ -164,7 +167,8 @@ def _lab_starter(group: ProcessGroup, fleet: Fleet, fleet_copy: Path):
     def start() -> Child:
         sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)), env={"SCAFFOLD_IDENTITY": "lab"})
         for robot in fleet.robots:
-            if robot.simulated and not wait_crtp("127.0.0.1", robot.udp_port, 20.0, sim):
+            port = cast(int, robot.udp_port)  # a udp:// uri has a port (the fleet file is checked for it)
+            if robot.simulated and not wait_crtp("127.0.0.1", port, 20.0, sim):
                 raise UserError(f"the simulated lab did not answer on {robot.uri}:\n{sim.tail()}")
         return sim
     return start

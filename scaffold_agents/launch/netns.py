@@ -93,7 +93,7 @@ def _used_networks() -> list[ipaddress.IPv4Network]:
     for entry in json.loads(_ip("-j", "addr", "show").stdout or "[]"):
         for info in entry.get("addr_info", []):
             if info.get("family") == "inet":
-                used.append(ipaddress.ip_network(f"{info['local']}/{info.get('prefixlen', 32)}", strict=False))
+                used.append(ipaddress.IPv4Network(f"{info['local']}/{info.get('prefixlen', 32)}", strict=False))
     return used
 
 

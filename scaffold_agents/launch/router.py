@@ -16,6 +16,8 @@ import argparse
 import signal
 import sys
 import threading
+from collections.abc import Mapping
+from typing import Any
 
 import zenoh
 from pydantic import ValidationError
@@ -36,7 +38,7 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _flag_error(error: dict) -> str:
+def _flag_error(error: Mapping[str, Any]) -> str:
     flag = "--" + str(error["loc"][0]).replace("_", "-") if error["loc"] else "--listen"
     return f"{flag}: {error['msg'].removeprefix('Value error, ')}"
 

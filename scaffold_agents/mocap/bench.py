@@ -19,6 +19,7 @@ import threading
 import time
 from collections import defaultdict
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -48,7 +49,7 @@ def _measure(fleet_path: str, fleet_name: str, ids: list[str], rate: int, second
 
     def on_pose(received: Received) -> None:
         if measuring.is_set():
-            m = received.message
+            m = cast(wire.Pose, received.message)  # subscribed with expected=wire.Pose
             with lock:
                 poses[m.body].append((received.received_at, m.t, m.seq))
 

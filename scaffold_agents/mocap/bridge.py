@@ -44,6 +44,7 @@ from scaffold_agents.mocap.systems import Backend, BackendUnavailable
 from scaffold_agents.mocap.tracker import Event, FrameProcessor
 from scaffold_agents.runtime import keys
 from scaffold_agents.runtime.transport import Transport
+from scaffold_agents.runtime.wire import BridgeState
 
 log = logging.getLogger("scaffold.mocap")
 
@@ -162,7 +163,7 @@ class Bridge:
         self._last_failure = ""
         self.attempts = 0  # connections started (the first one included)
         self.connect_calls = 0
-        self.state = "connecting"
+        self.state: BridgeState = "connecting"
         self.detail = ""
         self.last_status: MocapStatus | None = None
         self._last_status_at: float | None = None
@@ -252,7 +253,7 @@ class Bridge:
             self.detail = f"no frame with a body for {silence:.2f} s"
             return None
         clock_state = self.processor.clock.state
-        self.state = {"live": "streaming"}.get(clock_state, clock_state)
+        self.state = "streaming" if clock_state == "live" else clock_state
         self.detail = ""
         if self._failures_in_a_row and reader.last_useful is not None and now - reader.connected_at > s.healthy_after_s:
             self._failures_in_a_row = 0

@@ -89,7 +89,7 @@ def _vector(text: str, what: str) -> tuple[float, float, float]:
         values = ()
     if len(values) != 3 or not all(math.isfinite(v) for v in values):
         raise UserError(f"{what} {text!r}: expected three numbers X,Y,Z")
-    return values  # type: ignore[return-value]
+    return values
 
 
 def _positive(value: float | None, what: str, allow_zero: bool = False) -> None:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections import deque
 from enum import Enum
+from typing import Literal
 
 
 class Verdict(Enum):
@@ -74,7 +75,7 @@ class FrameClock:
         return self._period
 
     @property
-    def state(self) -> str:
+    def state(self) -> Literal["learning", "resyncing", "live"]:
         if self._period is None:
             return "learning"
         return "resyncing" if self._resync_since is not None else "live"

@@ -4,6 +4,8 @@ and a console line."""
 
 from __future__ import annotations
 
+from typing import cast
+
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.wire import MocapStatus
 
@@ -18,7 +20,7 @@ def alive_key(fleet: str, bridge: str = "mocap") -> str:
 
 def decode_status(payload: bytes | bytearray | memoryview) -> MocapStatus:
     """Decode a status payload strictly (``wire.DecodeError`` otherwise)."""
-    return wire.decode(payload, MocapStatus)
+    return cast(MocapStatus, wire.decode(payload, MocapStatus))  # decode checks the type
 
 
 def console_line(status: MocapStatus) -> str:

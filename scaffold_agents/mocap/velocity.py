@@ -74,7 +74,7 @@ class VelocityEstimator:
         # short window must not blank the estimate). Times relative to the newest keep the
         # sums well conditioned whatever the clock's epoch.
         cutoff = -self.window_s - 1e-9
-        window = []
+        window: list[tuple[float, float, float, float]] = []
         for i in range(n - 1, -1, -1):
             ti, xi, yi, zi = samples[i]
             tau = ti - t

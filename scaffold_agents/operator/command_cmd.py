@@ -75,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         key = keys.command(fleet.name, args.target, sender)
         for seq in range(args.repeat):
             transport.publish(key, wire.Command(target=args.target, action=args.action, sender=sender,
-                                                t=time.time(), seq=seq, goal=goal))
+                                                t=time.time(), seq=seq,
+                                                goal=None if goal is None else wire.vector3(goal)))
             time.sleep(0.05)
     finally:
         transport.close()

@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> dict:
          "--json", "--progress", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     published = 0
     try:
+        assert recorder.stderr is not None  # started with stderr=PIPE
         recorder.stderr.readline()  # "recording ..."
         publisher = Transport.open(Zenoh(mode="client"), connect=[endpoint])
         time.sleep(1.0)
@@ -83,8 +84,9 @@ def run(args: argparse.Namespace) -> dict:
                 seq += 1
                 next_pose += pose_period
             if now >= next_truth:
+                kinds: list[wire.BodyKind] = ["robot" if k < 5 else "human" for k in range(15)]
                 publisher.publish(keys.truth("lab"), wire.Truth(
-                    t=t, ids=bodies, kinds=["robot"] * 5 + ["human"] * 10, positions=base, velocities=base * 0,
+                    t=t, ids=bodies, kinds=kinds, positions=base, velocities=base * 0,
                     radii=np.full(len(bodies), 0.1), motors_on=[True] * 5 + [False] * 10))
                 published += 1
                 next_truth += truth_period

@@ -120,7 +120,7 @@ class LogWriter:
         self._writer.add_attachment(create_time=_ns(t), log_time=_ns(t), name=name,
                                     media_type=media_type, data=data)
 
-    def metadata(self, name: str, values: dict[str, str]) -> None:
+    def metadata(self, name: str, values: dict[str, object]) -> None:
         self._writer.add_metadata(name, {k: str(v) for k, v in values.items()})
 
     def flush(self, sync: bool = False) -> None:

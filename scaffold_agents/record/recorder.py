@@ -27,6 +27,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.record.mcap_log import LOG_NAME, LogWriter
@@ -121,7 +122,7 @@ class Recorder:
         self._writer.flush()
         self._thread = threading.Thread(target=self._write_loop, name="scaffold-recorder", daemon=True)
         self._thread.start()
-        open_args = {"identity": os.environ.get("SCAFFOLD_IDENTITY") or "recorder", **self._open_args}
+        open_args: dict[str, Any] = {"identity": os.environ.get("SCAFFOLD_IDENTITY") or "recorder", **self._open_args}
         self.transport = self._given_transport or Transport.open(self.fleet.zenoh, **open_args)
         self._accepting = True
         self._subscription = self.transport.subscribe(keys.everything(self.fleet.name), self._on_message)
@@ -199,7 +200,7 @@ class Recorder:
         if isinstance(item, Received):
             writer.write_message(item.key, item.message, item.received_at)
         else:
-            key, alive, t = item  # type: ignore[misc]
+            key, alive, t = cast("tuple[str, bool, float]", item)
             writer.write_liveliness(key, alive, t)
 
     def _write_stats(self, writer: LogWriter) -> None:

@@ -170,7 +170,7 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     }
 
     per_robot: dict[str, dict] = {}
-    teb_total = 0
+    teb_total: int | None = 0
     arrivals = []
     for r, robot in enumerate(fleet.robots):
         plans = run.plans.get(robot.id, [])
@@ -261,7 +261,8 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     elif fleet.humans and not score.truth_human_ids:
         collisions["robot_human"] = None
         notes.append("the fleet has humans but the ground truth has none: robot-human contacts were not scored")
-    duration = (run.last_log_time - run.first_log_time) if run.first_log_time is not None else 0.0
+    duration = (run.last_log_time - run.first_log_time) \
+        if run.first_log_time is not None and run.last_log_time is not None else 0.0
     metrics = {
         "robots": len(fleet.robots),
         "robots_at_goal": sum(1 for a in reached if a is not None),

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import functools
 import json
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from pydantic.json_schema import GenerateJsonSchema
@@ -89,8 +89,8 @@ def _flatten_prefix_items(node: Any) -> Any:
 def message_schema(cls: type[wire.Message]) -> dict[str, Any]:
     """The JSON Schema of ``cls``'s logged JSON body."""
     schema = cls.model_json_schema(schema_generator=_ArraysAsLists)
-    times_validator = wire.Times.__metadata__[0]
-    points_validator = wire.Points3.__metadata__[0]
+    times_validator = get_args(wire.Times)[1]
+    points_validator = get_args(wire.Points3)[1]
     for name, field in cls.model_fields.items():
         if times_validator in field.metadata:
             shape = _NUMBER_LIST

@@ -21,6 +21,7 @@ from scaffold_agents.robot.planner.problem import PlannerConfig
 from scaffold_agents.robot.planning import OwnPose, PlanningCycle, PlanningInputs, RobotPlanningSpec
 from scaffold_agents.robot.target import TargetSettings
 from scaffold_agents.runtime.config import Fleet
+from scaffold_agents.runtime.wire import Mode
 
 
 def _solution(fleet: Fleet, robot_id: str):
@@ -107,8 +108,9 @@ def _exercise(cycle: PlanningCycle, fleet: Fleet, robot_id: str) -> None:
     t0 = 1.0e9
     walk = [(t0 + 0.05 * k, hx, min(max(y - 1.0 + 0.06 * k, lo[1] + 0.3), hi[1] - 0.3)) for k in range(20)]
     pose = OwnPose(t0 + 1.0, (x, y, fleet.planner.flight_height_m), (0.0, 0.0, 0.0))
-    for mode, wants in (("grounded", False), ("flying", True)):
-        cycle.run(PlanningInputs(t_now=t0 + 1.0, mode=mode, wants_flight=wants, goal=tuple(robot.goal),
+    modes: tuple[tuple[Mode, bool], ...] = (("grounded", False), ("flying", True))
+    for mode, wants in modes:
+        cycle.run(PlanningInputs(t_now=t0 + 1.0, mode=mode, wants_flight=wants, goal=robot.goal,
                                  pose=pose, pose_age_s=0.01, observations={"warmup": walk}))
 
 

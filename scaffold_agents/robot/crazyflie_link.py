@@ -21,6 +21,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from scaffold_agents.errors import UserError
 
@@ -102,7 +103,7 @@ class CrazyflieLink:
         self.connect_timeout_s = connect_timeout_s
         self.lost_after_s = lost_after_s
         self._cache_dir = cache_dir
-        self._cf = None
+        self._cf: Any = None  # a cflib Crazyflie once connected (cflib is untyped)
         self._lock = threading.Lock()
         self._connected = threading.Event()
         self._failed: str | None = None

@@ -28,6 +28,10 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from scaffold_agents.runtime.wire import Mode
 
 # The landed detail of a robot that landed next to its pad because a person stood on it.
 LANDED_NEAR_GOAL = "landed_near_goal"
@@ -63,7 +67,7 @@ class Mission:
     mocap_land_after_s: float
     auto_start: bool = True
     resume_after_s: float = 1.0  # fresh mocap this long after a blind landing before flying again
-    mode: str = "starting"
+    mode: Mode = "starting"
     detail: str = ""
     goal_reached: bool = False
     # Set while the planner aims at a spot next to the pad because a person blocks it.
@@ -98,7 +102,7 @@ class Mission:
             self._blind_goal = None  # the operator's landing wins over resuming the mission
             return f"land at ({position[0]:.2f}, {position[1]:.2f})"
         if action == "goto" and goal is not None:
-            self.goal = tuple(float(v) for v in goal)
+            self.goal = (float(goal[0]), float(goal[1]), float(goal[2]))
             self.goal_reached = False
             self._blind_goal = None
             if self.mode in ("grounded", "landed"):
@@ -244,7 +248,7 @@ class Mission:
         dx = [abs(p - g) for p, g in zip(inputs.position, self.goal)]
         return max(dx[0], dx[1]) <= self.goal_tolerance_m and dx[2] <= max(self.goal_tolerance_m, 0.1)
 
-    def _enter(self, mode: str, detail: str) -> None:
+    def _enter(self, mode: Mode, detail: str) -> None:
         if mode != self.mode:
             self.events.append(f"{self.mode} -> {mode}" + (f": {detail}" if detail else ""))
             self.mode = mode

@@ -25,7 +25,7 @@ import math
 import threading
 from collections import deque
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Callable, Protocol, cast
 
 import numpy as np
 
@@ -121,7 +121,7 @@ class RobotNode:
         self.skew = fleet.safety.clock_skew_bound_s
         self.teb = np.asarray(blocks.tracking_error_bound_m, dtype=np.float64)
         self.mission = Mission(
-            goal=tuple(self.robot.goal),
+            goal=self.robot.goal,
             flight_height_m=fleet.planner.flight_height_m,
             goal_tolerance_m=fleet.planner.goal_tolerance_m,
             mocap_land_after_s=fleet.timing.mocap_land_after_s,
@@ -153,8 +153,8 @@ class RobotNode:
         self.counters = _Counters()
         self.tracking_periods = PeriodStats(1.0 / fleet.timing.tracking_rate_hz)
         self.replan_rate = RateMeter(window_s=2.0)
-        self.plan_ms = deque(maxlen=200)
-        self.predict_ms = deque(maxlen=200)
+        self.plan_ms: deque[float] = deque(maxlen=200)
+        self.predict_ms: deque[float] = deque(maxlen=200)
         self.human_beta: dict[str, float] = {}
         self.command_log: list[str] = []
 
@@ -177,7 +177,7 @@ class RobotNode:
 
     # -- bus callbacks (short; never raise: the transport contains them anyway) ------------
     def on_mocap(self, received: Received) -> None:
-        pose: wire.Pose = received.message
+        pose = cast(wire.Pose, received.message)  # subscribed with expected=wire.Pose
         body = pose.body
         if body == self.robot.id:
             with self._lock:  # (the wildcard subscription's copy is older or equal: dropped here)
@@ -195,7 +195,7 @@ class RobotNode:
             self.peers.on_pose(pose)
 
     def on_plan(self, received: Received) -> None:
-        plan: wire.Plan = received.message
+        plan = cast(wire.Plan, received.message)  # subscribed with expected=wire.Plan
         if plan.robot_id in self.robot_ids:
             self.peers.on_plan(plan, received.received_at)
 
@@ -207,7 +207,7 @@ class RobotNode:
         self.peers.on_liveliness(robot_id, alive, self.clock.now())
 
     def on_command(self, received: Received) -> None:
-        command: wire.Command = received.message
+        command = cast(wire.Command, received.message)  # subscribed with expected=wire.Command
         with self._lock:
             position = self._pose.position if self._pose is not None else None
             outcome = self.mission.command(command.action, command.goal, position)
@@ -267,7 +267,7 @@ class RobotNode:
         if ref_position is None or pose is None:
             self.link.send_setpoint(0.0, 0.0, 0.0, 0)
             return
-        if ref_position[2] < 0.03 and position[2] < GROUND_Z_M:
+        if ref_position[2] < 0.03 and pose.position[2] < GROUND_Z_M:
             # Reference on the pad and so are we: stay down (before the climb, after touchdown).
             self.link.send_setpoint(0.0, 0.0, 0.0, 0)
             self.blocks.controller.reset(now)
@@ -291,6 +291,7 @@ class RobotNode:
             source = position if position is not None else ref_position
             self._hold_point = np.array(source if source is not None else self.robot.start, dtype=float)
             self._descent_z = float(self._hold_point[2])
+        assert self._descent_z is not None  # set with the hold point
         if drive is Drive.DESCEND_ONBOARD:
             dt = 1.0 / self.fleet.timing.tracking_rate_hz
             self._descent_z = max(0.0, self._descent_z - ONBOARD_DESCENT_MPS * dt)
@@ -311,7 +312,7 @@ class RobotNode:
             for queue in self._human_obs.values():
                 queue.clear()
             mode = self.mission.mode
-            goal = tuple(float(v) for v in self.mission.goal)
+            goal = wire.vector3(self.mission.goal)
             wants_flight = self.mission.wants_flight()
         own = OwnPose(pose.t, pose.position, pose.velocity) if pose is not None else None
         inputs = PlanningInputs(
@@ -348,7 +349,8 @@ class RobotNode:
             return
         if outputs.is_flight:
             with self._lock:
-                self.mission.land_near(outputs.target[:2] if outputs.target_kind == LAND_NEAR else None)
+                spot = outputs.target if outputs.target_kind == LAND_NEAR else None
+                self.mission.land_near(spot[:2] if spot is not None else None)
         self.replan_rate.tick(now)
         self._plan = outputs.plan
         self._plan_is_flight = outputs.is_flight
@@ -382,7 +384,7 @@ class RobotNode:
         peer_type = self.fleet.robot_types[peer_config.type]
         plan = peer.plan
         alive = peer.alive is not False and plan is not None
-        if alive:
+        if alive and plan is not None:
             cached = self._peer_trajectories.get(peer.robot_id)
             if cached is None or cached[0] != plan.made_at:
                 cached = (plan.made_at, Trajectory(plan.times, plan.positions, plan.velocities))
@@ -411,16 +413,16 @@ class RobotNode:
                 and float(np.linalg.norm(pose.velocity)) <= RESTING_SPEED_MPS)
 
     # -- publishing ---------------------------------------------------------------------------
-    def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: str, goal: np.ndarray,
+    def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: wire.PlanState, goal: np.ndarray,
                       urgent: bool = False) -> None:
         self._plan_seq += 1
         trajectory = plan.trajectory
         message = wire.Plan(
             robot_id=self.robot.id, priority=self.robot.priority, seq=self._plan_seq, made_at=plan.made_at,
             committed_until=plan.committed_until, times=trajectory.times, positions=trajectory.positions,
-            velocities=trajectory.velocities, teb_m=tuple(float(v) for v in teb),
+            velocities=trajectory.velocities, teb_m=wire.vector3(teb),
             body_radius_m=self.robot.body_radius_m, speed_limit_mps=self.robot_type.planner_speed_mps,
-            goal=tuple(float(v) for v in goal), state=state, urgent=urgent,
+            goal=wire.vector3(goal), state=state, urgent=urgent,
         )
         self.bus.publish(keys.plan(self.fleet.name, self.robot.id), message)
         self.counters.plans_published += 1
@@ -444,7 +446,7 @@ class RobotNode:
             rejected["human_observation"] = self.counters.human_rejects
         status = wire.Status(
             robot_id=self.robot.id, t=now, mode=mode,
-            position=pose.position if pose is not None else tuple(self.robot.start),
+            position=pose.position if pose is not None else self.robot.start,
             goal=goal, goal_reached=goal_reached,
             battery_v=max(0.0, health.battery_v), link_quality=min(1.0, max(0.0, health.link_quality)),
             plan_ms=float(np.percentile(self.plan_ms, 50)) if self.plan_ms else 0.0,
@@ -454,7 +456,7 @@ class RobotNode:
             plan_failures=self.counters.plan_failures,
             tracking_period_p99_ms=self.tracking_periods.p99_ms(),
             tracking_period_max_ms=self.tracking_periods.max_ms(),
-            tracking_error_m=tuple(float(v) for v in self._tracking_error),
+            tracking_error_m=wire.vector3(self._tracking_error),
             teb_violations=self.counters.teb_violations,
             message_ages_ms={k: round(v, 3) for k, v in list(ages.items())[:200]},
             rejected={k[:64]: int(v) for k, v in list(rejected.items())[:200]},

@@ -25,7 +25,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -36,6 +36,7 @@ from scaffold_agents.robot.planner.planner import ASSUMING_MOVE_ON, TrajectoryPl
 from scaffold_agents.robot.planner.problem import PeerPlan, Plan, PlanRequest, PlanResult, rank
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.target import GOAL, LAND_NEAR, WAIT, TargetKeeper, TargetSettings
+from scaffold_agents.runtime.wire import Mode, PlanState, vector3
 
 log = logging.getLogger("scaffold.robot.planning")
 
@@ -52,7 +53,7 @@ class OwnPose:
 @dataclass(frozen=True)
 class PlanningInputs:
     t_now: float
-    mode: str  # the mission mode
+    mode: Mode  # the mission mode
     wants_flight: bool
     goal: tuple[float, float, float]
     pose: OwnPose | None
@@ -68,7 +69,7 @@ class PlanningInputs:
 @dataclass(frozen=True)
 class PlanningOutputs:
     plan: Plan | None  # None: nothing to publish (no pose yet)
-    state: str  # wire.Plan.state
+    state: PlanState  # wire.Plan.state
     is_flight: bool  # a plan the tracker flies (else a standing promise)
     teb_m: tuple[float, float, float]
     status: str = "none"  # the planner's: "ok" | "escape" | "failed" | "none" (no search this cycle)
@@ -133,9 +134,9 @@ class PlanningCycle:
         predictions, rejected = self._predict(inputs)
         predict_ms = (time.perf_counter() - started) * 1e3
         beta = {p.human_id: float(p.expected_beta) for p in predictions}
-        common = dict(predict_ms=predict_ms, human_beta=beta, rejected_observations=rejected)
+        common: dict[str, Any] = dict(predict_ms=predict_ms, human_beta=beta, rejected_observations=rejected)
         pose = inputs.pose
-        teb = tuple(float(v) for v in self.bound(inputs.pose_age_s, inputs.mode == "holding"))
+        teb = vector3(self.bound(inputs.pose_age_s, inputs.mode == "holding"))
         if pose is None:
             return PlanningOutputs(None, "grounded", False, teb, **common)
         if inputs.mode in ("estopped", "failed"):
@@ -152,6 +153,7 @@ class PlanningCycle:
     # -- flight: the goal, or a waiting place, or a spot next to the pad -------------------
     def _fly(self, inputs: PlanningInputs, teb: tuple, predictions: list, common: dict) -> PlanningOutputs:
         previous = inputs.previous
+        assert inputs.pose is not None  # run() flies only with a pose
         risk = CollisionRisk(predictions) if predictions else None
         request = PlanRequest(
             t_now=inputs.t_now,
@@ -177,7 +179,7 @@ class PlanningCycle:
             result.plan, "fallback" if result.status == "failed" else "nominal", True, teb,
             status=result.status, reason=result.reason, max_risk=float(result.max_risk),
             plan_ms=float(result.stats.total_ms), target_kind=kind,
-            target=tuple(float(v) for v in target), urgent=self._urgent_since is not None, **common,
+            target=vector3(target), urgent=self._urgent_since is not None, **common,
         )
 
     def _aim(self, request: PlanRequest) -> tuple[PlanResult, str]:
@@ -209,6 +211,7 @@ class PlanningCycle:
 
     def _to_target(self, request: PlanRequest) -> tuple[PlanResult, str]:
         """A plan to the keeper's waiting place or landing spot."""
+        assert self.keeper.point is not None  # only called with a waiting place or landing spot chosen
         return self.planner.plan(replace(request, goal=self.keeper.point)), self.keeper.kind
 
     def _become_urgent(self, request: PlanRequest) -> PlanResult | None:
@@ -244,7 +247,8 @@ class PlanningCycle:
         # The current place is kept while nobody is predicted in its footprint itself; it was chosen
         # with the hold margin as well, so a prediction at that margin's edge does not flip the
         # robot between a landing spot and a waiting place every second.
-        if keeper.kind != GOAL and not self._crowded(request, keeper.point[None, :2], margin_m=0.0)[0]:
+        if keeper.kind != GOAL and keeper.point is not None \
+                and not self._crowded(request, keeper.point[None, :2], margin_m=0.0)[0]:
             return
         if keeper.kind == LAND_NEAR and self._go_land_near(request):
             return
@@ -329,8 +333,9 @@ class PlanningCycle:
                 continue
         return predictions, rejected
 
-    def _standing_plan(self, inputs: PlanningInputs, teb, state: str, common: dict) -> PlanningOutputs:
+    def _standing_plan(self, inputs: PlanningInputs, teb, state: PlanState, common: dict) -> PlanningOutputs:
         """A hover where the drone is; e-stopped, a box from there down to the floor."""
+        assert inputs.pose is not None  # run() stands only with a pose
         position = np.asarray(inputs.pose.position, dtype=float).copy()
         teb = np.asarray(teb, dtype=float).copy()
         if state == "estopped" and position[2] > GROUND_Z_M:
@@ -338,7 +343,7 @@ class PlanningCycle:
             position[2] /= 2
         t = inputs.t_now
         plan = Plan(Trajectory.hover(t, position), made_at=t, committed_until=t + self.spec.commit_horizon_s)
-        return PlanningOutputs(plan, state, False, tuple(float(v) for v in teb), **common)
+        return PlanningOutputs(plan, state, False, vector3(teb), **common)
 
 
 def _clean(result: PlanResult) -> bool:

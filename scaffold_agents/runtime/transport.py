@@ -31,7 +31,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import zenoh
 
@@ -339,7 +339,7 @@ class Transport:
 
         ``identity``: this process's certificate name when the fleet uses TLS (default ``$SCAFFOLD_IDENTITY``).
         """
-        config_args = dict(mode=mode, connect=connect, listen=listen, identity=identity)
+        config_args: dict[str, Any] = dict(mode=mode, connect=connect, listen=listen, identity=identity)
         deadline = time.monotonic() + timeout_s
         delay = 0.05
         while True:
@@ -404,7 +404,8 @@ class Transport:
             subscription.close()
         if self._delay is not None:
             self._delay.close()
-        for item in [*self._liveliness_subs, *self._tokens, *self._publishers.values()]:
+        items: list[Any] = [*self._liveliness_subs, *self._tokens, *self._publishers.values()]
+        for item in items:
             try:
                 item.undeclare()
             except zenoh.ZError:

@@ -52,7 +52,7 @@ class DecodeError(Exception):
 
 
 def _float_array(shape: tuple[int | None, ...]):
-    """An annotated float64 array type with the given shape (None = any length).
+    """The validator of a float64 array with the given shape (None = any length).
 
     Accepts numpy arrays and nested sequences; rejects NaN/inf, wrong shapes
     and non-numeric data. The stored value is a read-only C-contiguous float64 array.
@@ -73,7 +73,7 @@ def _float_array(shape: tuple[int | None, ...]):
         array.setflags(write=False)
         return array
 
-    return Annotated[np.ndarray, BeforeValidator(check)]
+    return check
 
 
 # Fixed-size vectors are tuples (validated by pydantic-core, cheap on the 100 Hz
@@ -85,10 +85,18 @@ def _as_tuple(value: Any) -> Any:
     return tuple(value) if isinstance(value, list) else value
 
 
+def vector3(values: Any) -> tuple[float, float, float]:
+    """Three numbers (a tuple, list or array) as the tuple of floats a Vector3 field holds."""
+    x, y, z = values
+    return float(x), float(y), float(z)
+
+
+PlanState = Literal["nominal", "fallback", "grounded", "estopped"]
+BodyKind = Literal["robot", "human"]
 Vector3 = Annotated[tuple[FiniteFloat, FiniteFloat, FiniteFloat], BeforeValidator(_as_tuple)]
 Quaternion = Annotated[tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat], BeforeValidator(_as_tuple)]
-Times = _float_array((None,))
-Points3 = _float_array((None, 3))
+Times = Annotated[np.ndarray, BeforeValidator(_float_array((None,)))]
+Points3 = Annotated[np.ndarray, BeforeValidator(_float_array((None, 3)))]
 
 
 class Message(BaseModel):
@@ -161,7 +169,7 @@ class Plan(Message):
     goal: Vector3
     # "nominal": freshly planned; "fallback": the last valid plan kept after a planning failure;
     # "grounded": on the floor, motors off; "estopped": motors cut.
-    state: Literal["nominal", "fallback", "grounded", "estopped"] = "nominal"
+    state: PlanState = "nominal"
     # Boxed in by higher-priority tubes: ranks above every robot that is not urgent (docs/safety.md, rule 4).
     urgent: bool = False
 
@@ -242,7 +250,7 @@ class Truth(Message):
     TYPE: ClassVar[str] = "truth"
     t: UnixTime
     ids: Annotated[list[Identifier], Field(max_length=MAX_BODIES)]
-    kinds: Annotated[list[Literal["robot", "human"]], Field(max_length=MAX_BODIES)]
+    kinds: Annotated[list[BodyKind], Field(max_length=MAX_BODIES)]
     positions: Points3
     velocities: Points3
     radii: Times
@@ -294,7 +302,7 @@ class MocapStatus(Message):
     detail: Annotated[str, Field(max_length=256)] = ""
 
 
-MESSAGE_TYPES: dict[str, type[Message]] = {
+MESSAGE_TYPES: dict[str, type[AnyMessage]] = {
     cls.TYPE: cls for cls in (Pose, Plan, Status, Command, Truth, MocapStatus)
 }
 AnyMessage = Union[Pose, Plan, Status, Command, Truth, MocapStatus]

@@ -34,6 +34,7 @@ import shutil
 import stat
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -115,13 +116,20 @@ def _common_name(block: str) -> str:
     return match.group(1).strip() if match else ""
 
 
+def _field(pattern: str, text: str, path: Path) -> str:
+    found = re.search(pattern, text)
+    if found is None:
+        raise KeysError(f"{path}: openssl printed no {pattern.split('=')[0]} for it")
+    return found.group(1)
+
+
 def read_certificate(path: Path) -> Certificate:
     text = _openssl("x509", "-in", str(path), "-noout", "-subject", "-issuer", "-serial", "-enddate",
                     "-ext", "subjectAltName", "-nameopt", "multiline")
     subject_block, _, rest = text.partition("issuer=")
     subject_cn, issuer_cn = _common_name(subject_block), _common_name(rest)
-    serial = re.search(r"serial=([0-9A-Fa-f]+)", text).group(1).lower()
-    end = re.search(r"notAfter=(.+)", text).group(1).strip()
+    serial = _field(r"serial=([0-9A-Fa-f]+)", text, path).lower()
+    end = _field(r"notAfter=(.+)", text, path).strip()
     not_after = datetime.strptime(end, "%b %d %H:%M:%S %Y %Z").replace(tzinfo=timezone.utc)
     sans: tuple[str, ...] = ()
     if "Subject Alternative Name" in text:
@@ -204,7 +212,7 @@ class KeyStore:
         (self.ca_dir / "serials.txt").touch(mode=0o600)
         return read_certificate(self.ca_cert)
 
-    def issue(self, name: str, *, hosts: list[str] = (), days: int = LEAF_DAYS,
+    def issue(self, name: str, *, hosts: Sequence[str] = (), days: int = LEAF_DAYS,
               organization: str = "scaffold") -> Path:
         """A new private key and a certificate for ``name`` signed by this directory's CA (replacing any);
         returns the certificate's path."""

@@ -17,6 +17,7 @@ The operators are the fleet file's ``[zenoh.tls] operators``. The fleet file
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -49,7 +50,7 @@ def operators(fleet: Fleet) -> list[str]:
     return list(tls.operators) if tls is not None else ["console"]
 
 
-def fleet_identities(fleet: Fleet, extra_operators: list[str] = ()) -> list[Identity]:
+def fleet_identities(fleet: Fleet, extra_operators: Sequence[str] = ()) -> list[Identity]:
     """Every identity of ``fleet``: the fixed ones, one per robot, one per operator."""
     out = [Identity(name, role) for name, role in FIXED]
     out += [Identity(robot_identity(r.id), "robot", r.id) for r in fleet.robots]

@@ -16,6 +16,7 @@ import argparse
 import json
 import shutil
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from scaffold_agents.errors import UserError
@@ -72,7 +73,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ca-days", type=int, default=CA_DAYS, help=f"CA lifetime (default {CA_DAYS})")
 
 
-def router_hosts(fleet: Fleet, extra: list[str] = ()) -> list[str]:
+def router_hosts(fleet: Fleet, extra: Sequence[str] = ()) -> list[str]:
     """Names and addresses the router's certificate must carry: every host a client dials, plus loopback."""
     hosts = ["localhost", "127.0.0.1", "::1"]
     for endpoint in [*fleet.zenoh.connect, *([fleet.zenoh.router] if fleet.zenoh.router else [])]:

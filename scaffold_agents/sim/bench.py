@@ -78,6 +78,7 @@ def _start_router(start: Callable[..., subprocess.Popen], endpoint: str) -> subp
     router = start([sys.executable, "-m", "scaffold_agents.cli", "router", "--listen", endpoint],
                    stdout=subprocess.PIPE, text=True)
     # The router's first line is "ready (<endpoints>, <tls>)".
+    assert router.stdout is not None  # stdout=PIPE
     if not router.stdout.readline().startswith("ready"):
         raise UserError("the zenoh router did not start")
     return router
@@ -147,7 +148,8 @@ def run(args: argparse.Namespace) -> dict:
             with lock:
                 after = Counter(counts)
             if lab.poll() is not None:
-                raise UserError(f"the lab exited during the measurement: {lab.stderr.read()[-500:]}")
+                why = lab.stderr.read()[-500:] if lab.stderr else ""
+                raise UserError(f"the lab exited during the measurement: {why}")
             observer.close()
         finally:
             for proc in reversed(children):  # load generator, lab, router: each gone before the next

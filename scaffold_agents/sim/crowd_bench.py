@@ -30,7 +30,7 @@ HUMAN_DT_S = 0.02
 def walkers(fleet, count: int, seed: int) -> list[SimHuman]:
     """``count`` people between the fleet's candidate goals: mostly walkers, some waiting, runners, pairs."""
     rng = random.Random(seed)
-    goals = [tuple(map(float, g)) for g in fleet.candidate_goals()]
+    goals = [(float(g[0]), float(g[1])) for g in fleet.candidate_goals()]
     people: list[SimHuman] = []
     for k in range(count):
         start, first, second = rng.sample(goals, 3)

@@ -668,24 +668,24 @@ class Crazyflie:
                 period_s = (data[2] | data[3] << 8) / 1000.0
             else:
                 return None
-            block = self.log_blocks.get(block_id)
-            if block is None:
+            started = self.log_blocks.get(block_id)
+            if started is None:
                 return answer(block_id, errno.ENOENT)
             if period_s < 0.010:
                 return answer(block_id, errno.EINVAL)
-            block.period_s = period_s
-            block.running = True
+            started.period_s = period_s
+            started.running = True
             # Start on the control loop's 10 ms grid: blocks are sampled on its ticks.
             ticks = math.ceil((t - self.tick_origin) * CONTROL_RATE_HZ - 1e-6)
-            block.next_due = self.tick_origin + ticks / CONTROL_RATE_HZ + period_s
+            started.next_due = self.tick_origin + ticks / CONTROL_RATE_HZ + period_s
             return answer(block_id, 0)
         if command == 4:
             if len(data) != 2:
                 return None
-            block = self.log_blocks.get(block_id)
-            if block is None:
+            stopped = self.log_blocks.get(block_id)
+            if stopped is None:
                 return answer(block_id, errno.ENOENT)
-            block.running = False
+            stopped.running = False
             return answer(block_id, 0)
         if command == 2:
             if len(data) != 2:
@@ -894,7 +894,7 @@ class Crazyflie:
             pos = tuple(v / 1000.0 for v in values[1:4])
             vel = tuple(v / 1000.0 for v in values[4:7])
             acc = tuple(v / 1000.0 for v in values[7:10])
-            return Setpoint(mode_xy=Mode.ABS, mode_z=Mode.ABS, position=pos, velocity=vel, acceleration=acc)  # type: ignore[arg-type]
+            return Setpoint(mode_xy=Mode.ABS, mode_z=Mode.ABS, position=pos, velocity=vel, acceleration=acc)
         if kind == TYPE_MANUAL:
             if len(data) != 16:
                 return None

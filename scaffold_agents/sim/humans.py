@@ -271,7 +271,7 @@ class Crowd:
     def from_fleet(cls, fleet: "Fleet", seed: int | None = None,
                    params: SocialForceParams = SocialForceParams()) -> "Crowd":
         humans = [
-            SimHuman(h.id, tuple(h.start), tuple(tuple(g) for g in h.goals), h.speed_mps, h.radius_m,
+            SimHuman(h.id, h.start, tuple(h.goals), h.speed_mps, h.radius_m,
                      h.after_last_goal, tuple(h.wait_s or ()), h.companion)
             for h in fleet.humans
         ]

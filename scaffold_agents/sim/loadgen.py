@@ -19,12 +19,13 @@ import signal
 import sys
 import threading
 import time
+from typing import cast
 
 import numpy as np
 
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import load_fleet
-from scaffold_agents.runtime.transport import Transport
+from scaffold_agents.runtime.transport import Received, Transport
 
 GRAVITY = 9.81
 KP_XY, KD_XY = 1.5, 1.2  # rad per m, rad per m/s (small-angle PD)
@@ -54,8 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     cflib.crtp.init_drivers()
     latest: dict[str, wire.Pose] = {}
     transport = Transport.open(fleet.zenoh, mode=args.mode, connect=args.connect)
-    transport.subscribe(keys.mocap_all(fleet.name), lambda r: latest.__setitem__(r.message.body, r.message),
-                        expected=wire.Pose)
+    def on_pose(received: Received) -> None:
+        pose = cast(wire.Pose, received.message)  # subscribed with expected=wire.Pose
+        latest[pose.body] = pose
+
+    transport.subscribe(keys.mocap_all(fleet.name), on_pose, expected=wire.Pose)
     links = []
     try:
         for robot in robots:

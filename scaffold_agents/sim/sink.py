@@ -78,10 +78,12 @@ class ZenohSink:
         try:
             ids = list(snapshot.robot_ids) + list(snapshot.human_ids)
             n_robots = len(snapshot.robot_ids)
+            kinds: list[wire.BodyKind] = ["robot" if k < n_robots else "human"
+                                          for k in range(n_robots + len(snapshot.human_ids))]
             message = wire.Truth(
                 t=snapshot.time,
                 ids=ids,
-                kinds=["robot"] * n_robots + ["human"] * len(snapshot.human_ids),
+                kinds=kinds,
                 positions=np.vstack([snapshot.robot_positions, snapshot.human_positions]),
                 velocities=np.vstack([snapshot.robot_velocities, snapshot.human_velocities]),
                 radii=np.array([self._radius.get(i, 0.1) for i in ids], dtype=float),

@@ -105,7 +105,7 @@ class CrtpServer:
             link.sock.close()
         self.links.clear()
 
-    def receive(self, link: DroneLink, now: float, before_packet: Callable[[float], None]) -> None:
+    def receive(self, link: DroneLink, now: float, before_packet: Callable[[float], object]) -> None:
         """Handle the datagrams waiting on ``link``'s socket (at most MAX_DATAGRAMS_PER_WAKE)."""
         firmware = link.firmware
         for _ in range(MAX_DATAGRAMS_PER_WAKE):

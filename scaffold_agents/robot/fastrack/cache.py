@@ -16,6 +16,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -116,7 +117,7 @@ def _load(path: Path, params: FastrackParams, settings: SolverSettings, key: str
         return _from_arrays(arrays, params, settings, key)
 
 
-def _write_atomically(path: Path, arrays: dict[str, np.ndarray]) -> None:
+def _write_atomically(path: Path, arrays: dict[str, Any]) -> None:
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
@@ -150,7 +151,7 @@ def load_or_compute(
     path.parent.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
 
-    def hit(status: str) -> FastrackSolution | None:
+    def hit(status: str) -> FastrackSolution | object | None:
         try:
             axes, compute_s = _load(path, params, settings, key)
         except FileNotFoundError:

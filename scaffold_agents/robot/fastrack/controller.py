@@ -381,7 +381,8 @@ class TrackingController:
     @property
     def last_modes(self) -> tuple[int, int, int]:
         """Per axis: 0 smooth, 1 optimal (bang-bang), 2 outside the tables."""
-        return tuple(int(m) for m in self._diag[:, DIAG_MODE])
+        x, y, z = (int(m) for m in self._diag[:, DIAG_MODE])
+        return x, y, z
 
     @property
     def last_values(self) -> np.ndarray:

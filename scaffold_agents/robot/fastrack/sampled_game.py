@@ -147,7 +147,8 @@ def solve_sampled_game(
     history = []
     rises = []
     snapshot = values.copy()
-    sub_matrix = sub_floor = None
+    sub_matrix: np.ndarray | None = None
+    sub_floor = np.empty(0, dtype=np.float32)  # set with sub_matrix, before its first use
     k = 0
     while k < max_iter:
         if sub_matrix is None or k % 64 == 0:

@@ -259,7 +259,8 @@ def compute_solution(params: FastrackParams, settings: SolverSettings | None = N
                      margin_m: float = 0.0) -> FastrackSolution:
     settings = settings or SolverSettings()
     start = time.perf_counter()
-    axes = tuple(solve_axis(game, settings) for game in params.games())
+    xy, z = (solve_axis(game, settings) for game in params.games())
+    axes = (xy, z)
     return FastrackSolution(
         params=params, settings=settings, axes=axes, margin_m=margin_m, compute_s=time.perf_counter() - start
     )

@@ -46,7 +46,7 @@ def splice(previous: Plan | None, t_now: float, position: np.ndarray, dt: float)
     prefix = trajectory.between(t_now, t0) if t0 > t_now + 1e-9 else Trajectory.hover(t_now, p0)
     first_step, p_first = dt, None
     on_rhythm = previous.node_time is not None and previous.node_dt is not None and abs(previous.node_dt - dt) < 1e-9
-    if on_rhythm and t0 < trajectory.end_time - 1e-9:
+    if on_rhythm and previous.node_time is not None and t0 < trajectory.end_time - 1e-9:
         k = np.ceil((t0 - previous.node_time) / dt - 1e-6)
         t_next = previous.node_time + max(k, 0.0) * dt
         if t_next - t0 > 1e-6:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from typing import Sequence
 
 import numpy as np
 from numba import njit
@@ -609,6 +610,7 @@ class TrajectoryPlanner:
             now = self._frozen_humans(request, s.special, g.ids, start.t_now, start.own_h, cfg.human_hold_margin_m)
         except Exception as exc:
             raise _Refused(_risk_error(exc)) from exc
+        relaxed: tuple[str, ...]
         obs, relaxed = s.moving.obstacles, ("humans",)
         labels = self._window(s, obs, standing)
         frontier = np.nonzero(np.isfinite(labels.best[s.layers.k1]))[0]
@@ -721,6 +723,7 @@ class TrajectoryPlanner:
                 search_done: float) -> PlanResult:
         """Stage 6: absolute times, straight runs merged, the hover tail implied; the path's risk and exposure."""
         found, layers, start, tables = outcome.found, s.layers, s.start, s.humans.tables
+        assert found is not None  # called for a search that found a path
         k1, dt, t_now = layers.k1, start.dt, start.t_now
         window_positions = s.graph.pos[found.path_win]
         tail = found.tail
@@ -822,7 +825,7 @@ class TrajectoryPlanner:
         return int(np.nonzero((e_src == a) & (e_dst == b))[0][0])
 
     @staticmethod
-    def _exempt(p0: np.ndarray, p1: np.ndarray, pads: list[np.ndarray]) -> np.ndarray:
+    def _exempt(p0: np.ndarray, p1: np.ndarray, pads: Sequence[np.ndarray]) -> np.ndarray:
         """Vertical (or no) motion on a pad: the floor is not an obstacle there (take-off, landing)."""
         vertical = np.abs(p0[:, :2] - p1[:, :2]).max(axis=1) < _SNAP
         on_pad = np.zeros(p0.shape[0], dtype=bool)

@@ -13,7 +13,7 @@ above every robot that is not (:func:`rank`; docs/safety.md, rule 4).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable, Literal
+from typing import TYPE_CHECKING, Any, Callable, Literal
 
 import numpy as np
 
@@ -108,7 +108,7 @@ class PlannerConfig:
     @classmethod
     def from_fleet(cls, fleet: "Fleet", **overrides) -> "PlannerConfig":
         """Settings from a validated fleet file; keyword arguments override single fields."""
-        values = dict(
+        values: dict[str, Any] = dict(
             arena_min=tuple(fleet.arena.min),
             arena_max=tuple(fleet.arena.max),
             obstacles=tuple((tuple(o.min), tuple(o.max)) for o in fleet.obstacles),

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -54,7 +55,7 @@ class Trajectory:
     # -- construction -----------------------------------------------------------------
 
     @classmethod
-    def from_waypoints(cls, times: np.ndarray, positions: np.ndarray) -> "Trajectory":
+    def from_waypoints(cls, times: ArrayLike, positions: ArrayLike) -> "Trajectory":
         """Straight segments between waypoints; velocities follow, the last one is 0."""
         times = np.asarray(times, dtype=np.float64).reshape(-1)
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
