@@ -21,9 +21,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# Unit tests only: those marked `process` (they start OS processes or zenoh sessions) are left out.
+# The unit tier: tests marked `process` (OS processes, zenoh sessions) or `slow` (over 5 s) are left out.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not process"
+	$(BIN)/python -m pytest -q -m "not process and not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check scaffold_agents

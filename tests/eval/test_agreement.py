@@ -19,11 +19,15 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from scaffold_agents.eval.episode import EpisodeOptions, run_episode
 from scaffold_agents.eval.scenario import episode
 from scaffold_agents.record.run_data import load_run
 from scaffold_agents.runtime.config import load_fleet
 from tests.fleets import localized_fleet
+
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 
 def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):

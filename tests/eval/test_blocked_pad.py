@@ -25,6 +25,7 @@ def _fleet(stuck_wait_after_s: float = 6.0, timeout_s: float = 60.0) -> Fleet:
     return Fleet.model_validate(data)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stuck_wait_after_s, timeout_s", [(6.0, 60.0), (60.0, 40.0)],
                          ids=["stuck_first", "still_gaining_ground"])
 def test_a_robot_whose_pad_a_person_stands_on_lands_near_it_and_keeps_clear_of_them(stuck_wait_after_s, timeout_s):

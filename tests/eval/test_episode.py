@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from scaffold_agents.eval.episode import EpisodeOptions, run_episode
 from scaffold_agents.eval.runner import aggregate, job, run_many
@@ -15,6 +16,7 @@ def _pair():
     return parse_fleet((ROOT / "deploy" / "pair.toml").read_text())
 
 
+@pytest.mark.slow
 def test_same_seed_same_flight_other_seed_other_flight():
     fleet = _pair()
     options = EpisodeOptions(compute=0.005, max_time_s=3.5, keep_series=True, delay_s=0.05, jitter_s=0.02)
@@ -41,6 +43,7 @@ def test_walkers_cross_between_doors_on_different_walls():
     assert [h.goals for h in random_walkers(fleet, 6)] != [h.goals for h in walkers]
 
 
+@pytest.mark.process
 def test_parallel_runner_and_table_rows():
     fleet = _pair()
     options = EpisodeOptions(compute=0.005, max_time_s=1.0)

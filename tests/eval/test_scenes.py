@@ -264,6 +264,7 @@ def test_bad_arguments_are_one_line_errors():
             bench.run(_args(*argv))
 
 
+@pytest.mark.slow
 def test_one_tiny_bench_run_produces_every_field():
     result = bench.run(_args("--runs", "1", "--kinds", "open", "--delays", "0", "--workers", "1",
                              "--compute-ms", "5", "--seed", "4"))

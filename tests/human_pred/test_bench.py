@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 
 def _write_tracks(path):
@@ -26,6 +27,7 @@ def _write_tracks(path):
     path.write_text("\n".join(f"{f}\t{i}\t{x:.3f}\t{y:.3f}" for f, i, x, y in rows) + "\n")
 
 
+@pytest.mark.process
 def test_bench_on_a_pedestrian_file(tmp_path):
     data = tmp_path / "walkers.txt"
     _write_tracks(data)
@@ -46,6 +48,7 @@ def test_bench_on_a_pedestrian_file(tmp_path):
     assert result["pedestrians_coverage_2s_min"] == walkers["adaptive"]["coverage_2s"]
 
 
+@pytest.mark.process
 def test_bench_refuses_a_missing_file(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "scaffold_agents.cli", "bench", "prediction", "--no-sim", "--data", str(tmp_path / "nope.txt")],
@@ -55,6 +58,7 @@ def test_bench_refuses_a_missing_file(tmp_path):
     assert "no such file" in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.process
 def test_bench_refuses_a_time_scale_that_is_not_a_positive_finite_number(tmp_path):
     data = tmp_path / "walkers.txt"
     _write_tracks(data)

@@ -66,6 +66,7 @@ def test_link_specs_parse():
             parse_link(bad)
 
 
+@pytest.mark.process
 def test_delay_and_jitter_on_real_zenoh(router):
     proxy_port = free_port()
     link = Link("127.0.0.1", proxy_port, "127.0.0.1", router, delay_s=0.05, jitter_s=0.01, seed=1)
@@ -88,6 +89,7 @@ def test_delay_and_jitter_on_real_zenoh(router):
     assert stats.connections >= 1 and stats.bytes_up > 0 and stats.bytes_down > 0
 
 
+@pytest.mark.process
 def test_zero_delay_adds_almost_nothing(router):
     proxy_port = free_port()
     with DelayProxy([Link("127.0.0.1", proxy_port, "127.0.0.1", router)]):
@@ -105,6 +107,7 @@ def test_zero_delay_adds_almost_nothing(router):
     assert added < 0.002, f"the 0 ms proxy adds {added * 1e3:.3f} ms"
 
 
+@pytest.mark.process
 def test_cli_serves_links_and_stops_on_sigterm(router, spawn):
     port_a, port_b = free_port(), free_port()
     proc = spawn([sys.executable, "-m", "scaffold_agents.launch.delay_proxy",
@@ -124,6 +127,7 @@ def test_cli_serves_links_and_stops_on_sigterm(router, spawn):
     assert proc.wait(timeout=10) == 0
 
 
+@pytest.mark.process
 def test_upstream_down_refuses_then_recovers():
     upstream = free_port()
     proxy_port = free_port()

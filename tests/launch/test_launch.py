@@ -8,9 +8,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from scaffold_agents.robot.process import REALTIME_PRIORITY_TRACKING
 from tests.fleets import localized_fleet
 from tests.punctuality import PunctualityProbe
+
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 
 def _leftovers(marker: str) -> list[str]:

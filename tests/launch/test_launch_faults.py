@@ -12,8 +12,12 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from tests.fleets import localized_fleet
 from tests.launch.test_launch import _leftovers
+
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 # The pair's crossing, shortened (5 m each instead of 7.2) to keep the suite short.
 SHORTER = {"goal = [7.0, 5.0, 0.0]": "goal = [5.0, 4.0, 0.0]", "goal = [7.0, 1.0, 0.0]": "goal = [5.0, 2.0, 0.0]"}

@@ -19,7 +19,7 @@ from scaffold_agents.runtime.transport import Transport
 from tests.fleets import ROOT, free_udp_ports
 
 REASON = netns.unavailable_reason()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}")
+pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}"), pytest.mark.process]
 
 
 def test_pair_flies_with_each_robot_on_its_own_host(tmp_path):

@@ -16,7 +16,7 @@ from scaffold_agents.runtime.transport import zenoh_config
 from tests.util import wait_for_line
 
 REASON = netns.unavailable_reason()
-pytestmark = pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}")
+pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}"), pytest.mark.process]
 
 CONNECT_PROBE = """
 import socket, sys

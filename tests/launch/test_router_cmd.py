@@ -16,6 +16,8 @@ from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Transport
 from tests.util import Inbox, wait_for
 
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
+
 
 def _scaffold(*args: str, timeout_s: float = 60) -> subprocess.CompletedProcess:
     return subprocess.run(scaffold_command(*args), capture_output=True, text=True, timeout=timeout_s,

@@ -13,6 +13,8 @@ from scaffold_agents.errors import UserError
 from scaffold_agents.launch.processes import ProcessGroup
 from scaffold_agents.launch.supervise import Supervisor
 
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
+
 SLEEPER = ["sleep", "60"]
 
 

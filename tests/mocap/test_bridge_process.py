@@ -25,6 +25,8 @@ from scaffold_agents.runtime.transport import Transport
 from tests.mocap.conftest import Inbox, wait_for
 from tests.mocap.fleets import fleet_text
 
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
+
 IDS = ["cf1", "cf2", "h1"]
 
 

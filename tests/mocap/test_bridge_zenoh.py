@@ -18,6 +18,8 @@ from scaffold_agents.mocap.status import decode_status, status_key
 from scaffold_agents.runtime import keys, wire
 from tests.mocap.conftest import Inbox, wait_for
 
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
+
 IDS = ["cf1", "cf2", "h1"]
 
 

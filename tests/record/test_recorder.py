@@ -54,6 +54,7 @@ def wait_until(predicate, timeout=10.0):
     return predicate()
 
 
+@pytest.mark.process
 def test_records_every_valid_message_liveliness_and_rejections(tmp_path, fleet, router):
     run_dir = tmp_path / "run"
     sent = examples()
@@ -117,6 +118,7 @@ def test_records_every_valid_message_liveliness_and_rejections(tmp_path, fleet, 
             assert errors(json.loads(message.data), json.loads(schema_record.data)) == [], channel.topic
 
 
+@pytest.mark.process
 def test_a_killed_recorder_leaves_a_readable_log(tmp_path, fleet, router, spawn):
     run_dir = tmp_path / "run"
     proc = spawn([sys.executable, "-m", "scaffold_agents.cli", "record", "--fleet", str(fleet), "--out", str(run_dir)],
@@ -143,6 +145,7 @@ def test_a_killed_recorder_leaves_a_readable_log(tmp_path, fleet, router, spawn)
     assert metrics["recorder"]["log_truncated"] and any("cut short" in n for n in metrics["notes"])
 
 
+@pytest.mark.process
 def test_sigterm_and_duration_finish_the_file(tmp_path, fleet, router, spawn):
     for how in ("sigterm", "duration"):
         run_dir = tmp_path / how
@@ -181,6 +184,7 @@ def test_read_log_stops_cleanly_at_a_cut(tmp_path):
             assert seqs == list(range(50 * (cut_after + 1))) and contents.truncated
 
 
+@pytest.mark.process
 def test_end_to_end_recording_then_report(tmp_path, router):
     """A synthetic flight replayed over zenoh into the recorder, then scored: the log round-trips."""
     source = tmp_path / "source"

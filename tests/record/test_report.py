@@ -116,6 +116,7 @@ def test_bad_run_finds_every_constructed_event(bad_run):
     assert cf2["teb_max_excess_m"] == pytest.approx(0.15, abs=1e-6)
 
 
+@pytest.mark.process
 def test_report_cli_prints_metrics_json_last(clean_run, tmp_path):
     run_dir, metrics = clean_run
     result = subprocess.run([sys.executable, "-m", "scaffold_agents.cli", "report", str(run_dir), "--json",

@@ -105,6 +105,7 @@ def test_a_cache_dir_nobody_may_write_is_a_clear_error():
         prepare_toc_cache("/proc/self")
 
 
+@pytest.mark.process
 def test_scaffold_robot_refuses_an_unwritable_cache_in_one_line(tmp_path, spawn):
     fleet_file = tmp_path / "fleet.toml"
     fleet_file.write_text(fleet_toml(udp_ports(1)))

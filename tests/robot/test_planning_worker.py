@@ -16,6 +16,8 @@ from scaffold_agents.runtime.config import load_fleet
 from scaffold_agents.runtime.realtime import make_realtime
 from tests.fleets import ROOT
 
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
+
 PAIR = ROOT / "deploy" / "pair.toml"
 
 

@@ -16,6 +16,8 @@ from tests.punctuality import PunctualityProbe
 from tests.runtime.messages import examples
 from tests.util import Inbox, wait_for
 
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
+
 PEER = Zenoh(mode="peer")
 
 

@@ -120,6 +120,7 @@ def _mutate(payload: bytes, data) -> bytes:
 FUZZ_EXAMPLES = examples()
 
 
+@pytest.mark.slow
 @settings(max_examples=5000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(st.data())
 def test_mutated_payloads_never_escape(data):
@@ -134,6 +135,7 @@ def test_mutated_payloads_never_escape(data):
         assert wire.decode(wire.encode(decoded)) == decoded
 
 
+@pytest.mark.slow
 @settings(max_examples=5000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(st.binary(max_size=400) | st.builds(lambda x: msgpack.packb(x), st.recursive(
     st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1) | st.floats() | st.text(max_size=8),

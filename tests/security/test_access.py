@@ -24,6 +24,8 @@ from scaffold_agents.runtime.transport import Received, Transport, TransportErro
 from scaffold_agents.security.certs import KeyStore
 from tests.security.conftest import make_secure_fleet
 
+pytestmark = pytest.mark.process  # the keys are made with openssl (module fixtures)
+
 FLEET = "lab"
 
 

@@ -6,6 +6,10 @@ import json
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
+
 
 def test_bench_messaging_tls_reports_both(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "scaffold_agents.cli", "bench", "messaging", "--json", "--tls",

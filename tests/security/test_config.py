@@ -93,6 +93,7 @@ def test_plain_tcp_warns(caplog, monkeypatch):
     assert "plain TCP (tcp/10.1.2.3:7447): anyone who can reach these ports" in text
 
 
+@pytest.mark.process
 def test_a_tls_process_needs_its_identity_and_its_files(tmp_path, monkeypatch):
     settings = parse_fleet(TLS.replace("/etc/scaffold/keys", str(tmp_path / "keys"))).zenoh
     monkeypatch.delenv("SCAFFOLD_IDENTITY", raising=False)

@@ -13,6 +13,8 @@ from scaffold_agents.cli import main as scaffold
 from scaffold_agents.security.certs import KeyStore, KeysError, read_certificate
 from tests.security.conftest import tls_fleet
 
+pytestmark = pytest.mark.process  # the keys are made with openssl (module fixtures)
+
 EXPECTED = {"router", "lab", "mocap", "recorder", "monitor", "robot-cf1", "robot-cf2", "operator-alice"}
 
 

@@ -12,11 +12,15 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from scaffold_agents.launch.processes import scaffold_command, wait_crtp, wait_log_line
 from scaffold_agents.record.report import write_report
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.transport import Received, Transport
 from tests.security.conftest import make_secure_fleet
+
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 
 def test_pair_flies_over_tls_with_zero_collisions(tmp_path):

@@ -18,7 +18,8 @@ from scaffold_agents.sim.physics import GRAVITY
 from scaffold_agents.sim.supervisor import State
 from tests.sim.conftest import ExtposeFeeder, make_fleet, wait_until
 
-pytestmark = pytest.mark.timeout(60)
+# Real time: every test talks to simulated Crazyflies over UDP through cflib (2 to 7 s each).
+pytestmark = [pytest.mark.timeout(60), pytest.mark.slow]
 
 
 def test_swarm_of_five_is_fully_connected_in_under_two_seconds(lab_factory):

@@ -279,6 +279,7 @@ def test_same_seed_same_crowd_with_every_behaviour():
     assert not np.array_equal(run(7), run(8))
 
 
+@pytest.mark.process
 def test_the_crowd_does_not_import_the_predictor():
     code = ("import sys, scaffold_agents.sim.humans, scaffold_agents.sim.navfield; "
             "print(sorted(m for m in sys.modules if m.startswith('scaffold_agents.human_pred')))")

@@ -17,7 +17,7 @@ from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Transport
 from tests.sim.conftest import fleet_toml, udp_ports, wait_until
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.process]
 
 SCAFFOLD = [sys.executable, "-m", "scaffold_agents.cli", "sim"]
 

@@ -67,6 +67,7 @@ def test_paper_humans_reach_their_goals_without_walking_through_anything():
     assert np.median(speeds) < 0.1 and np.all(speeds < 0.6)
 
 
+@pytest.mark.process
 def test_humans_are_in_the_mocap_and_truth_streams(lab_factory):
     from scaffold_agents.runtime import keys, wire
     from scaffold_agents.runtime.config import Zenoh

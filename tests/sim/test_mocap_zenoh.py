@@ -16,7 +16,7 @@ from scaffold_agents.sim.sink import ZenohSink
 from tests.punctuality import PunctualityProbe
 from tests.sim.conftest import make_fleet, wait_until
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.process]
 
 PEER = Zenoh(mode="peer")
 

@@ -245,6 +245,7 @@ _CLIENT = textwrap.dedent(
 )
 
 
+@pytest.mark.process
 def test_client_killed_mid_stream_then_a_new_client_reconnects(lab_factory, links, spawn, tmp_path):
     from cflib.crazyflie.log import LogConfig
 

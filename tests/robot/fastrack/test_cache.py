@@ -89,6 +89,7 @@ print(json.dumps({"teb": list(s.tracking_error_bound_m), "cache": s.extra["cache
 """
 
 
+@pytest.mark.process
 def test_processes_starting_together_agree(paper_params, tmp_path, spawn):
     args = [sys.executable, "-c", CHILD, json.dumps(dataclasses.asdict(paper_params)), str(tmp_path)]
     procs = [spawn(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(3)]

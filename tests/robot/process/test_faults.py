@@ -8,9 +8,12 @@ import signal
 import time
 
 import numpy as np
+import pytest
 
 from scaffold_agents.runtime import keys, wire
 from tests.fleets import localized_fleet
+
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 AIRBORNE_Z = 0.6
 

@@ -6,9 +6,13 @@ import os
 import signal
 import time
 
+import pytest
+
 from scaffold_agents.launch.processes import scaffold_command
 from scaffold_agents.runtime.net import free_port
 from tests.fleets import free_udp_ports
+
+pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 
 def _fleet(tmp_path):
