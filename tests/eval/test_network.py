@@ -121,3 +121,35 @@ def test_liveliness_history_and_loss():
     b.watch_liveliness(keys.alive_all("lab"), lambda key, alive: seen.append((key, alive)))
     network.undeclare_token(keys.alive("lab", "cf1"))
     assert seen == [(keys.alive("lab", "cf1"), True), (keys.alive("lab", "cf1"), False)]
+
+
+# -- the key matcher against zenoh's own key-expression matching --------------------------------
+# Every key the fleet publishes on and every pattern it subscribes with (runtime/keys.py), plus the
+# router's access-control patterns (security/acl.py) and keys of another fleet that must not match.
+_KEYS = [
+    keys.mocap("lab", "cf1"), keys.mocap("lab", "h1"), keys.plan("lab", "cf1"), keys.plan("lab", "cf2"),
+    keys.status("lab", "cf1"), keys.command("lab", "cf1", "alice"), keys.command("lab", "all", "bob"),
+    keys.alive("lab", "cf1"), keys.truth("lab"), keys.bridge_status("lab"), keys.alive_bridge("lab"),
+    keys.mocap("other", "cf1"), keys.plan("other", "cf1"), "scaffold/lab", "scaffold/lab/robot/cf1/plan/extra",
+]
+_PATTERNS = [
+    keys.everything("lab"), keys.mocap_all("lab"), keys.plans_all("lab"), keys.statuses_all("lab"),
+    keys.commands_to("lab", "cf1"), keys.commands_to("lab", "all"), keys.commands_all("lab"), keys.alive_all("lab"),
+    keys.truth_all("lab"), keys.plan("lab", "cf1"), keys.mocap("lab", "cf1"),
+    "scaffold/lab/robot/cf1/**", "scaffold/lab/cmd/*/alice", "scaffold/lab/alive/**", "scaffold/lab/bridge/*/status",
+    "scaffold/*/mocap/*", "scaffold/**/plan", "**", "scaffold/lab/**/cf1", "scaffold/lab/*/*/*",
+]
+
+
+@pytest.mark.parametrize("pattern", _PATTERNS)
+def test_key_matches_agrees_with_zenoh(pattern):
+    import zenoh
+
+    expr = zenoh.KeyExpr(pattern)
+    for key in _KEYS:
+        assert key_matches(pattern, key) == expr.includes(zenoh.KeyExpr(key)), (pattern, key)
+        assert key_matches(pattern, key) == expr.intersects(zenoh.KeyExpr(key)), (pattern, key)
+
+
+def test_the_matcher_is_not_trivially_true():
+    assert sum(key_matches(p, k) for p in _PATTERNS for k in _KEYS) not in (0, len(_PATTERNS) * len(_KEYS))
