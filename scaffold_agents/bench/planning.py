@@ -43,6 +43,7 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"seconds the humans walk (and are observed) before take-off (default {PREROLL_S})")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a PlannerConfig field (e.g. human_hold_margin_m=0.5), repeatable")
-    parser.add_argument("--no-cold-compile", action="store_true", help="skip measuring the JIT compile time from an empty cache")
+    parser.add_argument("--no-cold-compile", action="store_true",
+                        help="skip measuring the JIT compile time from an empty cache")
 
 
 def _log(message: str) -> None:
@@ -83,7 +85,8 @@ def _teb(robot_type) -> tuple[np.ndarray, str]:
         if np.isfinite(teb).all() and (teb > 0).all():
             return teb, "fastrack"
     except Exception as exc:  # the FaSTrack block may not be there yet: say so in the output
-        _log(f"bench planning: FaSTrack TEB unavailable ({type(exc).__name__}: {exc}); using 1.25 x the closed-form bound")
+        _log(f"bench planning: FaSTrack TEB unavailable ({type(exc).__name__}: {exc}); "
+             "using 1.25 x the closed-form bound")
     g = 9.81
     a_xy = g * math.tan(robot_type.max_tilt_rad)
     a_z = min(robot_type.thrust_max_mps2 - g, g - robot_type.thrust_min_mps2)
@@ -214,18 +217,18 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
     for k in range(int(round(humans_ahead_s / cycle))):
         observe(walk_start + k * cycle)
 
-    flying = {r.id: None for r in robots}
-    published: dict[str, object] = {}
+    flying: dict[str, Any] = {r.id: None for r in robots}  # each robot's last plan (None before its first)
+    published: dict[str, Any] = {}
     plan_ms = []
     cpu_ms = []  # the same interval in this thread's CPU time: what other processes' load cannot inflate
     by_rank: list[list[float]] = [[] for _ in robots]
-    parts = {"map": [], "risk": [], "search": []}
+    parts: dict[str, list[float]] = {"map": [], "risk": [], "search": []}
     predict_ms = []
-    statuses = Counter()
-    reasons = Counter()
-    relaxed = Counter()
+    statuses: Counter[str] = Counter()
+    reasons: Counter[str] = Counter()
+    relaxed: Counter[str] = Counter()
     checked = violations = 0
-    violation_kinds = Counter()
+    violation_kinds: Counter[str] = Counter()
     arrived_at = {}
     min_rr = math.inf
     min_rh = math.inf
@@ -250,7 +253,8 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
                          plan.committed_until)
                 for other, plan in published.items() if other != robot.id
             )
-            request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64), np.asarray(robot.goal, dtype=np.float64),
+            request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64),
+                                  np.asarray(robot.goal, dtype=np.float64),
                                   rt.planner_speed_mps, tebs[robot.id], robot.body_radius_m, robot.priority,
                                   peers=peers, risk=risk.probability, risk_per_human=risk.per_human,
                                   previous=flying[robot.id])
@@ -267,7 +271,7 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
             if result.status != "ok":
                 reasons[result.reason.split(":")[0]] += 1
                 relaxed.update(result.relaxed)
-            if n_plans % check_every == 0 and result.status != "failed":
+            if n_plans % check_every == 0 and result.status != "failed" and result.plan is not None:
                 checked += 1
                 found = check_plan(request, result.plan, cfg, check_humans="humans" not in result.relaxed,
                                    check_priority="priority" not in result.relaxed)

@@ -48,9 +48,12 @@ speed at least the observed one, and counts it as the lowest beta.
 from __future__ import annotations
 
 import math
+from typing import TypeVar
 
 import numpy as np
 from numba import njit
+
+_Belief = TypeVar("_Belief", np.ndarray, float)
 
 
 def mixing_fraction(mixing_per_s: float, elapsed_s: float) -> float:
@@ -58,7 +61,7 @@ def mixing_fraction(mixing_per_s: float, elapsed_s: float) -> float:
     return float(-math.expm1(-mixing_per_s * max(elapsed_s, 0.0)))
 
 
-def mix(belief: np.ndarray, prior: np.ndarray, eps: float) -> np.ndarray:
+def mix(belief: _Belief, prior: _Belief, eps: float) -> _Belief:
     """HMM transition toward the prior."""
     return (1.0 - eps) * belief + eps * prior
 
@@ -80,7 +83,8 @@ def bayes_update(belief: np.ndarray, lik: np.ndarray) -> np.ndarray:
     return post / post.sum()
 
 
-def marginals(belief: np.ndarray, n_speeds: int, n_betas: int, n_goals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def marginals(belief: np.ndarray, n_speeds: int, n_betas: int,
+              n_goals: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(speed, beta, goal) marginals of a belief over chains ``(v * B + b) * G + g``."""
     cube = belief.reshape(n_speeds, n_betas, n_goals)
     return cube.sum(axis=(1, 2)), cube.sum(axis=(0, 2)), cube.sum(axis=(0, 1))

@@ -44,6 +44,7 @@ from scaffold_agents.mocap.systems import Backend, BackendUnavailable
 from scaffold_agents.mocap.tracker import Event, FrameProcessor
 from scaffold_agents.runtime import keys
 from scaffold_agents.runtime.transport import Transport
+from scaffold_agents.runtime.wire import BridgeState
 
 log = logging.getLogger("scaffold.mocap")
 
@@ -95,7 +96,8 @@ class _Reader:
                 return
             self.connected_at = time.monotonic()
             bridge._on_connected(self)
-            processor, transport, pose_keys, stats = bridge.processor, bridge.transport, bridge._pose_keys, bridge._stats
+            processor, transport = bridge.processor, bridge.transport
+            pose_keys, stats = bridge._pose_keys, bridge._stats
             while self.current:
                 backend.waitForNextFrame()
                 wall = time.time()
@@ -161,7 +163,7 @@ class Bridge:
         self._last_failure = ""
         self.attempts = 0  # connections started (the first one included)
         self.connect_calls = 0
-        self.state = "connecting"
+        self.state: BridgeState = "connecting"
         self.detail = ""
         self.last_status: MocapStatus | None = None
         self._last_status_at: float | None = None
@@ -251,7 +253,7 @@ class Bridge:
             self.detail = f"no frame with a body for {silence:.2f} s"
             return None
         clock_state = self.processor.clock.state
-        self.state = {"live": "streaming"}.get(clock_state, clock_state)
+        self.state = "streaming" if clock_state == "live" else clock_state
         self.detail = ""
         if self._failures_in_a_row and reader.last_useful is not None and now - reader.connected_at > s.healthy_after_s:
             self._failures_in_a_row = 0
@@ -291,7 +293,8 @@ class Bridge:
         stuck = [r for r in self._abandoned if r.thread.is_alive()]
         self._abandoned = stuck
         if len(stuck) >= self.settings.max_stuck_calls:
-            self.detail = f"{len(stuck)} calls into the {self.settings.system} library never returned: exiting for a restart"
+            self.detail = (f"{len(stuck)} calls into the {self.settings.system} library never returned: "
+                           "exiting for a restart")
             log.error("%d calls into the %s library never returned; exiting so that the service manager "
                       "restarts the bridge", len(stuck), self.settings.system)
             return EXIT_STUCK

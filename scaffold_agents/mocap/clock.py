@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections import deque
 from enum import Enum
-
+from typing import Literal
 
 
 class Verdict(Enum):
@@ -45,7 +45,8 @@ class FrameClock:
                  live_factor: float = 0.5, resync_frames: int = 3, relearn_after_s: float = 2.0,
                  history: int = 64) -> None:
         if not (0 < burst_factor < live_factor < 1 < gap_factor) or learn_frames < 3 or resync_frames < 1:
-            raise ValueError("need 0 < burst_factor < live_factor < 1 < gap_factor, learn_frames >= 3, resync_frames >= 1")
+            raise ValueError("need 0 < burst_factor < live_factor < 1 < gap_factor, learn_frames >= 3, "
+                             "resync_frames >= 1")
         self.learn_frames = learn_frames
         self.gap_factor = gap_factor
         self.burst_factor = burst_factor
@@ -74,7 +75,7 @@ class FrameClock:
         return self._period
 
     @property
-    def state(self) -> str:
+    def state(self) -> Literal["learning", "resyncing", "live"]:
         if self._period is None:
             return "learning"
         return "resyncing" if self._resync_since is not None else "live"

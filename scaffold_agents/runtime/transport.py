@@ -31,7 +31,7 @@ import threading
 import time
 from collections import Counter
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import zenoh
 
@@ -63,7 +63,7 @@ def tls_settings(settings: ZenohSettings, identity: str | None) -> dict[str, obj
     tls = settings.tls
     if tls is None:
         return {}
-    from scaffold_agents.security.certs import KeyStore, KeysError
+    from scaffold_agents.security.certs import KeysError, KeyStore
 
     name = identity or os.environ.get(ENV_IDENTITY)
     keys_dir = os.environ.get(ENV_KEYS_DIR) or tls.keys_dir
@@ -339,7 +339,7 @@ class Transport:
 
         ``identity``: this process's certificate name when the fleet uses TLS (default ``$SCAFFOLD_IDENTITY``).
         """
-        config_args = dict(mode=mode, connect=connect, listen=listen, identity=identity)
+        config_args: dict[str, Any] = dict(mode=mode, connect=connect, listen=listen, identity=identity)
         deadline = time.monotonic() + timeout_s
         delay = 0.05
         while True:
@@ -351,7 +351,8 @@ class Transport:
                     hint = ("; TLS: is the router up, and this process's certificate signed by the fleet's CA "
                             "and the router's valid for the host dialled?") if settings.tls is not None else ""
                     raise TransportError(f"cannot open a zenoh session (mode {mode or settings.mode}, "
-                                         f"connect {endpoints}, listen {listen or settings.listen}): {exc}{hint}") from None
+                                         f"connect {endpoints}, listen {listen or settings.listen}): "
+                                         f"{exc}{hint}") from None
                 time.sleep(delay)
                 delay = min(delay * 2, 0.5)
 
@@ -403,7 +404,8 @@ class Transport:
             subscription.close()
         if self._delay is not None:
             self._delay.close()
-        for item in [*self._liveliness_subs, *self._tokens, *self._publishers.values()]:
+        items: list[Any] = [*self._liveliness_subs, *self._tokens, *self._publishers.values()]
+        for item in items:
             try:
                 item.undeclare()
             except zenoh.ZError:

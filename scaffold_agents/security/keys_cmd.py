@@ -16,6 +16,7 @@ import argparse
 import json
 import shutil
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from scaffold_agents.errors import UserError
@@ -54,10 +55,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     export.add_argument("--name", required=True)
     export.add_argument("--out", required=True)
 
-    zenohd = sub.add_parser("zenohd", help="print a Rust zenohd config (JSON) for the fleet's router: TLS and access control")
+    zenohd = sub.add_parser("zenohd",
+                            help="print a Rust zenohd config (JSON) for the fleet's router: TLS and access control")
     zenohd.add_argument("--fleet", required=True, help="fleet file (TOML) with a [zenoh.tls] table")
     zenohd.add_argument("--keys-dir", default=None,
-                        help="where ca.crt and router.crt/.key are on the router's machine (default: the fleet's keys_dir)")
+                        help="where ca.crt and router.crt/.key are on the router's machine "
+                             "(default: the fleet's keys_dir)")
     zenohd.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                         help="listen here instead of the fleet's [zenoh] router endpoint (repeatable)")
 
@@ -70,7 +73,7 @@ def _common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ca-days", type=int, default=CA_DAYS, help=f"CA lifetime (default {CA_DAYS})")
 
 
-def router_hosts(fleet: Fleet, extra: list[str] = ()) -> list[str]:
+def router_hosts(fleet: Fleet, extra: Sequence[str] = ()) -> list[str]:
     """Names and addresses the router's certificate must carry: every host a client dials, plus loopback."""
     hosts = ["localhost", "127.0.0.1", "::1"]
     for endpoint in [*fleet.zenoh.connect, *([fleet.zenoh.router] if fleet.zenoh.router else [])]:
@@ -99,7 +102,8 @@ def _check_days(args: argparse.Namespace, new_ca: bool = True) -> None:
 
 def _summary(store: KeyStore, names: list[str]) -> None:
     ca = read_certificate(store.ca_cert)
-    print(f"CA: {ca.subject_cn}, valid until {ca.not_after:%Y-%m-%d} ({store.ca_key}: keep it off the fleet's machines)")
+    print(f"CA: {ca.subject_cn}, valid until {ca.not_after:%Y-%m-%d} "
+          f"({store.ca_key}: keep it off the fleet's machines)")
     for name in names:
         cert = read_certificate(store.cert(name))
         sans = f" [{', '.join(cert.sans)}]" if name == "router" else ""

@@ -30,7 +30,7 @@ HUMAN_DT_S = 0.02
 def walkers(fleet, count: int, seed: int) -> list[SimHuman]:
     """``count`` people between the fleet's candidate goals: mostly walkers, some waiting, runners, pairs."""
     rng = random.Random(seed)
-    goals = [tuple(map(float, g)) for g in fleet.candidate_goals()]
+    goals = [(float(g[0]), float(g[1])) for g in fleet.candidate_goals()]
     people: list[SimHuman] = []
     for k in range(count):
         start, first, second = rng.sample(goals, 3)
@@ -82,7 +82,8 @@ def run(args: argparse.Namespace) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.sim.crowd_bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m scaffold_agents.sim.crowd_bench",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true")
     add_arguments(parser)
     args = parser.parse_args(argv)

@@ -87,7 +87,8 @@ def build_transitions(
             next_r = zeta_r + (zeta_v - beta) * hold_s + 0.5 * accel * hold_s * hold_s
             next_v = zeta_v + accel * hold_s
             running = running_max_abs_quadratic(
-                zeta_r - system.lag_s * zeta_v, zeta_v - beta - system.lag_s * accel, np.full_like(zeta_r, accel), hold_s
+                zeta_r - system.lag_s * zeta_v, zeta_v - beta - system.lag_s * accel, np.full_like(zeta_r, accel),
+                hold_s
             ).ravel()
             matrix, outside_cells = grid.interpolation_matrix(next_r, next_v)
             outside = outside_cells > 0
@@ -146,7 +147,8 @@ def solve_sampled_game(
     history = []
     rises = []
     snapshot = values.copy()
-    sub_matrix = sub_floor = None
+    sub_matrix: np.ndarray | None = None
+    sub_floor = np.empty(0, dtype=np.float32)  # set with sub_matrix, before its first use
     k = 0
     while k < max_iter:
         if sub_matrix is None or k % 64 == 0:

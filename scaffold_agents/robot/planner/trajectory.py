@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 def _readonly(array: np.ndarray) -> np.ndarray:
@@ -41,7 +42,8 @@ class Trajectory:
         if n < 1:
             raise ValueError("a trajectory needs at least one state")
         if positions.shape != (n, 3) or velocities.shape != (n, 3):
-            raise ValueError(f"positions and velocities must have shape ({n}, 3), got {positions.shape} and {velocities.shape}")
+            raise ValueError(f"positions and velocities must have shape ({n}, 3), "
+                             f"got {positions.shape} and {velocities.shape}")
         if not (np.isfinite(times).all() and np.isfinite(positions).all() and np.isfinite(velocities).all()):
             raise ValueError("trajectory values must be finite")
         if n > 1 and not np.all(np.diff(times) > 0):
@@ -53,7 +55,7 @@ class Trajectory:
     # -- construction -----------------------------------------------------------------
 
     @classmethod
-    def from_waypoints(cls, times: np.ndarray, positions: np.ndarray) -> "Trajectory":
+    def from_waypoints(cls, times: ArrayLike, positions: ArrayLike) -> "Trajectory":
         """Straight segments between waypoints; velocities follow, the last one is 0."""
         times = np.asarray(times, dtype=np.float64).reshape(-1)
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
