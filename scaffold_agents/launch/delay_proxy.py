@@ -25,9 +25,17 @@ One process serves any number of links (one asyncio loop)::
     python -m scaffold_agents.launch.delay_proxy \\
         --link 127.0.0.1:17447=127.0.0.1:7447,200,50 --link 17448=7447,100,0
 
-``LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS]``; each endpoint is ``[tcp/][HOST:]PORT``
-(host 127.0.0.1 when omitted). The process prints one ``listening`` line per
-link on stderr once every port is bound, and stops on SIGINT/SIGTERM.
+``LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS[,CONTROL_PORT]]``; each endpoint is
+``[tcp/][HOST:]PORT`` (host 127.0.0.1 when omitted). The process prints one
+``listening`` line per link on stderr once every port is bound, and stops on
+SIGINT/SIGTERM.
+
+A link with a CONTROL_PORT takes orders on 127.0.0.1:CONTROL_PORT (UDP, one JSON
+object per datagram, runtime/control.py): ``{"op": "delay", "delay_ms": 300,
+"jitter_ms": 0, "for_s": 5}`` gives the link that delay for that long from now
+(a delay spike), then its own again. Chunks keep their order across the change:
+when the delay drops, the chunks read after the spike wait behind the last one
+read during it.
 """
 
 from __future__ import annotations
@@ -40,8 +48,11 @@ import signal
 import socket
 import sys
 import threading
+import time
 from dataclasses import dataclass, field
 from typing import Sequence
+
+from scaffold_agents.runtime import control
 
 READ_SIZE = 64 * 1024
 # Chunks held per direction before the proxy stops reading (TCP back-pressure does the rest).
@@ -64,11 +75,12 @@ class Link:
     delay_s: float = 0.0
     jitter_s: float = 0.0
     seed: int | None = None
+    control_port: int | None = None
 
     def __post_init__(self) -> None:
         if not (self.delay_s >= 0 and self.jitter_s >= 0):
             raise LinkSpecError("delay and jitter must be non-negative")
-        for port in (self.listen_port, self.upstream_port):
+        for port in (self.listen_port, self.upstream_port, self.control_port or 0):
             if not 0 <= port <= 65535:
                 raise LinkSpecError(f"port {port} is out of range")
 
@@ -77,8 +89,9 @@ class Link:
         return f"tcp/{self.listen_host}:{self.listen_port}"
 
     def describe(self) -> str:
+        control_text = f", control port {self.control_port}" if self.control_port is not None else ""
         return (f"{self.listen_host}:{self.listen_port} -> {self.upstream_host}:{self.upstream_port}, "
-                f"{self.delay_s * 1e3:g} ms +/- {self.jitter_s * 1e3:g} ms each way")
+                f"{self.delay_s * 1e3:g} ms +/- {self.jitter_s * 1e3:g} ms each way{control_text}")
 
 
 def parse_endpoint(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
@@ -101,22 +114,30 @@ def parse_endpoint(text: str, default_host: str = "127.0.0.1") -> tuple[str, int
     return host, number
 
 
+LINK_FORM = "LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS[,CONTROL_PORT]]"
+
+
 def parse_link(spec: str) -> Link:
-    """``LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS]`` -> Link."""
+    """``LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS[,CONTROL_PORT]]`` -> Link."""
     listen, sep, rest = spec.partition("=")
     if not sep:
-        raise LinkSpecError(f"{spec!r}: expected LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS]")
+        raise LinkSpecError(f"{spec!r}: expected {LINK_FORM}")
     parts = rest.split(",")
-    if not 2 <= len(parts) <= 3:
-        raise LinkSpecError(f"{spec!r}: expected LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS]")
+    if not 2 <= len(parts) <= 4:
+        raise LinkSpecError(f"{spec!r}: expected {LINK_FORM}")
     try:
         delay_ms = float(parts[1])
-        jitter_ms = float(parts[2]) if len(parts) == 3 else 0.0
+        jitter_ms = float(parts[2]) if len(parts) >= 3 else 0.0
     except ValueError:
         raise LinkSpecError(f"{spec!r}: delay and jitter are numbers of milliseconds") from None
+    control_port = None
+    if len(parts) == 4:
+        if not parts[3].strip().isdigit():
+            raise LinkSpecError(f"{spec!r}: the control port must be a number")
+        control_port = int(parts[3])
     lh, lp = parse_endpoint(listen)
     uh, up = parse_endpoint(parts[0])
-    return Link(lh, lp, uh, up, delay_ms / 1e3, jitter_ms / 1e3)
+    return Link(lh, lp, uh, up, delay_ms / 1e3, jitter_ms / 1e3, control_port=control_port)
 
 
 @dataclass
@@ -134,6 +155,49 @@ class _LinkState:
     rng: random.Random
     stats: LinkStats = field(default_factory=LinkStats)
     server: asyncio.base_events.Server | None = None
+    control: asyncio.DatagramTransport | None = None
+    # A delay spike ordered on the control port: (delay_s, jitter_s) until this loop time.
+    spike: tuple[float, float] = (0.0, 0.0)
+    spike_until: float = float("-inf")
+
+    def delay_now(self, now: float) -> tuple[float, float]:
+        """(delay_s, jitter_s) for a chunk read at loop time ``now``."""
+        return self.spike if now < self.spike_until else (self.link.delay_s, self.link.jitter_s)
+
+    @property
+    def fixed_zero(self) -> bool:
+        """No delay now and none can be ordered: the copy needs no queue."""
+        return self.link.delay_s == 0 and self.link.jitter_s == 0 and self.link.control_port is None
+
+
+class _ControlProtocol(asyncio.DatagramProtocol):
+    """One link's control port: delay spikes (runtime/control.py); a bad order is refused, never raised."""
+
+    def __init__(self, state: _LinkState) -> None:
+        self.state = state
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: tuple) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            request = control.decode(data)
+            if request["op"] != "delay":
+                raise control.ControlError(f"unknown op {request['op']!r} (delay)")
+            delay_ms = control.number(request, "delay_ms", 0.0, 60_000.0)
+            jitter_ms = control.number(request, "jitter_ms", 0.0, delay_ms) if "jitter_ms" in request else 0.0
+            for_s = control.number(request, "for_s", 0.0, 3600.0)
+            self.state.spike = (delay_ms / 1e3, jitter_ms / 1e3)
+            self.state.spike_until = loop.time() + for_s
+            print(f"delay_proxy: {self.state.link.listen_endpoint}: {delay_ms:g} ms +/- {jitter_ms:g} ms "
+                  f"for {for_s:g} s from {time.time():.3f}", file=sys.stderr, flush=True)
+            reply = control.answer(True, t=time.time(), until=time.time() + for_s)
+        except control.ControlError as exc:
+            reply = control.answer(False, error=str(exc))
+        if self.transport is not None:
+            self.transport.sendto(reply, addr)
 
 
 def _nodelay(writer: asyncio.StreamWriter) -> None:
@@ -161,7 +225,7 @@ async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, stat
             stats.bytes_down += size
 
     try:
-        if link.delay_s == 0 and link.jitter_s == 0:
+        if state.fixed_zero:
             while data := await reader.read(READ_SIZE):
                 count(len(data))
                 writer.write(data)
@@ -185,7 +249,8 @@ async def _pipe(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, stat
                     if releaser.done():  # the far side is gone: stop reading
                         break
                     count(len(data))
-                    draw = link.delay_s + state.rng.uniform(-link.jitter_s, link.jitter_s)
+                    delay_s, jitter_s = state.delay_now(loop.time())
+                    draw = delay_s + state.rng.uniform(-jitter_s, jitter_s)
                     last_due = max(last_due, loop.time() + max(0.0, draw))
                     await queue.put((last_due, data))
                 await queue.put(None)
@@ -265,11 +330,20 @@ class DelayProxy:
             except OSError as exc:
                 await self.aclose()
                 raise LinkSpecError(f"cannot listen on {link.listen_host}:{link.listen_port}: {exc}") from None
+            if link.control_port is not None:
+                try:
+                    state.control, _ = await asyncio.get_running_loop().create_datagram_endpoint(
+                        lambda state=state: _ControlProtocol(state), local_addr=(control.HOST, link.control_port))
+                except OSError as exc:
+                    await self.aclose()
+                    raise LinkSpecError(f"cannot take the control port {link.control_port}: {exc}") from None
 
     async def aclose(self) -> None:
         for state in self._states:
             if state.server is not None:
                 state.server.close()
+            if state.control is not None:
+                state.control.close()
         for task in list(self._tasks):
             task.cancel()
         if self._tasks:
@@ -338,9 +412,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m scaffold_agents.launch.delay_proxy",
         description="Delay every byte between Zenoh clients and their router: "
-                    "each --link LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS] is one proxied TCP link.",
+                    f"each --link {LINK_FORM} is one proxied TCP link.",
     )
-    parser.add_argument("--link", action="append", required=True, metavar="LISTEN=UPSTREAM,DELAY_MS[,JITTER_MS]",
+    parser.add_argument("--link", action="append", required=True, metavar=LINK_FORM,
                         help="endpoints are [tcp/][HOST:]PORT (host 127.0.0.1 when omitted); repeatable")
     parser.add_argument("--seed", type=int, default=None, help="seed for the jitter draws (default: random)")
     args = parser.parse_args(argv)

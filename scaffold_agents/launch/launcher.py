@@ -75,6 +75,7 @@ def link_settings(fleet: Fleet, options: LaunchOptions) -> dict[str, LinkDelay]:
             delay_ms=base.delay_ms if options.delay_ms is None else options.delay_ms,
             jitter_ms=base.jitter_ms if options.jitter_ms is None else options.jitter_ms,
             loss=base.loss if options.loss is None else options.loss,
+            control_port=base.control_port,
         )
         if out[robot.id].jitter_ms > out[robot.id].delay_ms:
             raise UserError(f"robot {robot.id}: jitter ({out[robot.id].jitter_ms} ms) cannot exceed delay "
@@ -172,9 +173,10 @@ def _lab_starter(group: ProcessGroup, fleet: Fleet, fleet_copy: Path):
 
 def _start_delay_proxy(group: ProcessGroup, links: dict[str, LinkDelay], router_endpoint: str | None,
                        progress: Progress) -> dict[str, str]:
-    """One delayed link per robot that asks for one; returns the endpoint each such robot dials."""
+    """One delayed link per robot that asks for one (a delay, or a control port for delay spikes);
+    returns the endpoint each such robot dials."""
     robot_connect: dict[str, str] = {}
-    delayed = {rid: link for rid, link in links.items() if link.delay_ms > 0}
+    delayed = {rid: link for rid, link in links.items() if link.delay_ms > 0 or link.control_port is not None}
     if not delayed:
         return robot_connect
     if not router_endpoint:
@@ -184,14 +186,17 @@ def _start_delay_proxy(group: ProcessGroup, links: dict[str, LinkDelay], router_
     for rid, link in delayed.items():
         port = free_port()
         robot_connect[rid] = f"{router_endpoint.partition('/')[0]}/127.0.0.1:{port}"
-        link_args += ["--link", f"127.0.0.1:{port}={host}:{router_port},{link.delay_ms:g},{link.jitter_ms:g}"]
+        control = f",{link.control_port}" if link.control_port is not None else ""
+        link_args += ["--link", f"127.0.0.1:{port}={host}:{router_port},{link.delay_ms:g},{link.jitter_ms:g}{control}"]
     proxy = group.start("delay_proxy", [sys.executable, "-m", "scaffold_agents.launch.delay_proxy", *link_args])
     for endpoint in robot_connect.values():
         h, p = _endpoint_host_port(endpoint)
         if not wait_tcp(h, p, 10.0, proxy):
             raise UserError(f"the delay proxy did not come up:\n{proxy.tail()}")
     progress.say("delay proxy: " + ", ".join(
-        f"{rid} {link.delay_ms:g}±{link.jitter_ms:g} ms" for rid, link in delayed.items()))
+        f"{rid} {link.delay_ms:g}±{link.jitter_ms:g} ms" + (f" (control port {link.control_port})"
+                                                             if link.control_port is not None else "")
+        for rid, link in delayed.items()))
     return robot_connect
 
 

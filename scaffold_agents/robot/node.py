@@ -159,6 +159,7 @@ class RobotNode:
         self.predict_ms = deque(maxlen=200)
         self.human_beta: dict[str, float] = {}
         self.command_log: list[str] = []
+        self._lost_peers: set[str] = set()
 
     # -- wiring -------------------------------------------------------------------------
     def start(self) -> None:
@@ -205,7 +206,16 @@ class RobotNode:
             robot_id = keys.parse(key).name
         except keys.KeyLayoutError:
             return
-        self.peers.on_liveliness(robot_id, alive, self.clock.now())
+        now = self.clock.now()
+        if not self.peers.on_liveliness(robot_id, alive, now):
+            return
+        # The lines scaffold bench faults reads: when this robot learnt of a loss, on its clock.
+        if not alive:
+            self._lost_peers.add(robot_id)
+            log.warning("peer %s lost (liveliness) at %.3f", robot_id, now)
+        elif robot_id in self._lost_peers:
+            self._lost_peers.discard(robot_id)
+            log.info("peer %s alive again at %.3f", robot_id, now)
 
     def on_command(self, received: Received) -> None:
         command: wire.Command = received.message

@@ -65,17 +65,20 @@ class PeerTable:
             if peer.pose is None or pose.t > peer.pose.t:
                 peer.pose = pose
 
-    def on_liveliness(self, robot_id: str, alive: bool, now: float) -> None:
-        """``now``: our clock at the news; a loss is dated by the first report of it."""
+    def on_liveliness(self, robot_id: str, alive: bool, now: float) -> bool:
+        """``now``: our clock at the news; a loss is dated by the first report of it.
+        Returns whether the news changed what we believe (a loss, or a peer back)."""
         if robot_id == self.own_id:
-            return
+            return False
         with self._lock:
             peer = self._peer(robot_id)
+            changed = peer.alive is not alive
             if alive:
                 peer.lost_at = None
             elif peer.alive is not False:
                 peer.lost_at = now
             peer.alive = alive
+            return changed
 
     def snapshot(self) -> list[PeerState]:
         """Copies of every peer's state, for one planning cycle."""

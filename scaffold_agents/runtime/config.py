@@ -367,6 +367,9 @@ class Sim(_Strict):
     battery_drain_per_s: NonNegativeFloat = 0.0005
     # Ground truth publication rate on truth/** (Hz).
     truth_rate_hz: Annotated[float, Field(gt=0, le=500)] = 50.0
+    # A UDP port on 127.0.0.1 where the lab takes fault-injection orders (hide a body from the
+    # mocap, lose CRTP packets; runtime/control.py, sim/control.py). None: no such port.
+    control_port: Annotated[int, Field(ge=1, le=65535)] | None = None
 
 
 class LinkDelay(_Strict):
@@ -376,6 +379,9 @@ class LinkDelay(_Strict):
     delay_ms: NonNegativeFloat = 0.0
     jitter_ms: NonNegativeFloat = 0.0
     loss: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    # A UDP port on 127.0.0.1 where the delay proxy takes orders to change this link's delay
+    # for a while (runtime/control.py); the robot is then put behind the proxy even at 0 ms.
+    control_port: Annotated[int, Field(ge=1, le=65535)] | None = None
 
 
 class Fleet(_Strict):

@@ -32,6 +32,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from scaffold_agents.runtime.config import Fleet
+from scaffold_agents.sim.control import LabControl
 from scaffold_agents.sim.core import CrowdLike, SimCore
 from scaffold_agents.sim.mocap import MocapFrame, MocapSystem
 from scaffold_agents.sim.physics import quaternions
@@ -112,6 +113,14 @@ class Lab:
         self.core.add_sampler(fleet.sim.truth_rate_hz, self._capture_truth)
         self.selector = selectors.DefaultSelector()
         self.server = CrtpServer([(r.id, r.uri) for r in simulated], self.core.firmwares, self.selector)
+        self.control: LabControl | None = None
+        if fleet.sim.control_port is not None:
+            try:
+                self.control = LabControl(fleet.sim.control_port, self.mocap, self.server)
+            except BaseException:
+                self.server.close()
+                raise
+            self.selector.register(self.control.sock, selectors.EVENT_READ, self.control)
         self.lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -161,7 +170,10 @@ class Lab:
         with self.lock:
             self.loop_turns += 1
             for key, _ in events:
-                self.server.receive(key.data, now, self.core.advance)
+                if key.data is self.control:
+                    self.control.handle(now)
+                else:
+                    self.server.receive(key.data, now, self.core.advance)
             lag = now - self.core.t
             if lag > self.max_lag_s:
                 self.max_lag_s = lag
@@ -202,6 +214,9 @@ class Lab:
     def close(self) -> None:
         self.stop()
         self.server.close()
+        if self.control is not None:
+            self.selector.unregister(self.control.sock)
+            self.control.close()
         self.selector.close()
         if self.sink is not None:
             self.sink.close()

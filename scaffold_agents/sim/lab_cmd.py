@@ -44,7 +44,8 @@ def _status_line(lab: Lab, wall_s: float, cpu_s: float) -> str:
         state = State(fw.supervisor.state).name.lower()
         link = next(link for link in lab.server.links if link.robot_id == robot_id)
         peer = "linked" if link.peer is not None and core.t - link.last_heard < 1.0 else "no link"
-        states.append(f"{robot_id} {state} z={core.drones.truth.position[fw.index, 2]:.2f} {peer}")
+        lost = f" lost={link.stats.lost}" if link.stats.lost else ""  # an injected radio loss (sim/control.py)
+        states.append(f"{robot_id} {state} z={core.drones.truth.position[fw.index, 2]:.2f} {peer}{lost}")
     published = ""
     if lab.sink is not None and hasattr(lab.sink, "published"):
         published = " poses=%d truths=%d" % (lab.sink.published["pose"], lab.sink.published["truth"])

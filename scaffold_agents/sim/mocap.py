@@ -110,6 +110,12 @@ class MocapSystem:
         self.frames_captured = 0
         self.bodies_dropped = 0
 
+    def occlude(self, body: str, begin: float, end: float) -> None:
+        """Hide ``body`` from every frame captured in [begin, end) (a fault injected at run time)."""
+        if body not in self.body_ids:
+            raise KeyError(body)
+        self._occlusions.append((self.body_ids.index(body), begin, end))
+
     @property
     def period_s(self) -> float:
         return 1.0 / self.config.rate_hz

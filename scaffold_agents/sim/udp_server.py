@@ -23,6 +23,7 @@ lab calls :meth:`CrtpServer.receive` when one is readable and
 from __future__ import annotations
 
 import logging
+import random
 import selectors
 import socket
 from dataclasses import dataclass, field
@@ -48,6 +49,7 @@ class LinkStats:
     send_errors: int = 0
     receive_errors: int = 0
     peers_seen: int = 0
+    lost: int = 0  # datagrams either way dropped by an injected link loss
 
 
 @dataclass
@@ -59,6 +61,18 @@ class DroneLink:
     peer: tuple[str, int] | None = None
     last_heard: float = float("-inf")
     stats: LinkStats = field(default_factory=LinkStats)
+    # An injected radio loss (sim/control.py): each datagram, either way, lost with this
+    # probability until loss_until (lab time).
+    loss: float = 0.0
+    loss_until: float = float("inf")
+    rng: random.Random = field(default_factory=lambda: random.Random(0))
+
+    def lose(self, now: float) -> bool:
+        """Whether the injected loss takes the datagram at hand (and counts it)."""
+        if self.loss <= 0.0 or now >= self.loss_until or self.rng.random() >= self.loss:
+            return False
+        self.stats.lost += 1
+        return True
 
     def send(self, datagram: bytes, to: tuple[str, int]) -> None:
         try:
@@ -117,6 +131,8 @@ class CrtpServer:
                 link.stats.receive_errors += 1
                 return
             link.stats.received += 1
+            if link.lose(now):
+                continue
             packet = crtp.decode(datagram)
             if packet is None:
                 link.stats.malformed += 1
@@ -129,7 +145,8 @@ class CrtpServer:
                 link.stats.malformed += 1
                 continue
             for reply in replies:
-                link.send(reply, sender)
+                if not link.lose(now):
+                    link.send(reply, sender)
             if not well_formed:
                 link.stats.malformed += 1
             elif not (packet.port == crtp.Port.LINKCTRL and packet.channel == 3):
@@ -150,4 +167,6 @@ class CrtpServer:
                 continue
             assert link.peer is not None
             while firmware.outbox:
-                link.send(firmware.outbox.popleft(), link.peer)
+                datagram = firmware.outbox.popleft()
+                if not link.lose(now):
+                    link.send(datagram, link.peer)

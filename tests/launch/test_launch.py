@@ -8,23 +8,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+from scaffold_agents.launch.child import processes_matching
 from scaffold_agents.robot.process import REALTIME_PRIORITY_TRACKING
 from tests.fleets import localized_fleet
 from tests.punctuality import PunctualityProbe
 
 
 def _leftovers(marker: str) -> list[str]:
-    found = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if marker in cmdline:
-            found.append(f"{pid}: {cmdline}")
-    return found
+    return [f"{pid}: {cmdline}" for pid, cmdline in processes_matching(marker)]
 
 
 def _launch(tmp_path: Path, *flags: str, timeout_s: float = 120) -> tuple[dict, Path]:

@@ -3,15 +3,12 @@ SIGKILL mid-flight, and the router killed mid-run. Real processes, the real cfli
 
 from __future__ import annotations
 
-import json
 import os
 import signal
-import subprocess
-import sys
-import threading
 import time
 from pathlib import Path
 
+from scaffold_agents.launch.child import LaunchChild
 from tests.fleets import localized_fleet
 from tests.launch.test_launch import _leftovers
 
@@ -19,67 +16,13 @@ from tests.launch.test_launch import _leftovers
 SHORTER = {"goal = [7.0, 5.0, 0.0]": "goal = [5.0, 4.0, 0.0]", "goal = [7.0, 1.0, 0.0]": "goal = [5.0, 2.0, 0.0]"}
 
 
-class Launch:
-    """``scaffold launch`` as a child process; its progress lines collected as they come."""
-
-    def __init__(self, tmp_path: Path, timeout_s: float = 90) -> None:
-        fleet = localized_fleet("pair", tmp_path, replace=SHORTER)
-        self.out = tmp_path / "run"
-        self.lines: list[str] = []
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "scaffold_agents.cli", "launch", "--fleet", str(fleet), "--out", str(self.out),
-             "--timeout", str(timeout_s), "--json"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
-            start_new_session=True)
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        for line in self.proc.stderr:
-            self.lines.append(line.rstrip())
-
-    def wait_line(self, text: str, timeout_s: float) -> str:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and self.proc.poll() is None:
-            found = [line for line in self.lines if text in line]
-            if found:
-                return found[0]
-            time.sleep(0.05)
-        raise AssertionError(f"no progress line with {text!r} in {timeout_s:g} s:\n" + "\n".join(self.lines[-30:]))
-
-    def pid_of(self, *markers: str) -> int:
-        """The PID of the launch's child whose command line holds every marker."""
-        for line in _leftovers(str(self.out)):
-            pid, _, cmdline = line.partition(": ")
-            if all(marker in cmdline for marker in markers):
-                return int(pid)
-        raise AssertionError(f"no process with {markers}")
-
-    def result(self, timeout_s: float = 200) -> dict:
-        try:
-            # Not communicate(): it would read stderr too, racing the reader thread for the
-            # progress lines (the "process died" line went to communicate() and was lost).
-            # stdout is one JSON line, so the child never blocks on it.
-            self.proc.wait(timeout=timeout_s)
-            stdout = self.proc.stdout.read()
-        finally:
-            self.close()
-        assert stdout.strip(), "\n".join(self.lines[-40:])
-        return json.loads(stdout.strip().splitlines()[-1])
-
-    def close(self) -> None:
-        if self.proc.poll() is None:  # by its PID (it stops its own children by theirs)
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=10)
-        self._reader.join(timeout=5)
+def launch_pair(tmp_path: Path, timeout_s: float = 90) -> LaunchChild:
+    """``scaffold launch`` of the shortened pair as a child process (scaffold_agents/launch/child.py)."""
+    return LaunchChild(localized_fleet("pair", tmp_path, replace=SHORTER), tmp_path / "run", timeout_s)
 
 
 def test_a_killed_robot_is_reported_and_the_other_finishes_at_its_goal(tmp_path):
-    launch = Launch(tmp_path)
+    launch = launch_pair(tmp_path)
     try:
         launch.wait_line("cf1 airborne", 120)
         launch.wait_line("cf2 airborne", 30)
@@ -100,7 +43,7 @@ def test_a_killed_robot_is_reported_and_the_other_finishes_at_its_goal(tmp_path)
 
 
 def test_a_killed_router_is_restarted_and_the_run_goes_on(tmp_path):
-    launch = Launch(tmp_path)
+    launch = launch_pair(tmp_path)
     try:
         launch.wait_line("cf1 airborne", 120)
         launch.wait_line("cf2 airborne", 30)
