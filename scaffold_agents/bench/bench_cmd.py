@@ -26,6 +26,8 @@ BENCHMARKS: dict[str, str] = {
     "record": "flight recorder: messages per second recorded, drops and CPU",
     "sim": "simulated lab: CPU use with the paper's fleet under a cflib load generator",
     "crowd": "simulated crowd: CPU per step and to build, with waits, runners and pairs",
+    "faults": "fault campaign against real processes: kills, freezes, router restart, mocap and link faults, "
+              "garbage, e-stop; contacts, peer-loss detection and motor cut-off times",
 }
 
 
