@@ -255,6 +255,9 @@ def checks(case: Case, result: dict, lease_ms: float) -> dict[str, bool]:
         out["peer_loss_within_100ms"] = loss is not None and loss <= PEER_LOSS_KILL_BOUND_MS
     elif case.name.startswith("stop_robot"):
         out["peer_loss_within_lease_plus_200ms"] = loss is not None and loss <= lease_ms + LEASE_MARGIN_MS
+    elif case.name == "garbage":  # the robots reject, count and fly on to their goals
+        out["survivors_at_goal"] = result["survivors_at_goal"] == result["survivors"] == [*result["rejected_by_robot"]]
+        out["rejected_and_counted"] = all(n > 0 for n in result["rejected_by_robot"].values())
     elif case.name == "estop_all":
         off = result.get("victim_motors_off_ms")
         out["motors_off_within_100ms"] = off is not None and off <= ESTOP_BOUND_MS

@@ -206,6 +206,10 @@ class RobotNode:
             robot_id = keys.parse(key).name
         except keys.KeyLayoutError:
             return
+        if robot_id not in self.robot_ids:
+            # Anyone may declare a token: one for a robot the fleet does not have is no peer
+            # (the planner would find no fleet entry for it; every cycle failed on one once).
+            return
         now = self.clock.now()
         if not self.peers.on_liveliness(robot_id, alive, now):
             return

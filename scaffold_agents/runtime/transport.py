@@ -386,11 +386,21 @@ class Transport:
         return token
 
     def watch_liveliness(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
-        """Call ``on_change(key, alive)`` for every token matching ``key_expr``, now and later."""
+        """Call ``on_change(key, alive)`` for every token matching ``key_expr``, now and later.
+
+        A token whose key is not one of the fleet's (``keys.parse`` refuses it: anyone on the
+        network may declare one) is rejected and counted like a bad sample, never handed on.
+        """
 
         def callback(sample: zenoh.Sample) -> None:
             try:
-                on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+                key = str(sample.key_expr)
+                try:
+                    keys.parse(key)
+                except keys.KeyLayoutError as exc:
+                    self.rejections.reject("key", key, f"liveliness token: {exc}")
+                    return
+                on_change(key, sample.kind == zenoh.SampleKind.PUT)
             except Exception:
                 log.exception("liveliness handler for %s raised", key_expr)
 
