@@ -317,6 +317,8 @@ def score_case(case: Case, ctx: Context, fault_t: float, metrics: dict, run_dir:
                                    for rid in robots}
     result["rejected_by_recorder"] = sum((metrics.get("rejected_messages") or {}).values())
     result["teb_violations"] = metrics.get("teb_violations")
+    # The victim's own are expected where its drone falls or flies blind: apart, per robot.
+    result["teb_violations_by_robot"] = {rid: per_robot.get(rid, {}).get("teb_violations") for rid in robots}
     result["log_problems"] = log_problems(run_dir / "logs")
     return result
 
@@ -391,6 +393,7 @@ def run_case(case: Case, source: Path, out: Path, timeout_s: float, settle_s: fl
         launch.close()
         for after in ctx.after:
             after()
+        (folder / "launch.log").write_text("\n".join(launch.lines) + "\n")  # the launcher's progress lines
         _clean_leftovers(folder, ctx.notes)
     if metrics is None or fault_t is None or not (folder / "run" / "log.mcap").exists():
         return {"error": True, "notes": ctx.notes + launch.lines[-10:], "run_dir": str(folder / "run")}
@@ -413,8 +416,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "are replaced by free ones, its first robot is the victim")
     parser.add_argument("--timeout", type=float, default=120.0, metavar="S",
                         help="each launch's mission timeout (default 120 s)")
-    parser.add_argument("--settle", type=float, default=2.0, metavar="S",
-                        help="seconds between both robots airborne and the fault (default 2)")
+    parser.add_argument("--settle", type=float, default=4.0, metavar="S",
+                        help="seconds between both robots airborne and the fault (default 4: past the "
+                             "take-off, in cruise)")
 
 
 def _check(args: argparse.Namespace) -> list[Case]:

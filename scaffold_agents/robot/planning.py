@@ -153,11 +153,18 @@ class PlanningCycle:
     def _fly(self, inputs: PlanningInputs, teb: tuple, predictions: list, common: dict) -> PlanningOutputs:
         previous = inputs.previous
         risk = CollisionRisk(predictions) if predictions else None
+        goal = np.asarray(inputs.goal, dtype=float)
+        if goal[2] <= GROUND_Z_M:
+            # A landing where the robot happens to be (its mocap back during a blind descent, an
+            # operator's land) may lie nearer a wall than its tube allows: the planner refuses
+            # such a goal, and the robot hovered beside it for good (bench faults, mocap_dropout_3s
+            # and router_restart). It lands at the nearest spot where the tube fits instead.
+            goal = self.planner.into_arena(goal, np.asarray(teb) + self.spec.body_radius_m)
         request = PlanRequest(
             t_now=inputs.t_now,
             position=np.asarray(inputs.pose.position),
             velocity=np.asarray(inputs.pose.velocity) if previous is None else np.zeros(3),
-            goal=np.asarray(inputs.goal, dtype=float),
+            goal=goal,
             speed_mps=self.spec.speed_mps,
             teb_m=np.asarray(teb),
             body_radius_m=self.spec.body_radius_m,

@@ -43,3 +43,27 @@ def test_a_spot_next_to_people_standing_by_the_pad_is_usable_when_nobody_is_pred
     assert spot is not None
     assert np.hypot(*(spot[:2] - PAD[:2])) <= 0.5 + 1e-9 and spot[2] == PAD[2]
     assert not cycle._crowded(request, spot[None, :2], margin_m=0.0)[0]
+
+
+def test_a_landing_goal_nearer_a_wall_than_the_tube_allows_is_moved_in_where_it_fits():
+    # Mocap back during a blind descent 0.16 m from a wall: "land where we are" there was refused
+    # (goal_outside_arena) and the robot hovered beside it until stopped (bench faults, mocap_dropout_3s).
+    from scaffold_agents.robot.planning import OwnPose, PlanningInputs
+
+    planner = TrajectoryPlanner(config())
+    lo = np.asarray(planner.config.arena_min)
+    near_wall = np.array([lo[0] + 1.2, lo[1] + 0.16, 0.0])
+    half = np.asarray(TEB) + RADIUS
+    assert not planner.goal_free(near_wall, half)
+    moved = planner.into_arena(near_wall, half)
+    assert planner.goal_free(moved, half) and moved[0] == near_wall[0] and moved[2] == 0.0
+    assert moved[1] == lo[1] + half[1] + planner.config.clearance_m  # as little as can be
+    assert np.array_equal(planner.into_arena(PAD, half), PAD)  # a goal that fits is kept
+    cycle = _cycle(planner)
+    here = np.array([near_wall[0], moved[1] + 0.3, 0.5])
+    inputs = PlanningInputs(t_now=T0, mode="landing", wants_flight=True, goal=tuple(near_wall),
+                            pose=OwnPose(T0, here, np.zeros(3)), pose_age_s=0.0, observations={}, peers=(),
+                            previous=None)
+    out = cycle._fly(inputs, tuple(TEB), [], dict(predict_ms=0.0, human_beta={}, rejected_observations=0))
+    assert out.status == "ok", (out.status, out.reason)
+    assert np.allclose(out.plan.trajectory.positions[-1], moved, atol=1e-6)

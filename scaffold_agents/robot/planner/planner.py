@@ -828,6 +828,15 @@ class TrajectoryPlanner:
             on_pad |= np.abs(p0[:, :2] - pad).max(axis=1) < 10 * _SNAP
         return vertical & on_pad
 
+    def into_arena(self, point: np.ndarray, half_width: np.ndarray) -> np.ndarray:
+        """``point`` moved in x and y, as little as can be, to where a box of ``half_width`` (plus
+        the clearance) fits between the arena's walls; unchanged where it fits already."""
+        out = np.array(point, dtype=np.float64)
+        h = np.asarray(half_width, dtype=np.float64)[:2] + self.config.clearance_m
+        lo, hi = self._arena_lo[:2] + h, self._arena_hi[:2] - h
+        out[:2] = np.clip(out[:2], lo, np.maximum(lo, hi))
+        return out
+
     def goal_free(self, goal: np.ndarray, half_width: np.ndarray) -> bool:
         """Whether ``goal`` with a box of ``half_width`` (plus the clearance) could be planned to."""
         return self._point_free(np.asarray(goal, dtype=np.float64), np.asarray(half_width) + self.config.clearance_m,
