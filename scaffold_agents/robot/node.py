@@ -252,6 +252,14 @@ class RobotNode:
             ref_velocity = plan.trajectory.velocity_at(now)
         position = pose.position if pose is not None else None
         health = self.link.health()
+        if getattr(health, "locked", False) and self.mission.mode not in ("estopped", "failed"):
+            # The firmware cut the motors (its setpoint watchdog: this process was frozen for
+            # 2 s, say) and stays locked until a reboot: nothing it is sent will fly. Say so,
+            # rather than plan flights from the floor for ever (bench faults, stop_robot_10s).
+            with self._lock:
+                self.mission.fail("the drone's firmware is locked (its watchdog or an e-stop cut the "
+                                  "motors): it cannot fly until it is rebooted")
+            log.error("%s", self.mission.detail)
         with self._lock:
             drive = self.mission.step(MissionInputs(
                 now=now,

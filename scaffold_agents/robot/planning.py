@@ -158,8 +158,10 @@ class PlanningCycle:
             # A landing where the robot happens to be (its mocap back during a blind descent, an
             # operator's land) may lie nearer a wall than its tube allows: the planner refuses
             # such a goal, and the robot hovered beside it for good (bench faults, mocap_dropout_3s
-            # and router_restart). It lands at the nearest spot where the tube fits instead.
-            goal = self.planner.into_arena(goal, np.asarray(teb) + self.spec.body_radius_m)
+            # and router_restart). It lands at the nearest spot where the tube fits instead, one
+            # TEB further in: the tracker puts it down within its TEB of the spot, and a start
+            # nearer the wall than the tube is refused too (it could never take off again).
+            goal = self.planner.into_arena(goal, 2 * np.asarray(teb) + self.spec.body_radius_m)
         request = PlanRequest(
             t_now=inputs.t_now,
             position=np.asarray(inputs.pose.position),

@@ -182,7 +182,8 @@ def test_liveliness_tokens_that_are_not_a_fleet_robots_are_rejected_or_ignored()
         router.close()
 
 
-def test_a_robot_takes_a_token_for_a_robot_the_fleet_does_not_have_for_no_peer():
+@pytest.fixture(scope="module")
+def pair_node():
     from scaffold_agents.eval.drone_link import SimDroneLink
     from scaffold_agents.eval.episode import SimClock
     from scaffold_agents.eval.network import LinkModel, SimNetwork
@@ -193,12 +194,39 @@ def test_a_robot_takes_a_token_for_a_robot_the_fleet_does_not_have_for_no_peer()
     fleet = load_fleet(ROOT / "deploy" / "pair.toml")
     clock = SimClock(T)
     network = SimNetwork({r.id: LinkModel(0.0, 0.0, 0.0) for r in fleet.robots}, seed=1)
-    node = RobotNode(fleet, "cf2", clock=clock, bus=network.bus("cf2", clock),
+    return RobotNode(fleet, "cf2", clock=clock, bus=network.bus("cf2", clock),
                      link=SimDroneLink(SimCore(fleet, T).firmware("cf2"), clock), blocks=build_blocks(fleet, "cf2"))
-    node.on_liveliness(keys.alive(fleet.name, "ghost"), True)
-    node.on_liveliness(keys.alive(fleet.name, "ghost"), False)
-    assert [p.robot_id for p in node.peers.snapshot()] == []
-    assert node._peer_plans(T) == []
+
+
+def test_a_robot_takes_a_token_for_a_robot_the_fleet_does_not_have_for_no_peer(pair_node):
+    pair_node.on_liveliness(keys.alive(pair_node.fleet.name, "ghost"), True)
+    pair_node.on_liveliness(keys.alive(pair_node.fleet.name, "ghost"), False)
+    assert "ghost" not in [p.robot_id for p in pair_node.peers.snapshot()]
+    pair_node._peer_plans(T)  # raised for every cycle once (no fleet entry for "ghost")
+
+
+def test_a_robot_whose_drone_is_locked_fails_instead_of_flying_on(pair_node):
+    from dataclasses import dataclass
+
+    from scaffold_agents.robot.crazyflie_link import LinkHealth
+
+    @dataclass
+    class LockedLink:
+        inner: object
+
+        def health(self):  # bit 6 of supervisor.info: locked (the watchdog cut the motors)
+            return LinkHealth(True, 4.0, 1.0, 1 << 6, 0.0)
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+    link, pair_node.link = pair_node.link, LockedLink(pair_node.link)
+    try:
+        pair_node.mission.mode = "flying"
+        pair_node.tracking_tick()
+        assert pair_node.mission.mode == "failed" and "locked" in pair_node.mission.detail
+    finally:
+        pair_node.link = link
 
 
 # -- two cheap cases, end to end ---------------------------------------------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner
 from scaffold_agents.robot.planner.problem import PlanRequest
@@ -57,7 +58,7 @@ def test_a_landing_goal_nearer_a_wall_than_the_tube_allows_is_moved_in_where_it_
     assert not planner.goal_free(near_wall, half)
     moved = planner.into_arena(near_wall, half)
     assert planner.goal_free(moved, half) and moved[0] == near_wall[0] and moved[2] == 0.0
-    assert moved[1] == lo[1] + half[1] + planner.config.clearance_m  # as little as can be
+    assert moved[1] == pytest.approx(lo[1] + half[1] + planner.config.clearance_m, abs=1e-5)  # as little as can be
     assert np.array_equal(planner.into_arena(PAD, half), PAD)  # a goal that fits is kept
     cycle = _cycle(planner)
     here = np.array([near_wall[0], moved[1] + 0.3, 0.5])
@@ -66,4 +67,7 @@ def test_a_landing_goal_nearer_a_wall_than_the_tube_allows_is_moved_in_where_it_
                             previous=None)
     out = cycle._fly(inputs, tuple(TEB), [], dict(predict_ms=0.0, human_beta={}, rejected_observations=0))
     assert out.status == "ok", (out.status, out.reason)
-    assert np.allclose(out.plan.trajectory.positions[-1], moved, atol=1e-6)
+    # One TEB further in than the tube needs: wherever the tracker sets it down, it can take off again.
+    landed = out.plan.trajectory.positions[-1]
+    assert landed[1] == pytest.approx(moved[1] + TEB[1], abs=1e-5) and landed[0] == pytest.approx(moved[0])
+    assert planner.goal_free(landed - np.array([0.0, TEB[1] * 0.99, 0.0]), half)

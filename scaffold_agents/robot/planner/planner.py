@@ -832,7 +832,8 @@ class TrajectoryPlanner:
         """``point`` moved in x and y, as little as can be, to where a box of ``half_width`` (plus
         the clearance) fits between the arena's walls; unchanged where it fits already."""
         out = np.array(point, dtype=np.float64)
-        h = np.asarray(half_width, dtype=np.float64)[:2] + self.config.clearance_m
+        # 1 um more: the static maps round their half-widths to 1 nm, and the check is exact.
+        h = np.asarray(half_width, dtype=np.float64)[:2] + self.config.clearance_m + 1e-6
         lo, hi = self._arena_lo[:2] + h, self._arena_hi[:2] - h
         out[:2] = np.clip(out[:2], lo, np.maximum(lo, hi))
         return out
