@@ -22,6 +22,7 @@ from pydantic import ValidationError
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime.config import Zenoh, is_loopback_endpoint, load_fleet
+from scaffold_agents.runtime.realtime import COMMS_PRIORITY, make_realtime
 from scaffold_agents.runtime.transport import zenoh_config
 
 
@@ -90,6 +91,12 @@ def run(args: argparse.Namespace) -> int:
                       f"fleet (use --fleet with a [zenoh.tls] table beyond a test network)", file=sys.stderr)
         config = zenoh_config(settings, mode="router", connect=[], listen=listen, identity=args.identity,
                               access_control=access_control)
+        # Every message of the fleet, and the news of a peer's death, passes through here: on a
+        # busy machine the router must not wait behind other processes (a killed robot's loss
+        # reached its peers 132 ms late so, against 42 ms on a quieter one; bench faults). Set
+        # before zenoh starts its threads, which inherit it; at the robots' own zenoh threads'
+        # priority, below their tracking loops.
+        make_realtime("zenoh router", priority=COMMS_PRIORITY)
         session = zenoh.open(config)
     except UserError as exc:
         print(f"scaffold router: error: {exc}", file=sys.stderr)

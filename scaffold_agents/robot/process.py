@@ -28,7 +28,7 @@ from scaffold_agents.robot.crazyflie_link import (
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.runtime.bus import WallClock
-from scaffold_agents.runtime.realtime import make_realtime
+from scaffold_agents.runtime.realtime import COMMS_PRIORITY, make_realtime
 from scaffold_agents.runtime.config import load_fleet
 from scaffold_agents.runtime.transport import Impairment, Transport
 
@@ -70,7 +70,7 @@ def toc_cache_from_args(args: argparse.Namespace) -> str | None:
 
 # The tracking loop above every other thread of the process (see run()).
 REALTIME_PRIORITY_TRACKING = 10
-REALTIME_PRIORITY_THREADS = 5
+REALTIME_PRIORITY_THREADS = COMMS_PRIORITY
 
 
 class _Loop(threading.Thread):

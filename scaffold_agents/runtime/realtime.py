@@ -7,6 +7,10 @@ import os
 
 log = logging.getLogger("scaffold.realtime")
 
+# Below a robot's tracking loop (10), above everything at normal priority: the robot's other
+# threads (zenoh's, cflib's, its planning loop) and the zenoh router.
+COMMS_PRIORITY = 5
+
 
 def make_realtime(name: str, priority: int = 10) -> bool:
     """Give the calling thread SCHED_FIFO if the OS lets us (root or CAP_SYS_NICE); else leave it.
