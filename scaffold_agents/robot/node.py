@@ -157,6 +157,7 @@ class RobotNode:
         self.predict_ms: deque[float] = deque(maxlen=200)
         self.human_beta: dict[str, float] = {}
         self.command_log: list[str] = []
+        self._lost_peers: set[str] = set()
 
     # -- wiring -------------------------------------------------------------------------
     def start(self) -> None:
@@ -204,7 +205,20 @@ class RobotNode:
             robot_id = keys.parse(key).name
         except keys.KeyLayoutError:
             return
-        self.peers.on_liveliness(robot_id, alive, self.clock.now())
+        if robot_id not in self.robot_ids:
+            # Anyone may declare a token: one for a robot the fleet does not have is no peer
+            # (the planner would find no fleet entry for it; every cycle failed on one once).
+            return
+        now = self.clock.now()
+        if not self.peers.on_liveliness(robot_id, alive, now):
+            return
+        # The lines scaffold bench faults reads: when this robot learnt of a loss, on its clock.
+        if not alive:
+            self._lost_peers.add(robot_id)
+            log.warning("peer %s lost (liveliness) at %.3f", robot_id, now)
+        elif robot_id in self._lost_peers:
+            self._lost_peers.discard(robot_id)
+            log.info("peer %s alive again at %.3f", robot_id, now)
 
     def on_command(self, received: Received) -> None:
         command = cast(wire.Command, received.message)  # subscribed with expected=wire.Command
@@ -238,6 +252,14 @@ class RobotNode:
             ref_velocity = plan.trajectory.velocity_at(now)
         position = pose.position if pose is not None else None
         health = self.link.health()
+        if getattr(health, "locked", False) and self.mission.mode not in ("estopped", "failed"):
+            # The firmware cut the motors (its setpoint watchdog: this process was frozen for
+            # 2 s, say) and stays locked until a reboot: nothing it is sent will fly. Say so,
+            # rather than plan flights from the floor for ever (bench faults, stop_robot_10s).
+            with self._lock:
+                self.mission.fail("the drone's firmware is locked (its watchdog or an e-stop cut the "
+                                  "motors): it cannot fly until it is rebooted")
+            log.error("%s", self.mission.detail)
         with self._lock:
             drive = self.mission.step(MissionInputs(
                 now=now,
