@@ -23,6 +23,7 @@ Which plan a cycle makes depends on the mission:
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable
@@ -163,7 +164,10 @@ class PlanningCycle:
             # and router_restart). It lands at the nearest spot where the tube fits instead, one
             # TEB further in: the tracker puts it down within its TEB of the spot, and a start
             # nearer the wall than the tube is refused too (it could never take off again).
-            goal = self.planner.into_arena(goal, 2 * np.asarray(teb) + self.spec.body_radius_m)
+            # The largest TEB with mocap, not this cycle's (it grows with the pose's age): a goal a
+            # few um elsewhere every cycle put every plan's descent one node later, and the robot
+            # hung at 0.5 m (bench faults router_restart, 109 s).
+            goal = self.planner.into_arena(goal, 2 * np.asarray(self.bound(math.inf, False)) + self.spec.body_radius_m)
         request = PlanRequest(
             t_now=inputs.t_now,
             position=np.asarray(inputs.pose.position),

@@ -71,3 +71,30 @@ def test_a_landing_goal_nearer_a_wall_than_the_tube_allows_is_moved_in_where_it_
     landed = out.plan.trajectory.positions[-1]
     assert landed[1] == pytest.approx(moved[1] + TEB[1], abs=1e-5) and landed[0] == pytest.approx(moved[0])
     assert planner.goal_free(landed - np.array([0.0, TEB[1] * 0.99, 0.0]), half)
+
+
+def test_a_landing_moved_in_from_a_wall_descends_while_the_pose_age_varies():
+    # bench faults router_restart: mocap back during a blind descent by a wall, the robot hung at
+    # 0.5 m for 109 s. The spot was moved in by the cycle's TEB, which grows with the pose's age:
+    # a goal a few um elsewhere every cycle, so every plan started its descent one node later.
+    from scaffold_agents.robot.planning import OwnPose, PlanningInputs
+
+    planner = TrajectoryPlanner(config())
+    lo = np.asarray(planner.config.arena_min)
+    near_wall = (float(lo[0] + 1.2), float(lo[1] + 0.16), 0.0)
+    spec = RobotPlanningSpec(priority=0, speed_mps=0.4, body_radius_m=RADIUS, commit_horizon_s=0.6)
+    cycle = PlanningCycle(spec, planner, prediction_model=None,
+                          bound=lambda age, blind: np.asarray(TEB) * (1.0 + min(age, 0.3)))
+    t, previous = T0, None
+    position = np.array([near_wall[0], lo[1] + 0.6, 0.5])
+    while t < T0 + 8.0 and position[2] > 0.05:
+        age = 0.01 + 0.03 * ((t - T0) * 10 % 3)  # 10-70 ms old, changing every cycle
+        inputs = PlanningInputs(t_now=t, mode="landing", wants_flight=True, goal=near_wall,
+                                pose=OwnPose(t - age, tuple(position), (0.0, 0.0, 0.0)), pose_age_s=age,
+                                observations={}, peers=(), previous=previous)
+        out = cycle.run(inputs)
+        assert out.status == "ok", (out.status, out.reason)
+        previous = out.plan
+        t += 0.1
+        position = np.asarray(previous.trajectory.position_at(t))  # the drone tracks its plan
+    assert position[2] <= 0.05, f"still at {position} after 8 s"
