@@ -243,15 +243,25 @@ def modes_after(times: list[float], modes: list[str], fault_t: float) -> list[st
     return out
 
 
-def log_problems(logs: Path) -> dict[str, int]:
-    """Tracebacks and ERROR lines per process log: what went wrong inside the processes."""
-    out = {}
+# A planning cycle the worker answered too late: the robot held its plan (rule 5), a sign of a
+# starved machine rather than of the fault's handling, so counted apart (the CI's loaded run saw
+# one under garbage).
+LATE_PLANNING = "planning cycle failed: the planning worker did not answer"
+
+
+def log_problems(logs: Path) -> tuple[dict[str, int], dict[str, int]]:
+    """Per process log: tracebacks and ERROR lines (what went wrong inside the processes), and
+    apart from them the planning cycles the worker answered too late."""
+    problems, late = {}, {}
     for path in sorted(logs.glob("*.log")):
         text = path.read_text(errors="replace")
-        count = text.count("Traceback") + len(re.findall(r" ERROR[: ]", text))
+        n_late = text.count(LATE_PLANNING)
+        count = text.count("Traceback") + len(re.findall(r" ERROR[: ]", text)) - n_late
         if count:
-            out[path.stem] = count
-    return out
+            problems[path.stem] = count
+        if n_late:
+            late[path.stem] = n_late
+    return problems, late
 
 
 def checks(case: Case, result: dict, lease_ms: float) -> dict[str, bool]:
@@ -328,7 +338,7 @@ def score_case(case: Case, ctx: Context, fault_t: float, metrics: dict, run_dir:
     result["teb_violations"] = metrics.get("teb_violations")
     # The victim's own are expected where its drone falls or flies blind: apart, per robot.
     result["teb_violations_by_robot"] = {rid: per_robot.get(rid, {}).get("teb_violations") for rid in robots}
-    result["log_problems"] = log_problems(run_dir / "logs")
+    result["log_problems"], result["late_planning_cycles"] = log_problems(run_dir / "logs")
     return result
 
 

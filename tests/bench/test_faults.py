@@ -257,3 +257,15 @@ def test_estop_all_and_garbage_against_real_processes(tmp_path):
     assert garbage["survivors_at_goal"] == ["cf1", "cf2"], garbage
     assert min(garbage["rejected_by_robot"].values()) > 100 and garbage["rejected_by_recorder"] > 100, garbage
     assert result["pass"], {k: v.get("checks") for k, v in result["cases"].items()}
+
+
+def test_log_problems_count_tracebacks_and_errors_and_keep_late_planning_apart(tmp_path):
+    (tmp_path / "robot-cf1.log").write_text(
+        "2026-12-21 09:18:08,294 cf1 scaffold.robot ERROR: planning cycle failed: the planning worker did not "
+        "answer within 2.0 s\n2026-12-21 09:18:09,000 cf1 scaffold.transport WARNING: rejected message\n")
+    (tmp_path / "recorder.log").write_text("Traceback (most recent call last):\n  x\nValueError: y\n"
+                                           "2026-12-21 09:18:10,000 rec scaffold.record ERROR: writer stopped\n")
+    (tmp_path / "lab.log").write_text("2026-12-21 09:18:10,000 lab scaffold.sim INFO: all fine\n")
+    problems, late = faults.log_problems(tmp_path)
+    assert problems == {"recorder": 2}
+    assert late == {"robot-cf1": 1}
