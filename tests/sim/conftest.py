@@ -7,26 +7,16 @@ sockets closed.
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 
 import pytest
 
+from scaffold_agents.launch.localize import free_udp_ports
 from scaffold_agents.runtime.config import Fleet, parse_fleet
-from scaffold_agents.runtime.net import free_port
 from scaffold_agents.sim.lab import Lab
 
-RESERVED = range(19850, 19860)  # cflib's scan range; other engineers' labs live there
-
-
-def udp_ports(count: int) -> list[int]:
-    ports: list[int] = []
-    while len(ports) < count:
-        port = free_port(socket.SOCK_DGRAM)
-        if port not in RESERVED and port not in ports:
-            ports.append(port)
-    return ports
+udp_ports = free_udp_ports  # free UDP ports outside cflib's scan range (scaffold_agents/launch/localize.py)
 
 
 def fleet_toml(ports: list[int], *, extra: str = "", robot_type: str = "", starts: list[tuple] | None = None) -> str:
