@@ -131,6 +131,9 @@ class Mission:
         if self._blind_goal is not None:
             self.goal = self._blind_goal
         self._blind_goal = None
+        # On the floor now: the take-off that resumes must not read as a landing at its first tick
+        # (drone and reference still on the floor; the router-restart test ended "landed" so).
+        self._airborne_seen = False
         self._resume_pending = True
         self._fresh_since = None
         self._enter("grounded", f"{how}: flies on after {self.resume_after_s:g} s of mocap")

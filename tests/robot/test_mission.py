@@ -131,3 +131,22 @@ def test_landing_next_to_a_blocked_pad_says_so():
     assert _step(mission, 5.5, position=(3.05, 3.0, 0.02), reference_z=0.0) is Drive.MOTORS_OFF
     assert mission.mode == "landed" and not mission.goal_reached
     assert mission.detail.startswith(LANDED_NEAR_GOAL)
+
+
+def test_a_take_off_after_a_blind_landing_is_not_taken_for_a_landing():
+    # The router-restart test (2026-12-21): landed blind, mocap back, resumed; the first tick of the
+    # take-off (drone on the floor, reference still there) read as a landing, "landed on the ground",
+    # which the launcher counts as finished, and the run ended with both robots away from their goals.
+    mission = _mission()
+    _fly_to_cruise(mission)
+    assert _step(mission, 1.0, position=(2.0, 2.0, 1.0), reference_z=HEIGHT, fresh=False) is Drive.HOLD_ONBOARD
+    assert _step(mission, 2.1, position=None, reference_z=HEIGHT, fresh=False) is Drive.DESCEND_ONBOARD
+    mission.onboard_descent_done()
+    assert mission.mode == "grounded"
+    now = 3.0
+    while mission.mode == "grounded" and now < 10.0:  # mocap back: it waits resume_after_s, then takes off
+        _step(mission, now, position=(2.0, 2.0, 0.0), reference_z=0.0)
+        now += 0.1
+    assert mission.mode == "taking_off"
+    _step(mission, now, position=(2.0, 2.0, 0.0), reference_z=0.0)  # the take-off's first tick
+    assert mission.mode == "taking_off", mission.events[-3:]
