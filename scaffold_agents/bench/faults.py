@@ -117,28 +117,32 @@ def _port(port: int | None, what: str) -> int:
     return port
 
 
+def _order(ctx: Context, port: int | None, what: str, order: dict, note: str) -> float:
+    """Send a fault order to a control port; the fault's time is the one its receiver reports."""
+    reply = control.send(_port(port, what), order)
+    ctx.notes.append(note)
+    return float(reply["t"])
+
+
 def mocap_dropout(seconds: float) -> Callable[[Context], float]:
     def inject(ctx: Context) -> float:
-        reply = control.send(_port(ctx.lab_port, "the lab"), {"op": "occlude", "body": ctx.victim, "for_s": seconds})
-        ctx.notes.append(f"the lab's mocap did not see {ctx.victim} for {seconds:g} s")
-        return float(reply["t"])
+        return _order(ctx, ctx.lab_port, "the lab", {"op": "occlude", "body": ctx.victim, "for_s": seconds},
+                      f"the lab's mocap did not see {ctx.victim} for {seconds:g} s")
     return inject
 
 
 def link_loss(probability: float) -> Callable[[Context], float]:
     def inject(ctx: Context) -> float:
-        reply = control.send(_port(ctx.lab_port, "the lab"), {"op": "crtp_loss", "robot": ctx.victim, "p": probability})
-        ctx.notes.append(f"{probability:.0%} of {ctx.victim}'s CRTP datagrams lost, both ways, to the end")
-        return float(reply["t"])
+        return _order(ctx, ctx.lab_port, "the lab", {"op": "crtp_loss", "robot": ctx.victim, "p": probability},
+                      f"{probability:.0%} of {ctx.victim}'s CRTP datagrams lost, both ways, to the end")
     return inject
 
 
 def delay_spike(delay_ms: float, seconds: float) -> Callable[[Context], float]:
     def inject(ctx: Context) -> float:
-        order = {"op": "delay", "delay_ms": delay_ms, "for_s": seconds}
-        reply = control.send(_port(ctx.link_port, "the victim's link"), order)
-        ctx.notes.append(f"{ctx.victim}'s zenoh link delayed {delay_ms:g} ms each way for {seconds:g} s")
-        return float(reply["t"])
+        return _order(ctx, ctx.link_port, "the victim's link",
+                      {"op": "delay", "delay_ms": delay_ms, "for_s": seconds},
+                      f"{ctx.victim}'s zenoh link delayed {delay_ms:g} ms each way for {seconds:g} s")
     return inject
 
 

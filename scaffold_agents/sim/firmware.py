@@ -946,6 +946,8 @@ class Crazyflie:
         return group == 0 or (group & self.hl_group_mask) != 0
 
     # One branch per high-level commander packet type, as the firmware's crtp_commander_high_level.c.
+    # Over 80 lines (since the lint rewrap): kept whole until the firmware model is split by CRTP
+    # service (issue 19, item 5), where each packet type becomes its own registered handler.
     def _high_level_command(self, v: tuple, t: float) -> int:  # noqa: C901
         command = v[0]
         planner = self.planner
