@@ -32,6 +32,11 @@ from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Received, Transport
 
 TERMINAL_MODES = {"landed", "estopped", "failed"}
+# How long a live router or lab may take to answer. Each starts in a few seconds on a quiet
+# machine; on a loaded one (two cores, a test suite beside it) the lab's imports and kernels
+# took over 20 s. A child that exits is reported at once, whatever these are.
+ROUTER_START_S = 30.0
+LAB_START_S = 60.0
 LAUNCH_NAME = "launch.json"  # what the launcher saw: outcome, deaths, restarts (metrics.json's "launch")
 
 
@@ -158,8 +163,9 @@ def _router_starter(group: ProcessGroup, fleet_copy: Path, endpoint: str):
 
     def start() -> Child:
         router = group.start("router", scaffold_command("router", "--fleet", str(fleet_copy), "--listen", endpoint))
-        if not wait_tcp(host, port, 10.0, router):
-            raise UserError(f"the zenoh router did not come up on {endpoint}:\n{router.tail()}")
+        if not wait_tcp(host, port, ROUTER_START_S, router):
+            raise UserError(f"the zenoh router did not come up on {endpoint} within {ROUTER_START_S:g} s:\n"
+                            f"{router.tail()}")
         return router
     return start
 
@@ -169,8 +175,9 @@ def _lab_starter(group: ProcessGroup, fleet: Fleet, fleet_copy: Path):
         sim = group.start("sim", scaffold_command("sim", "--fleet", str(fleet_copy)), env={"SCAFFOLD_IDENTITY": "lab"})
         for robot in fleet.robots:
             port = cast(int, robot.udp_port)  # a udp:// uri has a port (the fleet file is checked for it)
-            if robot.simulated and not wait_crtp("127.0.0.1", port, 20.0, sim):
-                raise UserError(f"the simulated lab did not answer on {robot.uri}:\n{sim.tail()}")
+            if robot.simulated and not wait_crtp("127.0.0.1", port, LAB_START_S, sim):
+                raise UserError(f"the simulated lab did not answer on {robot.uri} within {LAB_START_S:g} s:\n"
+                                f"{sim.tail()}")
         return sim
     return start
 
