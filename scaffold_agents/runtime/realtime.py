@@ -11,6 +11,14 @@ log = logging.getLogger("scaffold.realtime")
 # threads (zenoh's, cflib's, its planning loop) and the zenoh router.
 COMMS_PRIORITY = 5
 
+# The niceness a robot's planning worker takes (0 is the default; 19 the lowest share).
+# Without real-time scheduling (no root or CAP_SYS_NICE: a laptop, a container) the tracking
+# loop competes with every process at the same weight; each planning worker used 40 % of a
+# core, and on a loaded two-core machine the 100 Hz loops then ran at 25 Hz (p99 period 40-48
+# ms) and the drones left their TEBs. At niceness 10 a worker weighs a tenth of a normal
+# thread: a late plan is held safely (rule 5), a late control tick is not.
+BACKGROUND_NICENESS = 10
+
 
 def make_realtime(name: str, priority: int = 10) -> bool:
     """Give the calling thread SCHED_FIFO if the OS lets us (root or CAP_SYS_NICE); else leave it.
@@ -24,6 +32,14 @@ def make_realtime(name: str, priority: int = 10) -> bool:
         return False
     log.info("%s runs at real-time priority (SCHED_FIFO %d)", name, priority)
     return True
+
+
+def make_background() -> None:
+    """Lower the calling process's CPU share to ``BACKGROUND_NICENESS`` (raising niceness is always allowed)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, max(os.getpriority(os.PRIO_PROCESS, 0), BACKGROUND_NICENESS))
+    except (PermissionError, OSError, AttributeError) as exc:
+        log.info("could not lower this process's priority (%s)", exc)
 
 
 def make_normal() -> None:
