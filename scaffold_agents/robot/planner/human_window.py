@@ -16,7 +16,11 @@ grid predictor is only time-consistent *between* its own steps: the real one
 returns a step's own value at the step instant and a larger, dilated bound
 just off it (``human_pred/risk.py``), so every instant of the slice must share
 a step interval with a probe; with steps at least ``delta`` apart one of the
-two always does. Per human the slice bound is the larger probe; humans
+two always does, except within ``PROBE_INSET_S`` of a slice's end, where a step
+instant may fall between the end and the probe: there the neighbouring slice's
+probe shares the instant's step interval, and a path's slices are contiguous (its
+segments follow one another, the committed prefix comes before the window), so
+the path's bound still covers it. Per human the slice bound is the larger probe; humans
 combine by noisy-OR. With only the combined risk, ``1 - (1 - r_a)(1 - r_b)``
 bounds the same thing (each human's probes are in there).
 
@@ -42,6 +46,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from scaffold_agents.robot.planner.problem import PlannerConfig, RiskFn
+
+# How far inside a slice's ends its probes sit: off the ends' own step instants (where a
+# grid predictor answers its undilated step value), and small next to any slice.
+PROBE_INSET_S = 1e-4
 
 
 @dataclass(frozen=True, eq=False)

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scaffold_agents.robot.planner.human_window import query_risk
+from scaffold_agents.robot.planner.human_window import PROBE_INSET_S, query_risk
 from tests.robot.planner import scenes as S
 
 CFG = S.config((10.0, 10.0, 3.0), human_speed_mps=1.5)
@@ -37,17 +37,27 @@ def robot_box(centre, velocity) -> tuple[np.ndarray, np.ndarray]:
 @settings(max_examples=200, deadline=None)
 @given(*SLICE, st.lists(st.floats(0.0, 0.1), min_size=3, max_size=3), st.booleans())
 def test_slice_bound_covers_every_instant(walkers, centre, velocity, offset, slice_s, phases, per_human):
+    """Inside a slice its own bound covers every instant; near its ends, it or its neighbour's does.
+
+    A path's slices are contiguous (segments follow one another; the committed prefix comes
+    before the window), so the slice before and the one after are always queried too.
+    """
     risk = S.SteppedRisk(walkers, dt=0.1, reach=CFG.human_speed_mps, phases=phases[: len(walkers)])
     t_mid = S.T0 + offset
     pos, vel = robot_box(centre, velocity)
-    bound = query_risk(risk, pos, np.array([t_mid]), np.array([slice_s]), HALF, 0.4, CFG, vel,
-                       risk.per_human if per_human else None)[0]
+    times = t_mid + np.array([-slice_s, 0.0, slice_s])
+    three = pos + vel * (times - t_mid)[:, None]
+    before, bound, after = query_risk(risk, three, times, np.full(3, slice_s), HALF, 0.4, CFG, np.repeat(vel, 3, 0),
+                                      risk.per_human if per_human else None)
     ts = t_mid + np.linspace(-slice_s / 2, slice_s / 2, 201)
-    ts = np.unique(np.concatenate([ts, np.round((ts - S.T0) / 0.1) * 0.1 + S.T0]))  # include step instants
+    steps = np.concatenate([np.round((ts - S.T0 - phase) / 0.1) * 0.1 + S.T0 + phase for phase in phases])
+    ts = np.unique(np.concatenate([ts, steps, steps - 1e-6, steps + 1e-6]))  # at and just off the step instants
     ts = ts[(ts >= t_mid - slice_s / 2) & (ts <= t_mid + slice_s / 2)]
     xy = pos[0, :2] + vel[0, :2] * (ts - t_mid)[:, None]
     pointwise = risk(xy, ts, HALF[:2] + CFG.human_radius_m)
-    assert bound >= pointwise.max() - 1e-9
+    inside = np.abs(ts - t_mid) < slice_s / 2 - PROBE_INSET_S
+    assert bound >= pointwise[inside].max(initial=0.0) - 1e-9
+    assert max(before, bound, after) >= pointwise.max() - 1e-9
 
 
 @settings(max_examples=200, deadline=None)
