@@ -42,6 +42,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -171,32 +172,65 @@ def run(args: argparse.Namespace) -> dict:
     return result
 
 
-# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
-def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 1200, check_every: int = 4,
-                   progress: bool = False, teb_m: np.ndarray | None = None, humans_ahead_s: float = PREROLL_S) -> dict:
-    """Fly a fleet file's mission kinematically with the real predictor and planner (see the module docstring).
+@dataclass
+class _Mission:
+    """What a replay flies: the planner settings, the humans, the robots by priority, their TEBs and planners."""
 
-    ``teb_m``: use this TEB for every robot instead of asking the FaSTrack block.
-    ``humans_ahead_s``: how long the humans have been walking (and observed) at take-off.
-    """
+    fleet: Any
+    cfg: Any
+    walkers: list[_Walker]
+    predictors: list[Any]
+    robots: list[Any]
+    types: dict[str, Any]
+    tebs: dict[str, np.ndarray]
+    teb_source: str
+    planners: dict[str, Any]
+    cycle: float
+    walk_start: float
+
+    def observe(self, t: float) -> None:
+        for walker, predictor in zip(self.walkers, self.predictors):
+            predictor.observe(t, walker.at(t - self.walk_start))
+
+
+@dataclass
+class _Tally:
+    """What a replay measures, cycle by cycle."""
+
+    robots: int
+    plan_ms: list[float] = field(default_factory=list)
+    cpu_ms: list[float] = field(default_factory=list)  # the same interval in this thread's CPU time
+    by_rank: list[list[float]] = field(default_factory=list)
+    parts: dict[str, list[float]] = field(default_factory=lambda: {"map": [], "risk": [], "search": []})
+    predict_ms: list[float] = field(default_factory=list)
+    statuses: Counter[str] = field(default_factory=Counter)
+    reasons: Counter[str] = field(default_factory=Counter)
+    relaxed: Counter[str] = field(default_factory=Counter)
+    checked: int = 0
+    violations: int = 0
+    violation_kinds: Counter[str] = field(default_factory=Counter)
+    arrived_at: dict[str, float] = field(default_factory=dict)
+    min_rr: float = math.inf
+    min_rh: float = math.inf
+    n_plans: int = 0
+
+    def __post_init__(self) -> None:
+        self.by_rank = [[] for _ in range(self.robots)]
+
+
+def _mission(fleet, overrides: dict | None, teb_m: np.ndarray | None, humans_ahead_s: float, log) -> _Mission:
+    """Build the prediction model, planners and TEBs of a fleet file's mission."""
     from scaffold_agents.human_pred.fleet import model_from_fleet
     from scaffold_agents.human_pred.predictor import HumanPredictor
-    from scaffold_agents.human_pred.risk import CollisionRisk
-    from scaffold_agents.robot.planner.checker import check_plan
     from scaffold_agents.robot.planner.planner import TrajectoryPlanner
-    from scaffold_agents.robot.planner.problem import PeerPlan, PlannerConfig, PlanRequest
+    from scaffold_agents.robot.planner.problem import PlannerConfig
 
-    log = _log if progress else (lambda message: None)
     log("bench planning: building the prediction model ...")
     model = model_from_fleet(fleet)
     config = dict(human_speed_mps=max(fleet.prediction.human_speed_mps, float(model.reach_speed)))
     config.update(overrides or {})
     cfg = PlannerConfig.from_fleet(fleet, **config)
-    walkers = [_Walker(h, model.graph) for h in fleet.humans]
-    predictors = [HumanPredictor(model, h.id) for h in fleet.humans]
-
     robots = sorted(fleet.robots, key=lambda r: r.priority)
-    rank = {r.id: i for i, r in enumerate(robots)}
     types = {r.id: fleet.robot_type(r.id) for r in robots}
     tebs = {}
     teb_source = ""
@@ -205,116 +239,134 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
             tebs[r.id], teb_source = np.asarray(teb_m, dtype=np.float64).reshape(3), "given"
         else:
             tebs[r.id], teb_source = _teb(types[r.id])
-    planners = {r.id: TrajectoryPlanner(cfg) for r in robots}
-    cycle = 1.0 / fleet.timing.planning_rate_hz
+    return _Mission(
+        fleet=fleet, cfg=cfg, walkers=[_Walker(h, model.graph) for h in fleet.humans],
+        predictors=[HumanPredictor(model, h.id) for h in fleet.humans], robots=robots, types=types, tebs=tebs,
+        teb_source=teb_source, planners={r.id: TrajectoryPlanner(cfg) for r in robots},
+        cycle=1.0 / fleet.timing.planning_rate_hz, walk_start=T0 - humans_ahead_s)
 
-    walk_start = T0 - humans_ahead_s
 
-    def observe(t: float) -> None:
-        for walker, predictor in zip(walkers, predictors):
-            predictor.observe(t, walker.at(t - walk_start))
+def _plan_robot(mission: _Mission, robot, t: float, predictions: list, published: dict, previous) -> tuple:
+    """One robot's planning cycle against the predictions and the peers' published plans: (request, result,
+    wall ms, CPU ms)."""
+    from scaffold_agents.human_pred.risk import CollisionRisk
+    from scaffold_agents.robot.planner.problem import PeerPlan, PlanRequest
 
-    for k in range(int(round(humans_ahead_s / cycle))):
-        observe(walk_start + k * cycle)
+    robots, tebs, types = mission.robots, mission.tebs, mission.types
+    tick = time.perf_counter()
+    cpu_tick = time.thread_time()
+    risk = CollisionRisk(predictions)
+    peers = tuple(
+        PeerPlan(other, next(o.priority for o in robots if o.id == other), plan.trajectory, tebs[other],
+                 mission.fleet.robot(other).body_radius_m, types[other].planner_speed_mps, plan.made_at,
+                 plan.committed_until)
+        for other, plan in published.items() if other != robot.id
+    )
+    request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64), np.asarray(robot.goal, dtype=np.float64),
+                          types[robot.id].planner_speed_mps, tebs[robot.id], robot.body_radius_m, robot.priority,
+                          peers=peers, risk=risk.probability, risk_per_human=risk.per_human, previous=previous)
+    result = mission.planners[robot.id].plan(request)
+    elapsed = (time.perf_counter() - tick) * 1e3
+    return request, result, elapsed, (time.thread_time() - cpu_tick) * 1e3
 
+
+def _count_plan(mission: _Mission, tally: _Tally, rank: int, request, result, wall_ms: float, cpu_ms: float,
+                check_every: int) -> None:
+    """Add one plan to the tally; every ``check_every``-th goes through the dense-time checker."""
+    from scaffold_agents.robot.planner.checker import check_plan
+
+    tally.cpu_ms.append(cpu_ms)
+    tally.n_plans += 1
+    tally.plan_ms.append(wall_ms)
+    tally.by_rank[rank].append(wall_ms)
+    tally.parts["map"].append(result.stats.map_ms)
+    tally.parts["risk"].append(result.stats.risk_ms)
+    tally.parts["search"].append(result.stats.search_ms)
+    tally.statuses[result.status] += 1
+    if result.status != "ok":
+        tally.reasons[result.reason.split(":")[0]] += 1
+        tally.relaxed.update(result.relaxed)
+    if tally.n_plans % check_every == 0 and result.status != "failed" and result.plan is not None:
+        tally.checked += 1
+        found = check_plan(request, result.plan, mission.cfg, check_humans="humans" not in result.relaxed,
+                           check_priority="priority" not in result.relaxed)
+        if found:
+            tally.violations += 1
+            tally.violation_kinds.update(v.kind for v in found)
+
+
+def _track_separations(mission: _Mission, tally: _Tally, t: float, flying: dict) -> None:
+    """What was flown during the cycle from ``t``: robot-robot and robot-human separations at ten instants."""
+    robots, fleet = mission.robots, mission.fleet
+    for s in range(10):
+        tau = t + s * mission.cycle / 10
+        refs = {r.id: flying[r.id].trajectory.position_at(tau) for r in robots}
+        half = {r.id: mission.tebs[r.id] + r.body_radius_m for r in robots}
+        airborne = [r.id for r in robots if refs[r.id][2] > 0.05]
+        for i, a in enumerate(airborne):
+            for b in airborne[i + 1:]:
+                gap = float((np.abs(refs[a] - refs[b]) - half[a] - half[b]).max())
+                tally.min_rr = min(tally.min_rr, gap)
+            for walker in mission.walkers:
+                if refs[a][2] - half[a][2] < fleet.safety.human_height_m:
+                    d = float(np.linalg.norm(refs[a][:2] - walker.at(tau - mission.walk_start)))
+                    tally.min_rh = min(tally.min_rh, d - walker.radius - fleet.robot(a).body_radius_m)
+
+
+def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 1200, check_every: int = 4,
+                   progress: bool = False, teb_m: np.ndarray | None = None, humans_ahead_s: float = PREROLL_S) -> dict:
+    """Fly a fleet file's mission kinematically with the real predictor and planner (see the module docstring).
+
+    ``teb_m``: use this TEB for every robot instead of asking the FaSTrack block.
+    ``humans_ahead_s``: how long the humans have been walking (and observed) at take-off.
+    """
+    log = _log if progress else (lambda message: None)
+    mission = _mission(fleet, overrides, teb_m, humans_ahead_s, log)
+    robots = mission.robots
+    for k in range(int(round(humans_ahead_s / mission.cycle))):
+        mission.observe(mission.walk_start + k * mission.cycle)
+    tally = _Tally(robots=len(robots))
     flying: dict[str, Any] = {r.id: None for r in robots}  # each robot's last plan (None before its first)
     published: dict[str, Any] = {}
-    plan_ms = []
-    cpu_ms = []  # the same interval in this thread's CPU time: what other processes' load cannot inflate
-    by_rank: list[list[float]] = [[] for _ in robots]
-    parts: dict[str, list[float]] = {"map": [], "risk": [], "search": []}
-    predict_ms = []
-    statuses: Counter[str] = Counter()
-    reasons: Counter[str] = Counter()
-    relaxed: Counter[str] = Counter()
-    checked = violations = 0
-    violation_kinds: Counter[str] = Counter()
-    arrived_at = {}
-    min_rr = math.inf
-    min_rh = math.inf
-    n_plans = 0
-    t = T0
-    log(f"bench planning: replaying {len(robots)} robots and {len(walkers)} humans at {cfg.resolution_m} m ...")
+    log(f"bench planning: replaying {len(robots)} robots and {len(mission.walkers)} humans "
+        f"at {mission.cfg.resolution_m} m ...")
     for c in range(max_cycles):
-        t = T0 + c * cycle
-        observe(t)
+        t = T0 + c * mission.cycle
+        mission.observe(t)
         tick = time.perf_counter()
-        predictions = [p.predict(t) for p in predictors]
-        predict_ms.append((time.perf_counter() - tick) * 1e3)
+        predictions = [p.predict(t) for p in mission.predictors]
+        tally.predict_ms.append((time.perf_counter() - tick) * 1e3)
         outbox = {}
-        for robot in robots:
-            rt = types[robot.id]
-            tick = time.perf_counter()
-            cpu_tick = time.thread_time()
-            risk = CollisionRisk(predictions)
-            peers = tuple(
-                PeerPlan(other, next(o.priority for o in robots if o.id == other), plan.trajectory, tebs[other],
-                         fleet.robot(other).body_radius_m, types[other].planner_speed_mps, plan.made_at,
-                         plan.committed_until)
-                for other, plan in published.items() if other != robot.id
-            )
-            request = PlanRequest(t, np.asarray(robot.start, dtype=np.float64),
-                                  np.asarray(robot.goal, dtype=np.float64),
-                                  rt.planner_speed_mps, tebs[robot.id], robot.body_radius_m, robot.priority,
-                                  peers=peers, risk=risk.probability, risk_per_human=risk.per_human,
-                                  previous=flying[robot.id])
-            result = planners[robot.id].plan(request)
-            elapsed = (time.perf_counter() - tick) * 1e3
-            cpu_ms.append((time.thread_time() - cpu_tick) * 1e3)
-            n_plans += 1
-            plan_ms.append(elapsed)
-            by_rank[rank[robot.id]].append(elapsed)
-            parts["map"].append(result.stats.map_ms)
-            parts["risk"].append(result.stats.risk_ms)
-            parts["search"].append(result.stats.search_ms)
-            statuses[result.status] += 1
-            if result.status != "ok":
-                reasons[result.reason.split(":")[0]] += 1
-                relaxed.update(result.relaxed)
-            if n_plans % check_every == 0 and result.status != "failed" and result.plan is not None:
-                checked += 1
-                found = check_plan(request, result.plan, cfg, check_humans="humans" not in result.relaxed,
-                                   check_priority="priority" not in result.relaxed)
-                if found:
-                    violations += 1
-                    violation_kinds.update(v.kind for v in found)
-            flying[robot.id] = result.plan
-            outbox[robot.id] = result.plan
+        for rank, robot in enumerate(robots):
+            request, result, wall_ms, cpu_ms = _plan_robot(mission, robot, t, predictions, published, flying[robot.id])
+            _count_plan(mission, tally, rank, request, result, wall_ms, cpu_ms, check_every)
+            flying[robot.id] = outbox[robot.id] = result.plan
         published = outbox
-        # what was flown during this cycle: separations at ten instants
-        for s in range(10):
-            tau = t + s * cycle / 10
-            refs = {r.id: flying[r.id].trajectory.position_at(tau) for r in robots}
-            half = {r.id: tebs[r.id] + r.body_radius_m for r in robots}
-            airborne = [r.id for r in robots if refs[r.id][2] > 0.05]
-            for i, a in enumerate(airborne):
-                for b in airborne[i + 1:]:
-                    gap = float((np.abs(refs[a] - refs[b]) - half[a] - half[b]).max())
-                    min_rr = min(min_rr, gap)
-                for walker in walkers:
-                    if refs[a][2] - half[a][2] < fleet.safety.human_height_m:
-                        d = float(np.linalg.norm(refs[a][:2] - walker.at(tau - walk_start)))
-                        min_rh = min(min_rh, d - walker.radius - fleet.robot(a).body_radius_m)
+        _track_separations(mission, tally, t, flying)
         for r in robots:
-            if r.id not in arrived_at and np.allclose(flying[r.id].trajectory.position_at(t), r.goal, atol=1e-6):
-                arrived_at[r.id] = t - T0
+            if r.id not in tally.arrived_at and np.allclose(flying[r.id].trajectory.position_at(t), r.goal, atol=1e-6):
+                tally.arrived_at[r.id] = t - T0
         if c % 100 == 0:
-            log(f"  cycle {c}: t = {t - T0:.1f} s, {len(arrived_at)}/{len(robots)} robots landed, "
-                 f"plan p50 {_percentile(plan_ms, 50):.2f} ms")
-        if len(arrived_at) == len(robots):
+            log(f"  cycle {c}: t = {t - T0:.1f} s, {len(tally.arrived_at)}/{len(robots)} robots landed, "
+                f"plan p50 {_percentile(tally.plan_ms, 50):.2f} ms")
+        if len(tally.arrived_at) == len(robots):
             break
+    return _summary(mission, tally, humans_ahead_s)
 
+
+def _summary(mission: _Mission, tally: _Tally, humans_ahead_s: float) -> dict:
+    """The replay's figures (the keys ``scaffold bench planning --json`` prints)."""
+    robots, statuses, n_plans = mission.robots, tally.statuses, tally.n_plans
     ok = statuses["ok"]
-    relaxed_counts = dict(relaxed)
     return {
-        "plan_ms_p50": round(_percentile(plan_ms, 50), 3),
-        "plan_ms_p99": round(_percentile(plan_ms, 99), 3),
-        "plan_ms_max": round(max(plan_ms), 3),
-        "plan_cpu_ms_p50": round(_percentile(cpu_ms, 50), 3),
-        "plan_cpu_ms_p99": round(_percentile(cpu_ms, 99), 3),
-        "plan_ms_p50_by_rank": [round(_percentile(v, 50), 3) for v in by_rank],
-        "plan_ms_p99_by_rank": [round(_percentile(v, 99), 3) for v in by_rank],
-        "resolution_m": cfg.resolution_m,
+        "plan_ms_p50": round(_percentile(tally.plan_ms, 50), 3),
+        "plan_ms_p99": round(_percentile(tally.plan_ms, 99), 3),
+        "plan_ms_max": round(max(tally.plan_ms), 3),
+        "plan_cpu_ms_p50": round(_percentile(tally.cpu_ms, 50), 3),
+        "plan_cpu_ms_p99": round(_percentile(tally.cpu_ms, 99), 3),
+        "plan_ms_p50_by_rank": [round(_percentile(v, 50), 3) for v in tally.by_rank],
+        "plan_ms_p99_by_rank": [round(_percentile(v, 99), 3) for v in tally.by_rank],
+        "resolution_m": mission.cfg.resolution_m,
         # success: the cycle produced a new plan (not the rule-5 hold of a failure); an escape is
         # the required answer to a start made unsafe by a human, so it counts, and is shown apart
         "success_rate": round((ok + statuses["escape"]) / n_plans, 4),
@@ -323,25 +375,25 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
         "failed_rate": round(statuses["failed"] / n_plans, 4),
         "plans": n_plans,
         "statuses": dict(statuses),
-        "not_ok_reasons": dict(reasons),
-        "escape_relaxed": relaxed_counts,
-        "checked": checked,
-        "checker_violations": violations,
-        "checker_violation_kinds": dict(violation_kinds),
-        "map_ms_p50": round(_percentile(parts["map"], 50), 3),
-        "risk_ms_p50": round(_percentile(parts["risk"], 50), 3),
-        "search_ms_p50": round(_percentile(parts["search"], 50), 3),
-        "search_ms_p99": round(_percentile(parts["search"], 99), 3),
-        "predict_ms_p50_all_humans": round(_percentile(predict_ms, 50), 3),
+        "not_ok_reasons": dict(tally.reasons),
+        "escape_relaxed": dict(tally.relaxed),
+        "checked": tally.checked,
+        "checker_violations": tally.violations,
+        "checker_violation_kinds": dict(tally.violation_kinds),
+        "map_ms_p50": round(_percentile(tally.parts["map"], 50), 3),
+        "risk_ms_p50": round(_percentile(tally.parts["risk"], 50), 3),
+        "search_ms_p50": round(_percentile(tally.parts["search"], 50), 3),
+        "search_ms_p99": round(_percentile(tally.parts["search"], 99), 3),
+        "predict_ms_p50_all_humans": round(_percentile(tally.predict_ms, 50), 3),
         "robots": len(robots),
-        "humans": len(walkers),
-        "robots_at_goal": len(arrived_at),
-        "mission_time_s": round(max(arrived_at.values()), 2) if len(arrived_at) == len(robots) else None,
-        "min_sep_robot_robot_m": round(min_rr, 3) if math.isfinite(min_rr) else None,
-        "min_sep_robot_human_m": round(min_rh, 3) if math.isfinite(min_rh) else None,
-        "teb_m": [round(float(x), 4) for x in tebs[robots[0].id]],
-        "teb_source": teb_source,
-        "planner_speed_mps": types[robots[0].id].planner_speed_mps,
-        "cycle_s": cycle,
+        "humans": len(mission.walkers),
+        "robots_at_goal": len(tally.arrived_at),
+        "mission_time_s": round(max(tally.arrived_at.values()), 2) if len(tally.arrived_at) == len(robots) else None,
+        "min_sep_robot_robot_m": round(tally.min_rr, 3) if math.isfinite(tally.min_rr) else None,
+        "min_sep_robot_human_m": round(tally.min_rh, 3) if math.isfinite(tally.min_rh) else None,
+        "teb_m": [round(float(x), 4) for x in mission.tebs[robots[0].id]],
+        "teb_source": mission.teb_source,
+        "planner_speed_mps": mission.types[robots[0].id].planner_speed_mps,
+        "cycle_s": mission.cycle,
         "humans_ahead_s": humans_ahead_s,
     }

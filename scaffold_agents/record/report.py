@@ -147,16 +147,9 @@ def _replanning(plans: list, arrival: dict, period_s: float) -> dict:
             "planning_cycles_missed": missed}
 
 
-# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
-def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
-    fleet = run.fleet
-    score = RunScore(run)
-    notes: list[str] = []
-    if run.truth is None:
-        notes.append("no ground truth (wire.Truth) in the log: collisions, separations, TEB violations, "
-                     "arrivals and mission time could not be scored")
-    if run.truncated:
-        notes.append(f"the log is cut short ({run.problem}); scored what it holds")
+def _score_contacts(score: RunScore) -> tuple[dict, dict, dict]:
+    """Robot-robot, robot-human and robot-static contacts and separations; fills the score's series."""
+    fleet = score.run.fleet
     boxes = [(o.min, o.max) for o in fleet.obstacles]
     rr = m.robot_robot(score.robot_pos, score.robot_radii)
     rh = m.robot_human(score.robot_pos, score.robot_radii, score.human_pos, score.human_radii,
@@ -168,62 +161,74 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         "robot_human": [score.robot_pos[k, r, :2] for k, r, _ in rh["onsets"]],
         "robot_static": [score.robot_pos[k, r, :2] for k, r, _ in rs["onsets"]],
     }
+    return rr, rh, rs
 
-    per_robot: dict[str, dict] = {}
-    teb_total: int | None = 0
-    arrivals = []
-    for r, robot in enumerate(fleet.robots):
-        plans = run.plans.get(robot.id, [])
-        teb = m.teb_check(score.t, score.robot_pos[:, r], score.airborne[:, r], plans)
-        teb_total += teb["violations"]
-        arrival = _arrival(score, r)
-        arrivals.append(arrival)
-        status = run.statuses.get(robot.id)
-        entry: dict = {
-            "at_goal": arrival["arrival_t"] is not None,
-            "arrival_radius_m": float(arrival["radius_m"]),
-            "landed_near_goal": landed_near_goal(score, r, arrival),
-            "reported_goal_reached": bool(status and any(status.goal_reached)),
-            "final_mode": status.mode[-1] if status and status.mode else None,
-            "takeoff_t": arrival["takeoff_t"], "arrival_t": arrival["arrival_t"], "landed_t": arrival["landed_t"],
-            "time_to_goal_s": _round(arrival["arrival_t"] - arrival["takeoff_t"], 3)
-            if arrival["arrival_t"] is not None and arrival["takeoff_t"] is not None else None,
-            "teb_violations": teb["violations"],
-            "teb_violation_spans": [[_round(a, 3), _round(b, 3)] for a, b in teb["spans"]],
-            "teb_checked_s": _round(teb["checked_s"], 3),
-            "teb_max_excess_m": _round(teb["max_excess_m"]),
-            "teb_max_error_ratio": _round(teb["max_error_ratio"]),
-            "teb_violations_reported": status.teb_violations[-1] if status and status.teb_violations else None,
-            "plans": len(plans),
-            **_replanning(plans, arrival, 1.0 / fleet.timing.planning_rate_hz),
-        }
-        if status:
-            flying = [i for i, mode in enumerate(status.mode) if mode == "flying"]
-            hz = [status.replan_hz[i] for i in flying]
-            periods = [status.tracking_period_p99_ms[i] for i in flying if status.tracking_period_p99_ms[i] > 0]
-            entry.update({
-                "plan_ms_p50": _round(m.percentile([v for v in status.plan_ms if v > 0], 50), 3),
-                "plan_ms_p99": _round(m.percentile([v for v in status.plan_ms if v > 0], 99), 3),
-                "predict_ms_p50": _round(m.percentile([v for v in status.predict_ms if v > 0], 50), 3),
-                "predict_ms_p99": _round(m.percentile([v for v in status.predict_ms if v > 0], 99), 3),
-                "replan_hz_min": _round(min(hz), 3) if hz else None,
-                "replan_hz_p50": _round(m.percentile(hz, 50), 3),
-                "tracking_period_p99_ms_max": _round(max(periods), 3) if periods else None,
-                "tracking_period_max_ms": _round(max((status.tracking_period_max_ms[i] for i in flying),
-                                                     default=0.0), 3) if flying else None,
-                "plan_failures": status.plan_failures[-1] if status.plan_failures else 0,
-                "rejected": status.rejected[-1] if status.rejected else {},
-            })
-        per_robot[robot.id] = entry
 
+def _status_figures(status) -> dict:
+    """A robot's latencies and rates from its own statuses (the rates while in mode ``flying``)."""
+    flying = [i for i, mode in enumerate(status.mode) if mode == "flying"]
+    hz = [status.replan_hz[i] for i in flying]
+    periods = [status.tracking_period_p99_ms[i] for i in flying if status.tracking_period_p99_ms[i] > 0]
+    return {
+        "plan_ms_p50": _round(m.percentile([v for v in status.plan_ms if v > 0], 50), 3),
+        "plan_ms_p99": _round(m.percentile([v for v in status.plan_ms if v > 0], 99), 3),
+        "predict_ms_p50": _round(m.percentile([v for v in status.predict_ms if v > 0], 50), 3),
+        "predict_ms_p99": _round(m.percentile([v for v in status.predict_ms if v > 0], 99), 3),
+        "replan_hz_min": _round(min(hz), 3) if hz else None,
+        "replan_hz_p50": _round(m.percentile(hz, 50), 3),
+        "tracking_period_p99_ms_max": _round(max(periods), 3) if periods else None,
+        "tracking_period_max_ms": _round(max((status.tracking_period_max_ms[i] for i in flying),
+                                             default=0.0), 3) if flying else None,
+        "plan_failures": status.plan_failures[-1] if status.plan_failures else 0,
+        "rejected": status.rejected[-1] if status.rejected else {},
+    }
+
+
+def _robot_entry(score: RunScore, r: int) -> tuple[dict, dict, int]:
+    """Robot ``r``'s ``per_robot`` entry, its arrival (:func:`_arrival`) and its TEB violations."""
+    run = score.run
+    robot = run.fleet.robots[r]
+    plans = run.plans.get(robot.id, [])
+    teb = m.teb_check(score.t, score.robot_pos[:, r], score.airborne[:, r], plans)
+    arrival = _arrival(score, r)
+    status = run.statuses.get(robot.id)
+    entry: dict = {
+        "at_goal": arrival["arrival_t"] is not None,
+        "arrival_radius_m": float(arrival["radius_m"]),
+        "landed_near_goal": landed_near_goal(score, r, arrival),
+        "reported_goal_reached": bool(status and any(status.goal_reached)),
+        "final_mode": status.mode[-1] if status and status.mode else None,
+        "takeoff_t": arrival["takeoff_t"], "arrival_t": arrival["arrival_t"], "landed_t": arrival["landed_t"],
+        "time_to_goal_s": _round(arrival["arrival_t"] - arrival["takeoff_t"], 3)
+        if arrival["arrival_t"] is not None and arrival["takeoff_t"] is not None else None,
+        "teb_violations": teb["violations"],
+        "teb_violation_spans": [[_round(a, 3), _round(b, 3)] for a, b in teb["spans"]],
+        "teb_checked_s": _round(teb["checked_s"], 3),
+        "teb_max_excess_m": _round(teb["max_excess_m"]),
+        "teb_max_error_ratio": _round(teb["max_error_ratio"]),
+        "teb_violations_reported": status.teb_violations[-1] if status and status.teb_violations else None,
+        "plans": len(plans),
+        **_replanning(plans, arrival, 1.0 / run.fleet.timing.planning_rate_hz),
+    }
+    if status:
+        entry.update(_status_figures(status))
+    return entry, arrival, teb["violations"]
+
+
+def _add_collision_partners(score: RunScore, per_robot: dict[str, dict], rr: dict, rh: dict, rs: dict) -> None:
+    """``collisions_with``: per robot, the bodies it touched and in how many contacts."""
+    ids = score.robot_ids
     for (i, j), n in rr["pairs"].items():
-        per_robot[score.robot_ids[i]].setdefault("collisions_with", {})[score.robot_ids[j]] = n
-        per_robot[score.robot_ids[j]].setdefault("collisions_with", {})[score.robot_ids[i]] = n
+        per_robot[ids[i]].setdefault("collisions_with", {})[ids[j]] = n
+        per_robot[ids[j]].setdefault("collisions_with", {})[ids[i]] = n
     for (r, h), n in rh["pairs"].items():
-        per_robot[score.robot_ids[r]].setdefault("collisions_with", {})[score.truth_human_ids[h]] = n
+        per_robot[ids[r]].setdefault("collisions_with", {})[score.truth_human_ids[h]] = n
     for (r, b), n in rs["pairs"].items():
-        per_robot[score.robot_ids[r]].setdefault("collisions_with", {})[fleet.obstacles[b].name] = n
+        per_robot[ids[r]].setdefault("collisions_with", {})[score.run.fleet.obstacles[b].name] = n
 
+
+def _mission_times(score: RunScore, arrivals: list[dict], notes: list[str]) -> tuple[float | None, float | None]:
+    """(first take-off to last arrival, first take-off to last landing); null unless every robot arrived."""
     takeoffs = [a["takeoff_t"] for a in arrivals if a["takeoff_t"] is not None]
     reached = [a["arrival_t"] for a in arrivals]
     landed = [a["landed_t"] for a in arrivals]
@@ -232,10 +237,14 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     mission_time = max(reached) - mission_start if all_arrived and mission_start is not None else None
     mission_landed = (max(landed) - mission_start if all_arrived and mission_start is not None
                       and all(t is not None for t in landed) else None)
-    if not all_arrived and run.truth is not None:
+    if not all_arrived and score.run.truth is not None:
         missing = [rid for rid, a in zip(score.robot_ids, arrivals) if a["arrival_t"] is None]
         notes.append(f"not every robot reached its goal ({', '.join(missing)}): mission_time_s is null")
+    return mission_time, mission_landed
 
+
+def _fleet_status_figures(run: RunData, per_robot: dict[str, dict], notes: list[str]) -> dict:
+    """Latencies, rates and message ages over every robot's statuses (docs/metrics.md)."""
     plan_ms, predict_ms, ages = [], [], []
     ages_by_source: dict[str, list[float]] = {}
     hz_min = []
@@ -249,10 +258,71 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
                     ages_by_source.setdefault(source, []).append(age)
         if rid in per_robot and per_robot[rid].get("replan_hz_min") is not None:
             hz_min.append(per_robot[rid]["replan_hz_min"])
-    if len(hz_min) < len(fleet.robots):
+    if len(hz_min) < len(run.fleet.robots):
         notes.append("replan_hz_min covers only robots that reported statuses while flying "
-                     f"({len(hz_min)} of {len(fleet.robots)})")
+                     f"({len(hz_min)} of {len(run.fleet.robots)})")
+    entries = per_robot.values()
+    return {
+        "plan_ms_p50": _round(m.percentile(plan_ms, 50), 3),
+        "plan_ms_p99": _round(m.percentile(plan_ms, 99), 3),
+        "predict_ms_p50": _round(m.percentile(predict_ms, 50), 3),
+        "predict_ms_p99": _round(m.percentile(predict_ms, 99), 3),
+        "replan_hz_min": _round(min(hz_min), 3) if hz_min else None,
+        "replan_hz_mean_min": _round(min((e["replan_hz_mean"] for e in entries
+                                          if e.get("replan_hz_mean") is not None), default=None), 3),
+        "planning_cycles_missed": sum(e.get("planning_cycles_missed") or 0 for e in entries),
+        "tracking_period_ms_nominal": _round(1e3 / run.fleet.timing.tracking_rate_hz, 3),
+        "tracking_period_p99_ms_max": _round(max(
+            (e["tracking_period_p99_ms_max"] for e in entries if e.get("tracking_period_p99_ms_max")),
+            default=0.0) or None, 3),
+        "tracking_period_max_ms": _round(max(
+            (e["tracking_period_max_ms"] for e in entries if e.get("tracking_period_max_ms")),
+            default=0.0) or None, 3),
+        "message_age_ms_p50": _round(m.percentile(ages, 50), 3),
+        "message_age_ms_p99": _round(m.percentile(ages, 99), 3),
+        "message_age_ms_p99_by_source": {k: _round(m.percentile(v, 99), 3) for k, v in sorted(ages_by_source.items())},
+    }
 
+
+def _recorder_figures(run: RunData, score: RunScore) -> dict:
+    """The rejected messages and the recorder's own account."""
+    duration = (run.last_log_time - run.first_log_time) \
+        if run.first_log_time is not None and run.last_log_time is not None else 0.0
+    return {
+        "rejected_messages": (run.recorder_stats or {}).get("rejected", {}),
+        "recorder": {
+            "messages": sum(run.message_counts.values()),
+            "dropped": (run.recorder_stats or {}).get("dropped", 0),
+            "cpu_s": (run.recorder_stats or {}).get("cpu_s"),
+            "log_duration_s": _round(duration, 3),
+            "truth_samples": int(score.t.size),
+            "log_truncated": run.truncated,
+            "unreadable_records": run.unreadable,
+        },
+    }
+
+
+def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
+    """Score a loaded run: ``metrics.json``'s contents (docs/metrics.md) and the series the figures draw."""
+    fleet = run.fleet
+    score = RunScore(run)
+    notes: list[str] = []
+    if run.truth is None:
+        notes.append("no ground truth (wire.Truth) in the log: collisions, separations, TEB violations, "
+                     "arrivals and mission time could not be scored")
+    if run.truncated:
+        notes.append(f"the log is cut short ({run.problem}); scored what it holds")
+    rr, rh, rs = _score_contacts(score)
+    per_robot: dict[str, dict] = {}
+    teb_total: int | None = 0
+    arrivals = []
+    for r, robot in enumerate(fleet.robots):
+        per_robot[robot.id], arrival, violations = _robot_entry(score, r)
+        arrivals.append(arrival)
+        teb_total += violations
+    _add_collision_partners(score, per_robot, rr, rh, rs)
+    mission_time, mission_landed = _mission_times(score, arrivals, notes)
+    status_figures = _fleet_status_figures(run, per_robot, notes)
     collisions = {"robot_robot": rr["contacts"], "robot_human": rh["contacts"], "robot_static": rs["contacts"]}
     if run.truth is None:
         # Nothing was scored: say so rather than report zeros.
@@ -261,11 +331,9 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
     elif fleet.humans and not score.truth_human_ids:
         collisions["robot_human"] = None
         notes.append("the fleet has humans but the ground truth has none: robot-human contacts were not scored")
-    duration = (run.last_log_time - run.first_log_time) \
-        if run.first_log_time is not None and run.last_log_time is not None else 0.0
     metrics = {
         "robots": len(fleet.robots),
-        "robots_at_goal": sum(1 for a in reached if a is not None),
+        "robots_at_goal": sum(1 for a in arrivals if a["arrival_t"] is not None),
         # Landed next to a pad a person blocked, within planner.landing_radius_m: not an arrival.
         "robots_landed_near_goal": sum(1 for e in per_robot.values() if e["landed_near_goal"]),
         "robots_reporting_goal": sum(1 for e in per_robot.values() if e["reported_goal_reached"]),
@@ -278,35 +346,8 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         "teb_violations": teb_total,
         "mission_time_s": _round(mission_time, 3),
         "mission_time_with_landing_s": _round(mission_landed, 3),
-        "paper_mission_time_s": 98.0,
-        "plan_ms_p50": _round(m.percentile(plan_ms, 50), 3),
-        "plan_ms_p99": _round(m.percentile(plan_ms, 99), 3),
-        "predict_ms_p50": _round(m.percentile(predict_ms, 50), 3),
-        "predict_ms_p99": _round(m.percentile(predict_ms, 99), 3),
-        "replan_hz_min": _round(min(hz_min), 3) if hz_min else None,
-        "replan_hz_mean_min": _round(min((e["replan_hz_mean"] for e in per_robot.values()
-                                          if e.get("replan_hz_mean") is not None), default=None), 3),
-        "planning_cycles_missed": sum(e.get("planning_cycles_missed") or 0 for e in per_robot.values()),
-        "tracking_period_ms_nominal": _round(1e3 / fleet.timing.tracking_rate_hz, 3),
-        "tracking_period_p99_ms_max": _round(max(
-            (e["tracking_period_p99_ms_max"] for e in per_robot.values() if e.get("tracking_period_p99_ms_max")),
-            default=0.0) or None, 3),
-        "tracking_period_max_ms": _round(max(
-            (e["tracking_period_max_ms"] for e in per_robot.values() if e.get("tracking_period_max_ms")),
-            default=0.0) or None, 3),
-        "message_age_ms_p50": _round(m.percentile(ages, 50), 3),
-        "message_age_ms_p99": _round(m.percentile(ages, 99), 3),
-        "message_age_ms_p99_by_source": {k: _round(m.percentile(v, 99), 3) for k, v in sorted(ages_by_source.items())},
-        "rejected_messages": (run.recorder_stats or {}).get("rejected", {}),
-        "recorder": {
-            "messages": sum(run.message_counts.values()),
-            "dropped": (run.recorder_stats or {}).get("dropped", 0),
-            "cpu_s": (run.recorder_stats or {}).get("cpu_s"),
-            "log_duration_s": _round(duration, 3),
-            "truth_samples": int(score.t.size),
-            "log_truncated": run.truncated,
-            "unreadable_records": run.unreadable,
-        },
+        **status_figures,
+        **_recorder_figures(run, score),
         "per_robot": per_robot,
         "notes": notes,
     }

@@ -34,7 +34,7 @@ def summary_lines(metrics: dict) -> list[str]:
         f"min separation: robot-robot {fmt(metrics['min_sep_robot_robot_m'], ' m')}, "
         f"robot-human {fmt(metrics['min_sep_robot_human_m'], ' m')}",
         f"TEB violations: {fmt(metrics['teb_violations'])}",
-        f"mission time: {fmt(metrics['mission_time_s'], ' s')} (paper: {metrics['paper_mission_time_s']:g} s)",
+        f"mission time: {fmt(metrics['mission_time_s'], ' s')}",
         f"planning: p50 {fmt(metrics['plan_ms_p50'], ' ms')}, p99 {fmt(metrics['plan_ms_p99'], ' ms')}; "
         f"prediction: p50 {fmt(metrics['predict_ms_p50'], ' ms')}, p99 {fmt(metrics['predict_ms_p99'], ' ms')}",
         f"slowest replanning: {fmt(metrics['replan_hz_min'], ' Hz')}; message age p99 "
