@@ -150,7 +150,121 @@ def _sample_initial_states(solution: FastrackSolution, rng: np.random.Generator,
     return zeta_r, zeta_v
 
 
-# Over 80 lines. Not yet split into steps: one of the long functions the refactoring issue lists (issue 19).
+def _lag_toward(tilt: np.ndarray, tilt_cmd: np.ndarray, decay: float, lag_model: str) -> np.ndarray:
+    """The attitude a first-order lag reaches from ``tilt`` toward ``tilt_cmd`` after a decay factor ``decay``:
+    on the angle (``"angle"``) or on g tan(angle) (``"accel"``)."""
+    if lag_model == "angle":
+        return tilt_cmd + (tilt - tilt_cmd) * decay
+    return np.arctan(np.tan(tilt_cmd) + (np.tan(tilt) - np.tan(tilt_cmd)) * decay)
+
+
+class _Episodes:
+    """Every episode's plant, planner point, adversary and delayed-pose history, advanced in lock step."""
+
+    def __init__(self, solution: FastrackSolution, plant: Plant, n: int, rng: np.random.Generator,
+                 adversaries: tuple[str, ...]) -> None:
+        self.plant, self.n, self.rng = plant, n, rng
+        self.period = 1.0 / plant.control_rate_hz
+        self.dt = self.period / plant.substeps
+        self.tau = plant.attitude_time_constant_s
+        self.lag = np.array([self.tau, self.tau, 0.0])
+        grads = [np.gradient(a.values, a.grid.dr, a.grid.dv) for a in solution.axes]
+        self.grad_r = _Lookup(solution, (grads[0][0], grads[1][0]))
+        self.grad_v = _Lookup(solution, (grads[0][1], grads[1][1]))
+        self._start_at_rest(solution)
+        self._draw_adversaries(solution, adversaries)
+        self.max_error = np.zeros((n, 3))
+        self.t = 0.0
+
+    def _start_at_rest(self, solution: FastrackSolution) -> None:
+        """Initial state inside the level set, at rest in attitude (alpha = 0), history consistent."""
+        n, dt = self.n, self.dt
+        zeta_r, zeta_v = _sample_initial_states(solution, self.rng, n)
+        self.vel = zeta_v.copy()
+        self.ref = np.zeros((n, 3))
+        self.ref[:, 2] = 1.0
+        self.pos = self.ref + zeta_r - self.lag * zeta_v
+        self.tilt = np.zeros((n, 2))  # actual pitch (x), roll (y) in rad
+        self.delay = delay = int(round(self.plant.pose_latency_s / dt))
+        # Ring buffer of past (position, velocity) at substep resolution: constant-velocity past.
+        self.past = np.empty((delay + 1, n, 2, 3))
+        for k in range(delay + 1):
+            back = (delay - k) * dt
+            self.past[k, :, 0] = self.pos - self.vel * back
+            self.past[k, :, 1] = self.vel
+        self.head = delay  # index of the newest entry
+
+    def _draw_adversaries(self, solution: FastrackSolution, adversaries: tuple[str, ...]) -> None:
+        """One adversary per episode, in turn, and its random parameters."""
+        n, rng = self.n, self.rng
+        self.adversary = adversary = np.array([adversaries[i % len(adversaries)] for i in range(n)])
+        self.is_game = (adversary == "game")[:, None]
+        self.is_reverse = (adversary == "reverse_every_step")[:, None]
+        self.is_dwell = (adversary == "random_dwell")[:, None]
+        self.is_square = (adversary == "square_wave")[:, None]
+        self.is_random = (adversary == "random")[:, None]
+        self.planner_sign = rng.choice([-1.0, 1.0], size=(n, 3))
+        self.dwell_mean = rng.uniform(self.period, 1.0, size=(n, 1))
+        worst_period = max(a.game.worst_case_period() for a in solution.axes)
+        self.square_period = rng.uniform(0.3, 3.0, size=(n, 1)) * worst_period
+        self.square_phase = rng.uniform(0, 2 * math.pi, size=(n, 3))
+        self.random_signs = rng.choice([-1.0, 1.0], size=(3, n, 3))
+        self.w = self.planner_sign * self.plant.planner_speed_mps
+
+    def delayed_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(position, velocity) as the controller sees them: ``pose_latency_s`` old."""
+        oldest = (self.head + 1) % (self.delay + 1)
+        return self.past[oldest, :, 0], self.past[oldest, :, 1]
+
+    def _disturb(self, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The adversaries' move at the true state: sets the planner velocity ``w``, returns (d_v, d_a)."""
+        plant, n, lag = self.plant, self.n, self.lag
+        v_p, dv_bar, da_bar = plant.planner_speed_mps, plant.disturbance_velocity_mps, plant.disturbance_accel_mps2
+        # The value gradient at the true state says what hurts.
+        true_zeta_r = self.pos - self.ref + lag * self.vel
+        true_zeta_v = self.vel + lag * alpha
+        gr = self.grad_r(true_zeta_r, true_zeta_v)
+        gv = self.grad_v(true_zeta_r, true_zeta_v)
+        outward = np.where(true_zeta_r - lag * true_zeta_v >= 0, 1.0, -1.0)
+        push_r = np.where(gr != 0, np.sign(gr), outward)
+        push_a = np.where(lag * gr + gv != 0, np.sign(lag * gr + gv), outward)
+        d_v = dv_bar * push_r
+        d_a = da_bar * push_a
+        flip = self.rng.random((n, 1)) < self.dt / self.dwell_mean
+        self.planner_sign = np.where(self.is_dwell & flip, -self.planner_sign, self.planner_sign)
+        square = np.sign(np.sin(2 * math.pi * self.t / self.square_period + self.square_phase))
+        flips = self.rng.random((3, n, 3)) < 0.05
+        self.random_signs = np.where(flips, -self.random_signs, self.random_signs)
+        self.w = v_p * np.select(
+            [self.is_game, self.is_square, self.is_random],
+            [-push_r, np.where(square == 0, 1.0, square), self.random_signs[0]],
+            self.planner_sign,
+        )
+        d_v = np.where(self.is_random, dv_bar * self.random_signs[1], d_v)
+        d_a = np.where(self.is_random, da_bar * self.random_signs[2], d_a)
+        return d_v, d_a
+
+    def substep(self, tilt_cmd: np.ndarray, accel_z: np.ndarray) -> None:
+        """Advance one substep under the held command: adversaries, integration, error, pose history."""
+        dt, tau, g = self.dt, self.tau, GRAVITY_MPS2
+        # Actual acceleration now (true state), for the adversary and the integration.
+        tilt_mid = _lag_toward(self.tilt, tilt_cmd, math.exp(-0.5 * dt / tau), self.plant.lag_model) \
+            if tau > 0 else tilt_cmd
+        alpha = np.stack([g * np.tan(tilt_mid[:, 0]), -g * np.tan(tilt_mid[:, 1]), accel_z], axis=1)
+        d_v, d_a = self._disturb(alpha)
+        # Integrate one substep (acceleration at the midpoint of the lag response).
+        self.pos = self.pos + (self.vel + d_v) * dt + 0.5 * (alpha + d_a) * dt * dt
+        self.vel = self.vel + (alpha + d_a) * dt
+        self.ref = self.ref + self.w * dt
+        self.tilt = _lag_toward(self.tilt, tilt_cmd, math.exp(-dt / tau), self.plant.lag_model) \
+            if tau > 0 else tilt_cmd
+        self.t += dt
+        np.maximum(self.max_error, np.abs(self.pos - self.ref), out=self.max_error)
+        self.head = (self.head + 1) % (self.delay + 1)
+        self.past[self.head, :, 0] = self.pos
+        self.past[self.head, :, 1] = self.vel
+
+
 def run_monte_carlo(
     solution: FastrackSolution,
     actuator: ActuatorMap,
@@ -166,134 +280,39 @@ def run_monte_carlo(
         if name not in ADVERSARIES:
             raise ValueError(f"unknown adversary {name!r} (choose from {', '.join(ADVERSARIES)})")
     started = time.perf_counter()
-    rng = np.random.default_rng(seed)
     n = episodes
-    period = 1.0 / plant.control_rate_hz
-    dt = period / plant.substeps
+    sim = _Episodes(solution, plant, n, np.random.default_rng(seed), adversaries)
+    period = sim.period
     steps = int(round(duration_s / period))
-    g = GRAVITY_MPS2
-    tau = plant.attitude_time_constant_s
-    lag = np.array([tau, tau, 0.0])
-    teb = solution.tracking_error_bound_m
-    v_p, dv_bar, da_bar = plant.planner_speed_mps, plant.disturbance_velocity_mps, plant.disturbance_accel_mps2
-
-    grads = [np.gradient(a.values, a.grid.dr, a.grid.dv) for a in solution.axes]
-    grad_r = _Lookup(solution, (grads[0][0], grads[1][0]))
-    grad_v = _Lookup(solution, (grads[0][1], grads[1][1]))
-
-    # Initial state inside the level set, at rest in attitude (alpha = 0), history consistent.
-    zeta_r, zeta_v = _sample_initial_states(solution, rng, n)
-    vel = zeta_v.copy()
-    ref = np.zeros((n, 3))
-    ref[:, 2] = 1.0
-    pos = ref + zeta_r - lag * zeta_v
-    tilt = np.zeros((n, 2))  # actual pitch (x), roll (y) in rad
-    delay = int(round(plant.pose_latency_s / dt))
-    # Ring buffer of past (position, velocity) at substep resolution: constant-velocity past.
-    past = np.empty((delay + 1, n, 2, 3))
-    for k in range(delay + 1):
-        back = (delay - k) * dt
-        past[k, :, 0] = pos - vel * back
-        past[k, :, 1] = vel
-    head = delay  # index of the newest entry
-
-    adversary = np.array([adversaries[i % len(adversaries)] for i in range(n)])
-    is_game = (adversary == "game")[:, None]
-    is_reverse = (adversary == "reverse_every_step")[:, None]
-    is_dwell = (adversary == "random_dwell")[:, None]
-    is_square = (adversary == "square_wave")[:, None]
-    is_random = (adversary == "random")[:, None]
-    planner_sign = rng.choice([-1.0, 1.0], size=(n, 3))
-    dwell_mean = rng.uniform(period, 1.0, size=(n, 1))
-    worst_period = max(a.game.worst_case_period() for a in solution.axes)
-    square_period = rng.uniform(0.3, 3.0, size=(n, 1)) * worst_period
-    square_phase = rng.uniform(0, 2 * math.pi, size=(n, 3))
-    random_signs = rng.choice([-1.0, 1.0], size=(3, n, 3))
-
     controller = BatchTrackingController(solution, actuator, batch=n, blend=blend)
     controller.reset(-period)
-    max_ratio = np.zeros((n, 3))
-    max_error = np.zeros((n, 3))
     mode_counts = np.zeros(3)
     max_value = np.full(3, -np.inf)
-    w = planner_sign * v_p
-    t = 0.0
     for step in range(steps):
-        oldest = (head + 1) % (delay + 1)
-        controller.state_in[:, 0] = past[oldest, :, 0]
-        controller.state_in[:, 1] = past[oldest, :, 1]
-        controller.state_in[:, 2] = ref
-        controller.state_in[:, 3] = w
-        controller.step(now_s=t)
+        controller.state_in[:, 0], controller.state_in[:, 1] = sim.delayed_state()
+        controller.state_in[:, 2] = sim.ref
+        controller.state_in[:, 3] = sim.w
+        controller.step(now_s=sim.t)
         modes = controller.out_diag[:, :, DIAG_MODE]
         np.maximum(max_value, controller.out_diag[:, :, DIAG_VALUE].max(axis=0), out=max_value)
         mode_counts += [(modes == m).sum() for m in (MODE_SMOOTH, MODE_OPTIMAL, MODE_OUTSIDE)]
-        roll_cmd = np.radians(controller.out_cmd[:, 0])
-        pitch_cmd = np.radians(controller.out_cmd[:, 1])
-        accel_z = controller.out_cmd[:, 2] / plant.pwm_per_newton / plant.mass_kg - g
-        tilt_cmd = np.stack([pitch_cmd, roll_cmd], axis=1)
+        # cflib units (degrees, PWM) back to angles and vertical acceleration, held for the period
+        tilt_cmd = np.stack([np.radians(controller.out_cmd[:, 1]), np.radians(controller.out_cmd[:, 0])], axis=1)
+        accel_z = controller.out_cmd[:, 2] / plant.pwm_per_newton / plant.mass_kg - GRAVITY_MPS2
         if step > 0:
-            planner_sign = np.where(is_reverse, -planner_sign, planner_sign)
-        for sub in range(plant.substeps):
-            # Actual acceleration now (true state), for the adversary and the integration.
-            if tau > 0:
-                if plant.lag_model == "angle":
-                    tilt_mid = tilt_cmd + (tilt - tilt_cmd) * math.exp(-0.5 * dt / tau)
-                else:
-                    tan_mid = np.tan(tilt_cmd) + (np.tan(tilt) - np.tan(tilt_cmd)) * math.exp(-0.5 * dt / tau)
-                    tilt_mid = np.arctan(tan_mid)
-            else:
-                tilt_mid = tilt_cmd
-            alpha = np.stack([g * np.tan(tilt_mid[:, 0]), -g * np.tan(tilt_mid[:, 1]), accel_z], axis=1)
-            # Adversary: the value gradient at the true state says what hurts.
-            true_zeta_r = pos - ref + lag * vel
-            true_zeta_v = vel + lag * alpha
-            gr = grad_r(true_zeta_r, true_zeta_v)
-            gv = grad_v(true_zeta_r, true_zeta_v)
-            outward = np.where(true_zeta_r - lag * true_zeta_v >= 0, 1.0, -1.0)
-            push_r = np.where(gr != 0, np.sign(gr), outward)
-            push_a = np.where(lag * gr + gv != 0, np.sign(lag * gr + gv), outward)
-            d_v = dv_bar * push_r
-            d_a = da_bar * push_a
-            flip = rng.random((n, 1)) < dt / dwell_mean
-            planner_sign = np.where(is_dwell & flip, -planner_sign, planner_sign)
-            square = np.sign(np.sin(2 * math.pi * t / square_period + square_phase))
-            flips = rng.random((3, n, 3)) < 0.05
-            random_signs = np.where(flips, -random_signs, random_signs)
-            w = v_p * np.select(
-                [is_game, is_square, is_random],
-                [-push_r, np.where(square == 0, 1.0, square), random_signs[0]],
-                planner_sign,
-            )
-            d_v = np.where(is_random, dv_bar * random_signs[1], d_v)
-            d_a = np.where(is_random, da_bar * random_signs[2], d_a)
-            # Integrate one substep (acceleration at the midpoint of the lag response).
-            pos = pos + (vel + d_v) * dt + 0.5 * (alpha + d_a) * dt * dt
-            vel = vel + (alpha + d_a) * dt
-            ref = ref + w * dt
-            if tau > 0:
-                decay = math.exp(-dt / tau)
-                if plant.lag_model == "angle":
-                    tilt = tilt_cmd + (tilt - tilt_cmd) * decay
-                else:
-                    tilt = np.arctan(np.tan(tilt_cmd) + (np.tan(tilt) - np.tan(tilt_cmd)) * decay)
-            else:
-                tilt = tilt_cmd
-            t += dt
-            error = np.abs(pos - ref)
-            np.maximum(max_error, error, out=max_error)
-            head = (head + 1) % (delay + 1)
-            past[head, :, 0] = pos
-            past[head, :, 1] = vel
-        t = (step + 1) * period  # no drift from summing substeps
-    np.divide(max_error, teb, out=max_ratio)
+            sim.planner_sign = np.where(sim.is_reverse, -sim.planner_sign, sim.planner_sign)
+        for _ in range(plant.substeps):
+            sim.substep(tilt_cmd, accel_z)
+        sim.t = (step + 1) * period  # no drift from summing substeps
+    max_ratio = sim.max_error / solution.tracking_error_bound_m
+    adversary = sim.adversary
     by_adversary = {name: max_ratio[adversary == name].max(axis=0) for name in adversaries if (adversary == name).any()}
     total = mode_counts.sum()
     return MonteCarloResult(
         episodes=n,
         control_steps=n * steps,
         duration_s=steps * period,
-        max_error_m=max_error.max(axis=0),
+        max_error_m=sim.max_error.max(axis=0),
         max_error_ratio=max_ratio.max(axis=0),
         max_error_ratio_by_adversary=by_adversary,
         max_value_over_level=max_value - np.array([solution.axis(i).level for i in range(3)]),
