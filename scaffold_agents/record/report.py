@@ -314,12 +314,13 @@ def compute_metrics(run: RunData) -> tuple[dict, RunScore]:
         notes.append(f"the log is cut short ({run.problem}); scored what it holds")
     rr, rh, rs = _score_contacts(score)
     per_robot: dict[str, dict] = {}
-    teb_total: int | None = 0
     arrivals = []
+    teb_counts = []
     for r, robot in enumerate(fleet.robots):
         per_robot[robot.id], arrival, violations = _robot_entry(score, r)
         arrivals.append(arrival)
-        teb_total += violations
+        teb_counts.append(violations)
+    teb_total: int | None = sum(teb_counts)
     _add_collision_partners(score, per_robot, rr, rh, rs)
     mission_time, mission_landed = _mission_times(score, arrivals, notes)
     status_figures = _fleet_status_figures(run, per_robot, notes)

@@ -16,7 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from scaffold_agents.errors import UserError
-from scaffold_agents.record.mcap_log import LIVELINESS_SCHEMA_NAME, LOG_NAME, STATS_TOPIC, LogContents, read_log
+from scaffold_agents.record.mcap_log import (
+    LIVELINESS_SCHEMA_NAME,
+    LOG_NAME,
+    STATS_TOPIC,
+    LogContents,
+    LogRecord,
+    read_log,
+)
 from scaffold_agents.record.recorder import FLEET_COPY_NAME
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet, load_fleet, parse_fleet
@@ -131,6 +138,93 @@ def _stack_truth(samples: list[wire.Truth]) -> Truth | None:
                  velocities=velocities, radii=np.array(radii), motors_on=motors)
 
 
+def _plan_record(message: wire.Plan, received_at: float) -> PlanRecord:
+    return PlanRecord(
+        robot_id=message.robot_id, seq=message.seq, made_at=message.made_at, received_at=received_at,
+        committed_until=message.committed_until, times=np.asarray(message.times),
+        positions=np.asarray(message.positions), teb=np.array(message.teb_m), body_radius_m=message.body_radius_m,
+        state=message.state, goal=message.goal)
+
+
+def _append_status(series: StatusSeries, message: wire.Status, received_at: float) -> None:
+    series.t.append(message.t)
+    series.received_at.append(received_at)
+    series.mode.append(message.mode)
+    series.goal_reached.append(message.goal_reached)
+    series.plan_ms.append(message.plan_ms)
+    series.predict_ms.append(message.predict_ms)
+    series.replan_hz.append(message.replan_hz)
+    series.tracking_period_p99_ms.append(message.tracking_period_p99_ms)
+    series.tracking_period_max_ms.append(message.tracking_period_max_ms)
+    series.teb_violations.append(message.teb_violations)
+    series.message_ages_ms.append(dict(message.message_ages_ms))
+    series.human_beta.append(dict(message.human_beta))
+    series.rejected.append(dict(message.rejected))
+    series.plan_failures.append(message.plan_failures)
+
+
+def _decode(record: LogRecord) -> object | None:
+    """The wire message a log record holds, re-validated; None when it does not validate."""
+    try:
+        parsed = keys.parse(record.topic)
+        cls = parsed.message_type
+        if cls is None:
+            raise ValueError(f"no message type for {record.topic}")
+        return cls.model_validate(json.loads(record.data))
+    except Exception:
+        return None
+
+
+@dataclass
+class _Reading:
+    """What :func:`load_run` has gathered from the log so far."""
+
+    skip_topics: set[str]
+    truth_samples: list[wire.Truth] = field(default_factory=list)
+    plans: dict[str, list[PlanRecord]] = field(default_factory=lambda: defaultdict(list))
+    statuses: dict[str, StatusSeries] = field(default_factory=lambda: defaultdict(StatusSeries))
+    poses: dict[str, list[tuple[float, tuple]]] = field(default_factory=lambda: defaultdict(list))
+    liveliness: list[tuple[float, str, bool]] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+    stats: dict | None = None
+    unreadable: int = 0
+    first: float | None = None
+    last: float | None = None
+
+    def add(self, record: LogRecord) -> None:
+        self.first = record.log_time if self.first is None else min(self.first, record.log_time)
+        self.last = record.log_time if self.last is None else max(self.last, record.log_time)
+        self.counts[record.schema_name] += 1
+        if record.topic == STATS_TOPIC:
+            self.stats = json.loads(record.data)
+        elif record.topic in self.skip_topics:
+            pass
+        elif record.schema_name == LIVELINESS_SCHEMA_NAME:
+            body = json.loads(record.data)
+            self.liveliness.append((record.log_time, body["robot_id"], bool(body["alive"])))
+        else:
+            self._add_message(_decode(record), record.log_time)
+
+    def _add_message(self, message: object | None, received_at: float) -> None:
+        if message is None:
+            self.unreadable += 1
+        elif isinstance(message, wire.Truth):
+            self.truth_samples.append(message)
+        elif isinstance(message, wire.Plan):
+            self.plans[message.robot_id].append(_plan_record(message, received_at))
+        elif isinstance(message, wire.Status):
+            _append_status(self.statuses[message.robot_id], message, received_at)
+        elif isinstance(message, wire.Pose):
+            self.poses[message.body].append((message.t, message.position))
+
+    def pose_arrays(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        out = {}
+        for body, samples in self.poses.items():
+            samples.sort(key=lambda s: s[0])
+            out[body] = (np.array([s[0] for s in samples]), np.array([s[1] for s in samples], dtype=float))
+        return out
+
+
 def load_run(run_dir: str | Path) -> RunData:
     """Read ``run_dir/log.mcap`` (and ``fleet.toml``) into arrays."""
     run_dir = Path(run_dir)
@@ -138,78 +232,18 @@ def load_run(run_dir: str | Path) -> RunData:
     if not log_path.exists():
         raise UserError(f"{run_dir}: no flight log {LOG_NAME} (is this a run folder?)")
     contents = LogContents()
-    truth_samples: list[wire.Truth] = []
-    plans: dict[str, list[PlanRecord]] = defaultdict(list)
-    statuses: dict[str, StatusSeries] = defaultdict(StatusSeries)
-    poses: dict[str, list[tuple[float, tuple]]] = defaultdict(list)
-    liveliness: list[tuple[float, str, bool]] = []
-    counts: dict[str, int] = defaultdict(int)
-    stats = None
-    unreadable = 0
-    first = last = None
     # Only the humans' poses feed the report (the prediction snapshot): skip decoding the rest.
     known = _load_fleet(run_dir, None) if (run_dir / FLEET_COPY_NAME).exists() else None
-    skip_poses = None if known is None else {
-        keys.mocap(known.name, r.id) for r in known.robots}
+    reading = _Reading(skip_topics=set() if known is None else {keys.mocap(known.name, r.id) for r in known.robots})
     for record in read_log(log_path, contents=contents):
-        first = record.log_time if first is None else min(first, record.log_time)
-        last = record.log_time if last is None else max(last, record.log_time)
-        counts[record.schema_name] += 1
-        if record.topic == STATS_TOPIC:
-            stats = json.loads(record.data)
-            continue
-        if skip_poses is not None and record.topic in skip_poses:
-            continue
-        if record.schema_name == LIVELINESS_SCHEMA_NAME:
-            body = json.loads(record.data)
-            liveliness.append((record.log_time, body["robot_id"], bool(body["alive"])))
-            continue
-        try:
-            parsed = keys.parse(record.topic)
-            cls = parsed.message_type
-            if cls is None:
-                raise ValueError(f"no message type for {record.topic}")
-            message = cls.model_validate(json.loads(record.data))
-        except Exception:
-            unreadable += 1
-            continue
-        if isinstance(message, wire.Truth):
-            truth_samples.append(message)
-        elif isinstance(message, wire.Plan):
-            plans[message.robot_id].append(PlanRecord(
-                robot_id=message.robot_id, seq=message.seq, made_at=message.made_at,
-                received_at=record.log_time, committed_until=message.committed_until,
-                times=np.asarray(message.times), positions=np.asarray(message.positions),
-                teb=np.array(message.teb_m), body_radius_m=message.body_radius_m, state=message.state,
-                goal=message.goal))
-        elif isinstance(message, wire.Status):
-            series = statuses[message.robot_id]
-            series.t.append(message.t)
-            series.received_at.append(record.log_time)
-            series.mode.append(message.mode)
-            series.goal_reached.append(message.goal_reached)
-            series.plan_ms.append(message.plan_ms)
-            series.predict_ms.append(message.predict_ms)
-            series.replan_hz.append(message.replan_hz)
-            series.tracking_period_p99_ms.append(message.tracking_period_p99_ms)
-            series.tracking_period_max_ms.append(message.tracking_period_max_ms)
-            series.teb_violations.append(message.teb_violations)
-            series.message_ages_ms.append(dict(message.message_ages_ms))
-            series.human_beta.append(dict(message.human_beta))
-            series.rejected.append(dict(message.rejected))
-            series.plan_failures.append(message.plan_failures)
-        elif isinstance(message, wire.Pose):
-            poses[message.body].append((message.t, message.position))
+        reading.add(record)
     fleet = known if known is not None else _load_fleet(run_dir, contents)
-    for robot_plans in plans.values():
+    for robot_plans in reading.plans.values():
         robot_plans.sort(key=lambda p: (p.made_at, p.seq))
-    pose_arrays = {}
-    for body, samples in poses.items():
-        samples.sort(key=lambda s: s[0])
-        pose_arrays[body] = (np.array([s[0] for s in samples]), np.array([s[1] for s in samples], dtype=float))
     return RunData(
-        fleet=fleet, log_path=log_path, truth=_stack_truth(truth_samples), plans=dict(plans),
-        statuses=dict(statuses), poses=pose_arrays, liveliness=liveliness, recorder_stats=stats,
-        message_counts=dict(counts), first_log_time=first, last_log_time=last,
-        truncated=contents.truncated, problem=contents.problem, unreadable=unreadable,
+        fleet=fleet, log_path=log_path, truth=_stack_truth(reading.truth_samples), plans=dict(reading.plans),
+        statuses=dict(reading.statuses), poses=reading.pose_arrays(), liveliness=reading.liveliness,
+        recorder_stats=reading.stats, message_counts=dict(reading.counts), first_log_time=reading.first,
+        last_log_time=reading.last, truncated=contents.truncated, problem=contents.problem,
+        unreadable=reading.unreadable,
     )
