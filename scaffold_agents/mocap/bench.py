@@ -28,6 +28,7 @@ from scaffold_agents.mocap.status import decode_status, status_key
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Zenoh, load_fleet
 from scaffold_agents.runtime.net import free_port
+from scaffold_agents.runtime.process_stats import cpu_seconds
 from scaffold_agents.runtime.transport import Received, Transport
 
 DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"
@@ -72,11 +73,11 @@ def _measure(fleet_path: str, fleet_name: str, ids: list[str], rate: int, second
             if time.monotonic() > deadline or child.poll() is not None:
                 raise UserError(f"the bridge did not start streaming (exit code {child.poll()})")
             time.sleep(0.05)
-        cpu_start, wall_start = _cpu_seconds(child.pid), time.monotonic()
+        cpu_start, wall_start = cpu_seconds(child.pid), time.monotonic()
         measuring.set()
         time.sleep(seconds)
         measuring.clear()
-        cpu_s, wall_s = _cpu_seconds(child.pid) - cpu_start, time.monotonic() - wall_start
+        cpu_s, wall_s = cpu_seconds(child.pid) - cpu_start, time.monotonic() - wall_start
         time.sleep(1.1)  # one more status, covering the measurement
         status = reports[-1]
     finally:
@@ -107,12 +108,6 @@ def _measure(fleet_path: str, fleet_name: str, ids: list[str], rate: int, second
         "bridge_dropped_frames": status.dropped_frames,
         "bridge_cpu_percent": round(100 * cpu_s / wall_s, 1),
     }
-
-
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process so far (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def run(args: argparse.Namespace) -> dict:

@@ -32,6 +32,7 @@ from scaffold_agents.errors import UserError
 from scaffold_agents.runtime import keys
 from scaffold_agents.runtime.config import Zenoh, load_fleet
 from scaffold_agents.runtime.net import free_port
+from scaffold_agents.runtime.process_stats import cpu_seconds
 from scaffold_agents.runtime.transport import Transport
 
 RESERVED_UDP = range(19850, 19860)
@@ -40,11 +41,6 @@ RESERVED_UDP = range(19850, 19860)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fleet", default=str(Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"))
     parser.add_argument("--seconds", type=float, default=30.0, help="measurement window")
-
-
-def _cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _free_udp() -> int:
@@ -141,10 +137,10 @@ def run(args: argparse.Namespace) -> dict:
             time.sleep(2.0)
             with lock:
                 before = Counter(counts)
-            cpu0, load0, wall0 = _cpu_seconds(lab.pid), _cpu_seconds(load.pid), time.monotonic()
+            cpu0, load0, wall0 = cpu_seconds(lab.pid), cpu_seconds(load.pid), time.monotonic()
             _say(f"measuring the lab's CPU for {args.seconds:g} s")
             time.sleep(args.seconds)
-            cpu1, load1, wall1 = _cpu_seconds(lab.pid), _cpu_seconds(load.pid), time.monotonic()
+            cpu1, load1, wall1 = cpu_seconds(lab.pid), cpu_seconds(load.pid), time.monotonic()
             with lock:
                 after = Counter(counts)
             if lab.poll() is not None:
