@@ -241,10 +241,6 @@ class CrazyflieLink:
     def arm(self, do_arm: bool = True) -> bool:
         return self._send("supervisor.send_arming_request", do_arm)
 
-    def unlock_thrust(self) -> bool:
-        """The RPYT commander ignores thrust until one zero-thrust setpoint arrives."""
-        return self._send("commander.send_setpoint", 0.0, 0.0, 0.0, 0)
-
     def send_setpoint(self, roll_deg: float, pitch_deg: float, yawrate_dps: float, thrust_pwm: int) -> bool:
         return self._send("commander.send_setpoint", roll_deg, pitch_deg, yawrate_dps, int(thrust_pwm))
 

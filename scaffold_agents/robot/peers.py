@@ -85,12 +85,6 @@ class PeerTable:
         with self._lock:
             return [PeerState(**vars(p)) for p in self._peers.values()]
 
-    def plan_age(self, peer: PeerState, now: float) -> float:
-        """How old the peer's plan is now, with the skew bound (inf if we have none)."""
-        if peer.plan is None:
-            return float("inf")
-        return max(0.0, now - peer.plan.made_at) + self.skew_bound_s
-
     def ages_at_receipt_ms(self) -> dict[str, float]:
         with self._lock:
             return {p.robot_id: p.plan_age_at_receipt_s * 1e3 for p in self._peers.values() if p.plan is not None}

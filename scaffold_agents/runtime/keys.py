@@ -78,10 +78,6 @@ def commands_to(fleet: str, target: str) -> str:
     return f"{prefix(fleet)}/cmd/{_check_id(target, 'target')}/*"
 
 
-def commands_all(fleet: str) -> str:
-    return f"{prefix(fleet)}/cmd/*/*"
-
-
 def alive(fleet: str, robot_id: str) -> str:
     return f"{prefix(fleet)}/alive/robot/{_check_id(robot_id, 'robot')}"
 

@@ -134,7 +134,7 @@ _KEYS = [
 ]
 _PATTERNS = [
     keys.everything("lab"), keys.mocap_all("lab"), keys.plans_all("lab"), keys.statuses_all("lab"),
-    keys.commands_to("lab", "cf1"), keys.commands_to("lab", "all"), keys.commands_all("lab"), keys.alive_all("lab"),
+    keys.commands_to("lab", "cf1"), keys.commands_to("lab", "all"), "scaffold/lab/cmd/*/*", keys.alive_all("lab"),
     keys.truth_all("lab"), keys.plan("lab", "cf1"), keys.mocap("lab", "cf1"),
     "scaffold/lab/robot/cf1/**", "scaffold/lab/cmd/*/alice", "scaffold/lab/alive/**", "scaffold/lab/bridge/*/status",
     "scaffold/*/mocap/*", "scaffold/**/plan", "**", "scaffold/lab/**/cf1", "scaffold/lab/*/*/*",

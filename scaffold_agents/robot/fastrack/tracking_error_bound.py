@@ -235,10 +235,6 @@ class FastrackSolution:
     def axis(self, index: int) -> AxisSolution:
         return self.axes[AXIS_GROUP[index]]
 
-    def box_contains(self, error_m) -> bool:
-        """True if |p - p_ref| <= TEB on every axis (for counting TEB violations)."""
-        return bool(np.all(np.abs(np.asarray(error_m, dtype=float)) <= self.tracking_error_bound_m))
-
     def value(self, axis: int, zeta_r: np.ndarray, zeta_v: np.ndarray) -> np.ndarray:
         """The sampled game's value at (zeta_r, zeta_v) for one axis (bilinear, clamped)."""
         ax = self.axis(axis)

@@ -29,10 +29,6 @@ from scaffold_agents.robot.planner.problem import PlannerConfig
 WAIT = 13  # direction index of (0, 0, 0)
 
 
-def direction_index(dx: int, dy: int, dz: int) -> int:
-    return (dz + 1) * 9 + (dy + 1) * 3 + (dx + 1)
-
-
 DIRECTIONS = np.array([[dx, dy, dz] for dz in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], dtype=np.int64)
 
 
