@@ -48,7 +48,7 @@ from scaffold_agents.eval.network import LinkModel, SimNetwork
 from scaffold_agents.eval.outcomes import episode_outcomes
 from scaffold_agents.eval.variants import planning_for
 from scaffold_agents.record.report import compute_metrics
-from scaffold_agents.record.run_data import PlanRecord, RunData, StatusSeries, Truth
+from scaffold_agents.record.run_data import PlanRecord, RunData, StatusSeries, Truth, append_status, plan_record
 from scaffold_agents.robot.blocks import build_blocks
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.runtime import keys, wire
@@ -166,27 +166,9 @@ class _Recorder:
         self.first = t if self.first is None else self.first
         self.last = t
         if isinstance(message, wire.Plan):
-            self.plans[message.robot_id].append(PlanRecord(
-                robot_id=message.robot_id, seq=message.seq, made_at=message.made_at, received_at=t,
-                committed_until=message.committed_until, times=np.asarray(message.times),
-                positions=np.asarray(message.positions), teb=np.array(message.teb_m),
-                body_radius_m=message.body_radius_m, state=message.state, goal=message.goal))
+            self.plans[message.robot_id].append(plan_record(message, t))
         elif isinstance(message, wire.Status):
-            s = self.statuses[message.robot_id]
-            s.t.append(message.t)
-            s.received_at.append(t)
-            s.mode.append(message.mode)
-            s.goal_reached.append(message.goal_reached)
-            s.plan_ms.append(message.plan_ms)
-            s.predict_ms.append(message.predict_ms)
-            s.replan_hz.append(message.replan_hz)
-            s.tracking_period_p99_ms.append(message.tracking_period_p99_ms)
-            s.tracking_period_max_ms.append(message.tracking_period_max_ms)
-            s.teb_violations.append(message.teb_violations)
-            s.message_ages_ms.append(dict(message.message_ages_ms))
-            s.human_beta.append(dict(message.human_beta))
-            s.rejected.append(dict(message.rejected))
-            s.plan_failures.append(message.plan_failures)
+            append_status(self.statuses[message.robot_id], message, t)
 
 
 class _TruthLog:

@@ -138,7 +138,8 @@ def _stack_truth(samples: list[wire.Truth]) -> Truth | None:
                  velocities=velocities, radii=np.array(radii), motors_on=motors)
 
 
-def _plan_record(message: wire.Plan, received_at: float) -> PlanRecord:
+def plan_record(message: wire.Plan, received_at: float) -> PlanRecord:
+    """A received plan as the report keeps it."""
     return PlanRecord(
         robot_id=message.robot_id, seq=message.seq, made_at=message.made_at, received_at=received_at,
         committed_until=message.committed_until, times=np.asarray(message.times),
@@ -146,7 +147,8 @@ def _plan_record(message: wire.Plan, received_at: float) -> PlanRecord:
         state=message.state, goal=message.goal)
 
 
-def _append_status(series: StatusSeries, message: wire.Status, received_at: float) -> None:
+def append_status(series: StatusSeries, message: wire.Status, received_at: float) -> None:
+    """Add a received status to a robot's series."""
     series.t.append(message.t)
     series.received_at.append(received_at)
     series.mode.append(message.mode)
@@ -211,9 +213,9 @@ class _Reading:
         elif isinstance(message, wire.Truth):
             self.truth_samples.append(message)
         elif isinstance(message, wire.Plan):
-            self.plans[message.robot_id].append(_plan_record(message, received_at))
+            self.plans[message.robot_id].append(plan_record(message, received_at))
         elif isinstance(message, wire.Status):
-            _append_status(self.statuses[message.robot_id], message, received_at)
+            append_status(self.statuses[message.robot_id], message, received_at)
         elif isinstance(message, wire.Pose):
             self.poses[message.body].append((message.t, message.position))
 
