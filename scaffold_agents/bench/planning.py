@@ -199,7 +199,8 @@ class _Tally:
 
     robots: int
     plan_ms: list[float] = field(default_factory=list)
-    cpu_ms: list[float] = field(default_factory=list)  # the same interval in this thread's CPU time
+    # the same interval in this thread's CPU time: what other processes' load cannot inflate
+    cpu_ms: list[float] = field(default_factory=list)
     by_rank: list[list[float]] = field(default_factory=list)
     parts: dict[str, list[float]] = field(default_factory=lambda: {"map": [], "risk": [], "search": []})
     predict_ms: list[float] = field(default_factory=list)

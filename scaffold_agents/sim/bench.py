@@ -90,12 +90,43 @@ def _start_lab(start: Callable[..., subprocess.Popen], fleet_path: Path, zenoh_a
     return lab
 
 
-def run(args: argparse.Namespace) -> dict:
-    fleet = load_fleet(args.fleet)
-    text = Path(args.fleet).read_text()
+def _fleet_on_free_ports(path: str) -> str:
+    """The fleet file's text with every simulated drone on a free UDP port."""
+    fleet = load_fleet(path)
+    text = Path(path).read_text()
     for robot in fleet.robots:
         if robot.simulated:
             text = text.replace(f'"{robot.uri}"', f'"udp://127.0.0.1:{_free_udp()}"')
+    return text
+
+
+def _wait_for_hover(lab: subprocess.Popen, load: subprocess.Popen) -> None:
+    """Until the load generator says ``flying``; a clear error if either process exits first or 60 s pass."""
+    flying = _line_seen(load.stdout, "flying")
+    deadline = time.monotonic() + 60.0
+    while not flying.wait(0.2):
+        for name, proc in (("lab", lab), ("load generator", load)):
+            if proc.poll() is not None:
+                tail = proc.stderr.read()[-800:] if proc.stderr else ""
+                raise UserError(f"the {name} exited (code {proc.returncode}) before the drones flew: {tail}")
+        if time.monotonic() > deadline:
+            raise UserError("the load generator's drones did not take off within 60 s")
+
+
+def _stop(children: list[subprocess.Popen]) -> None:
+    """SIGINT each child's process group, newest first (load generator, lab, router), SIGKILL after 15 s."""
+    for proc in reversed(children):
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=5)
+
+
+def run(args: argparse.Namespace) -> dict:
+    text = _fleet_on_free_ports(args.fleet)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     children: list[subprocess.Popen] = []
     counts: Counter[str] = Counter()
@@ -125,15 +156,7 @@ def run(args: argparse.Namespace) -> dict:
             load = start([sys.executable, "-m", "scaffold_agents.sim.loadgen", "--fleet", str(fleet_path),
                           *zenoh_args], stdout=subprocess.PIPE, text=True)
             _say(f"{len(fleet.robots)} drones, {len(fleet.humans)} humans: waiting for the load generator to hover")
-            flying = _line_seen(load.stdout, "flying")
-            deadline = time.monotonic() + 60.0
-            while not flying.wait(0.2):
-                for name, proc in (("lab", lab), ("load generator", load)):
-                    if proc.poll() is not None:
-                        tail = proc.stderr.read()[-800:] if proc.stderr else ""
-                        raise UserError(f"the {name} exited (code {proc.returncode}) before the drones flew: {tail}")
-                if time.monotonic() > deadline:
-                    raise UserError("the load generator's drones did not take off within 60 s")
+            _wait_for_hover(lab, load)
             time.sleep(2.0)
             with lock:
                 before = Counter(counts)
@@ -148,14 +171,7 @@ def run(args: argparse.Namespace) -> dict:
                 raise UserError(f"the lab exited during the measurement: {why}")
             observer.close()
         finally:
-            for proc in reversed(children):  # load generator, lab, router: each gone before the next
-                if proc.poll() is None:
-                    os.killpg(proc.pid, signal.SIGINT)
-                try:
-                    proc.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait(timeout=5)
+            _stop(children)
     wall = wall1 - wall0
     rates = {kind: round((after[kind] - before[kind]) / wall, 1) for kind in after}
     return {
