@@ -11,7 +11,6 @@ processing time per frame (from its status), and the bridge process's CPU use.
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import subprocess
 import sys
@@ -26,9 +25,9 @@ import numpy as np
 from scaffold_agents.errors import UserError
 from scaffold_agents.mocap.status import decode_status, status_key
 from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.child_process import cpu_seconds, stop_group
 from scaffold_agents.runtime.config import Zenoh, load_fleet
 from scaffold_agents.runtime.net import free_port
-from scaffold_agents.runtime.process_stats import cpu_seconds
 from scaffold_agents.runtime.transport import Received, Transport
 
 DEFAULT_FLEET = Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"
@@ -81,13 +80,7 @@ def _measure(fleet_path: str, fleet_name: str, ids: list[str], rate: int, second
         time.sleep(1.1)  # one more status, covering the measurement
         status = reports[-1]
     finally:
-        if child.poll() is None:
-            os.killpg(child.pid, signal.SIGTERM)
-            try:
-                child.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(child.pid, signal.SIGKILL)
-                child.wait()
+        stop_group(child, signal.SIGTERM, 5.0)
         transport.close()
     with lock:
         series = {body: np.array(values) for body, values in poses.items()}

@@ -30,9 +30,9 @@ from typing import Callable
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime import keys
+from scaffold_agents.runtime.child_process import cpu_seconds, stop_group
 from scaffold_agents.runtime.config import Zenoh, load_fleet
 from scaffold_agents.runtime.net import free_port
-from scaffold_agents.runtime.process_stats import cpu_seconds
 from scaffold_agents.runtime.transport import Transport
 
 RESERVED_UDP = range(19850, 19860)
@@ -116,13 +116,7 @@ def _wait_for_hover(lab: subprocess.Popen, load: subprocess.Popen) -> None:
 def _stop(children: list[subprocess.Popen]) -> None:
     """SIGINT each child's process group, newest first (load generator, lab, router), SIGKILL after 15 s."""
     for proc in reversed(children):
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=5)
+        stop_group(proc, signal.SIGINT, 15.0)
 
 
 def run(args: argparse.Namespace) -> dict:
