@@ -11,7 +11,6 @@ processing time per frame (from its status), and the bridge process's CPU use.
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import subprocess
 import sys
@@ -26,6 +25,7 @@ import numpy as np
 from scaffold_agents.errors import UserError
 from scaffold_agents.mocap.status import decode_status, status_key
 from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.child_process import cpu_seconds, stop_group
 from scaffold_agents.runtime.config import Zenoh, load_fleet
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Received, Transport
@@ -72,21 +72,15 @@ def _measure(fleet_path: str, fleet_name: str, ids: list[str], rate: int, second
             if time.monotonic() > deadline or child.poll() is not None:
                 raise UserError(f"the bridge did not start streaming (exit code {child.poll()})")
             time.sleep(0.05)
-        cpu_start, wall_start = _cpu_seconds(child.pid), time.monotonic()
+        cpu_start, wall_start = cpu_seconds(child.pid), time.monotonic()
         measuring.set()
         time.sleep(seconds)
         measuring.clear()
-        cpu_s, wall_s = _cpu_seconds(child.pid) - cpu_start, time.monotonic() - wall_start
+        cpu_s, wall_s = cpu_seconds(child.pid) - cpu_start, time.monotonic() - wall_start
         time.sleep(1.1)  # one more status, covering the measurement
         status = reports[-1]
     finally:
-        if child.poll() is None:
-            os.killpg(child.pid, signal.SIGTERM)
-            try:
-                child.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(child.pid, signal.SIGKILL)
-                child.wait()
+        stop_group(child, signal.SIGTERM, 5.0)
         transport.close()
     with lock:
         series = {body: np.array(values) for body, values in poses.items()}
@@ -107,12 +101,6 @@ def _measure(fleet_path: str, fleet_name: str, ids: list[str], rate: int, second
         "bridge_dropped_frames": status.dropped_frames,
         "bridge_cpu_percent": round(100 * cpu_s / wall_s, 1),
     }
-
-
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process so far (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def run(args: argparse.Namespace) -> dict:

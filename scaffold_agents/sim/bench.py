@@ -30,6 +30,7 @@ from typing import Callable
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime import keys
+from scaffold_agents.runtime.child_process import cpu_seconds, stop_group
 from scaffold_agents.runtime.config import Zenoh, load_fleet
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Transport
@@ -40,11 +41,6 @@ RESERVED_UDP = range(19850, 19860)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fleet", default=str(Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"))
     parser.add_argument("--seconds", type=float, default=30.0, help="measurement window")
-
-
-def _cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _free_udp() -> int:
@@ -94,12 +90,37 @@ def _start_lab(start: Callable[..., subprocess.Popen], fleet_path: Path, zenoh_a
     return lab
 
 
-def run(args: argparse.Namespace) -> dict:
-    fleet = load_fleet(args.fleet)
-    text = Path(args.fleet).read_text()
+def _fleet_on_free_ports(path: str) -> str:
+    """The fleet file's text with every simulated drone on a free UDP port."""
+    fleet = load_fleet(path)
+    text = Path(path).read_text()
     for robot in fleet.robots:
         if robot.simulated:
             text = text.replace(f'"{robot.uri}"', f'"udp://127.0.0.1:{_free_udp()}"')
+    return text
+
+
+def _wait_for_hover(lab: subprocess.Popen, load: subprocess.Popen) -> None:
+    """Until the load generator says ``flying``; a clear error if either process exits first or 60 s pass."""
+    flying = _line_seen(load.stdout, "flying")
+    deadline = time.monotonic() + 60.0
+    while not flying.wait(0.2):
+        for name, proc in (("lab", lab), ("load generator", load)):
+            if proc.poll() is not None:
+                tail = proc.stderr.read()[-800:] if proc.stderr else ""
+                raise UserError(f"the {name} exited (code {proc.returncode}) before the drones flew: {tail}")
+        if time.monotonic() > deadline:
+            raise UserError("the load generator's drones did not take off within 60 s")
+
+
+def _stop(children: list[subprocess.Popen]) -> None:
+    """SIGINT each child's process group, newest first (load generator, lab, router), SIGKILL after 15 s."""
+    for proc in reversed(children):
+        stop_group(proc, signal.SIGINT, 15.0)
+
+
+def run(args: argparse.Namespace) -> dict:
+    text = _fleet_on_free_ports(args.fleet)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     children: list[subprocess.Popen] = []
     counts: Counter[str] = Counter()
@@ -129,22 +150,14 @@ def run(args: argparse.Namespace) -> dict:
             load = start([sys.executable, "-m", "scaffold_agents.sim.loadgen", "--fleet", str(fleet_path),
                           *zenoh_args], stdout=subprocess.PIPE, text=True)
             _say(f"{len(fleet.robots)} drones, {len(fleet.humans)} humans: waiting for the load generator to hover")
-            flying = _line_seen(load.stdout, "flying")
-            deadline = time.monotonic() + 60.0
-            while not flying.wait(0.2):
-                for name, proc in (("lab", lab), ("load generator", load)):
-                    if proc.poll() is not None:
-                        tail = proc.stderr.read()[-800:] if proc.stderr else ""
-                        raise UserError(f"the {name} exited (code {proc.returncode}) before the drones flew: {tail}")
-                if time.monotonic() > deadline:
-                    raise UserError("the load generator's drones did not take off within 60 s")
+            _wait_for_hover(lab, load)
             time.sleep(2.0)
             with lock:
                 before = Counter(counts)
-            cpu0, load0, wall0 = _cpu_seconds(lab.pid), _cpu_seconds(load.pid), time.monotonic()
+            cpu0, load0, wall0 = cpu_seconds(lab.pid), cpu_seconds(load.pid), time.monotonic()
             _say(f"measuring the lab's CPU for {args.seconds:g} s")
             time.sleep(args.seconds)
-            cpu1, load1, wall1 = _cpu_seconds(lab.pid), _cpu_seconds(load.pid), time.monotonic()
+            cpu1, load1, wall1 = cpu_seconds(lab.pid), cpu_seconds(load.pid), time.monotonic()
             with lock:
                 after = Counter(counts)
             if lab.poll() is not None:
@@ -152,14 +165,7 @@ def run(args: argparse.Namespace) -> dict:
                 raise UserError(f"the lab exited during the measurement: {why}")
             observer.close()
         finally:
-            for proc in reversed(children):  # load generator, lab, router: each gone before the next
-                if proc.poll() is None:
-                    os.killpg(proc.pid, signal.SIGINT)
-                try:
-                    proc.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    proc.wait(timeout=5)
+            _stop(children)
     wall = wall1 - wall0
     rates = {kind: round((after[kind] - before[kind]) / wall, 1) for kind in after}
     return {
