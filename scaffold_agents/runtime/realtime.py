@@ -28,7 +28,8 @@ def make_realtime(name: str, priority: int = 10) -> bool:
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (PermissionError, OSError, AttributeError) as exc:
-        log.info("%s at normal priority (%s)", name, exc)
+        log.warning("%s at normal priority (%s): on a busy machine it will wake late; run as root or with "
+                    "CAP_SYS_NICE (docs/deploy.md)", name, exc)
         return False
     log.info("%s runs at real-time priority (SCHED_FIFO %d)", name, priority)
     return True
