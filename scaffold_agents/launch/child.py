@@ -17,6 +17,8 @@ import threading
 import time
 from pathlib import Path
 
+from scaffold_agents.runtime.child_process import stop_group
+
 
 def processes_matching(marker: str, exclude: int | None = None) -> list[tuple[int, str]]:
     """(pid, command line) of every process whose command line contains ``marker``."""
@@ -100,12 +102,7 @@ class LaunchChild:
     def close(self) -> None:
         """Stop the launch if it still runs (SIGINT to its group: it stops its own children by PID)."""
         if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=10)
+            stop_group(self.proc, signal.SIGINT, 30.0)
         self._reader.join(timeout=5)
         for stream in (self.proc.stdout, self.proc.stderr):
             if stream is not None and not stream.closed:
