@@ -21,9 +21,12 @@ isolates the coordination protocol from the tracker's own pose latency.
 Nothing here reads a clock: :class:`SimNetwork` keeps an event queue in
 simulated seconds and the harness pops due events (:meth:`SimNetwork.pop_due`).
 :class:`SimBus` is one endpoint's view, implementing the robot's
-:class:`~scaffold_agents.runtime.bus.Bus`; with ``wire_kinds`` the listed key
-kinds travel as bytes through ``wire.encode`` / ``wire.decode`` and the key
-checks, as the real transport does, so validation is exercised.
+:class:`~scaffold_agents.runtime.bus.Bus`. Every subscription receives through
+the transport's own :class:`~scaffold_agents.runtime.inbox.Inbox` (key and
+payload checks, rate limit, receive-side impairment), in simulated time; with
+``wire_kinds`` the listed key kinds travel as bytes through ``wire.encode`` and
+the inbox decodes them, so the decoder is exercised too. The links to the
+router are the inbox's :class:`~scaffold_agents.runtime.inbox.OrderedLink`.
 """
 
 from __future__ import annotations
@@ -33,11 +36,12 @@ import heapq
 import itertools
 import random
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 from scaffold_agents.runtime import keys, wire
-from scaffold_agents.runtime.transport import Handler, Received
+from scaffold_agents.runtime.bus import Clock, Handler, Received
+from scaffold_agents.runtime.inbox import Impairment, Inbox, OrderedLink, Rejections
 
 
 @dataclass(frozen=True)
@@ -52,9 +56,10 @@ class LinkModel:
         if not (self.delay_s >= 0 and 0 <= self.jitter_s <= max(self.delay_s, 0.0) and 0 <= self.loss < 1):
             raise ValueError("need delay_s >= 0, 0 <= jitter_s <= delay_s and 0 <= loss < 1")
 
-    @property
-    def ideal(self) -> bool:
-        return self.delay_s == 0 and self.loss == 0
+
+def _link(model: LinkModel, rng: random.Random) -> OrderedLink:
+    """One direction of an endpoint's link to the router."""
+    return OrderedLink(model.delay_s, model.jitter_s, model.loss, rng)
 
 
 def key_matches(expr: str, key: str) -> bool:
@@ -80,49 +85,12 @@ class _Subscription:
     endpoint: str
     key_expr: str
     handler: Handler
-    expected: type[wire.Message] | None
-    # As the transport: per key, samples closer than this to the last one taken are skipped.
-    min_interval_s: float = 0.0
-    last_taken: dict[str, float] = field(default_factory=dict)
+    inbox: Inbox  # the transport's receive pipeline: checks, rate limit, receive-side impairment
     delivered: int = 0
-    skipped: int = 0
 
-
-@dataclass
-class _Hop:
-    """One direction of one link: its model, its RNG and the last release time (order)."""
-
-    model: LinkModel
-    rng: random.Random
-    last_due: float = -float("inf")
-    dropped: int = 0
-
-    def due(self, t: float) -> float | None:
-        """When a message entering the hop at ``t`` leaves it, or None if it is lost."""
-        m = self.model
-        if m.loss > 0 and self.rng.random() < m.loss:
-            self.dropped += 1
-            return None
-        if m.delay_s == 0:
-            out = t
-        else:
-            out = t + max(0.0, m.delay_s + (self.rng.uniform(-m.jitter_s, m.jitter_s) if m.jitter_s > 0 else 0.0))
-        out = max(out, self.last_due)
-        self.last_due = out
-        return out
-
-
-@dataclass
-class RejectionCounts:
-    """What the simulated transport refused to deliver, per reason (like the transport's RejectionLog)."""
-
-    counts: Counter = field(default_factory=Counter)
-
-    def reject(self, reason: str) -> None:
-        self.counts[reason] += 1
-
-    def snapshot(self) -> dict[str, int]:
-        return dict(self.counts)
+    @property
+    def skipped(self) -> int:
+        return self.inbox.skipped
 
 
 class SimNetwork:
@@ -136,8 +104,8 @@ class SimNetwork:
             raise ValueError(f"scope must be 'links' or 'peers', not {scope!r}")
         self.scope = scope
         root = random.Random(seed)
-        self._up = {name: _Hop(model, random.Random(root.getrandbits(64))) for name, model in links.items()}
-        self._down = {name: _Hop(model, random.Random(root.getrandbits(64))) for name, model in links.items()}
+        self._up = {name: _link(model, random.Random(root.getrandbits(64))) for name, model in links.items()}
+        self._down = {name: _link(model, random.Random(root.getrandbits(64))) for name, model in links.items()}
         self._subs: list[_Subscription] = []
         self._match_cache: dict[str, list[_Subscription]] = {}
         self._queue: list[tuple[float, int, Callable[[], None]]] = []
@@ -145,7 +113,7 @@ class SimNetwork:
         self._tokens: dict[str, str] = {}  # key -> endpoint
         self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
         self.wire_kinds = wire_kinds
-        self.rejections: dict[str, RejectionCounts] = {}
+        self.rejections: dict[str, Rejections] = {}
         self.sent: Counter[str] = Counter()
         self.delivered: Counter[str] = Counter()
         self.taps: list[Callable[[str, str, wire.Message, float], None]] = []
@@ -167,13 +135,13 @@ class SimNetwork:
         return out
 
     # -- endpoints ------------------------------------------------------------------------
-    def bus(self, endpoint: str, clock) -> "SimBus":
-        self.rejections.setdefault(endpoint, RejectionCounts())
+    def bus(self, endpoint: str, clock: Clock) -> "SimBus":
+        self.rejections.setdefault(endpoint, Rejections())
         return SimBus(self, endpoint, clock)
 
-    def _hop(self, table: dict[str, _Hop], endpoint: str) -> _Hop | None:
+    def _hop(self, table: dict[str, OrderedLink], endpoint: str) -> OrderedLink | None:
         hop = table.get(endpoint)
-        return None if hop is None or hop.model.ideal else hop
+        return None if hop is None or hop.ideal else hop
 
     def subscribe(self, sub: _Subscription) -> None:
         self._subs.append(sub)
@@ -212,30 +180,18 @@ class SimNetwork:
             if due is not None:
                 self._push(due, functools.partial(self._deliver, sub, key, payload, due))
 
-    def _deliver(self, sub: _Subscription, key: str, payload, t: float) -> None:
-        if sub.min_interval_s > 0:
-            last = sub.last_taken.get(key)
-            if last is not None and t - last < sub.min_interval_s:
-                sub.skipped += 1
-                return
-            sub.last_taken[key] = t
-        parsed = keys.parse(key)
-        if isinstance(payload, (bytes, bytearray)):
-            rejections = self.rejections[sub.endpoint]
-            try:
-                message = wire.decode(payload, sub.expected or parsed.message_type)
-            except wire.DecodeError as exc:
-                rejections.reject(exc.reason)
-                return
-            mismatch = keys.payload_matches_key(parsed, message)
-            if mismatch is not None:
-                rejections.reject(mismatch[0])
-                return
-        else:
-            message = payload
+    def _deliver(self, sub: _Subscription, key: str, payload: bytes | wire.Message, t: float) -> None:
+        """A message reaches ``sub``'s endpoint at ``t``: its inbox says what the handler gets, and when."""
+        for received in sub.inbox.receive(key, payload, t):
+            if received.received_at > t:  # held by a receive-side impairment
+                self._push(received.received_at, functools.partial(self._handle, sub, received))
+            else:
+                self._handle(sub, received)
+
+    def _handle(self, sub: _Subscription, received: Received) -> None:
         sub.delivered += 1
-        self.delivered[parsed.kind] += 1
-        sub.handler(Received(key, parsed, message, t, None))
+        self.delivered[received.parsed.kind] += 1
+        sub.handler(received)
 
     # -- liveliness -------------------------------------------------------------------------
     def declare_token(self, endpoint: str, key: str) -> None:
@@ -260,7 +216,7 @@ class SimNetwork:
 class SimBus:
     """One endpoint's :class:`~scaffold_agents.runtime.bus.Bus` on a :class:`SimNetwork`."""
 
-    def __init__(self, network: SimNetwork, endpoint: str, clock) -> None:
+    def __init__(self, network: SimNetwork, endpoint: str, clock: Clock) -> None:
         self.network = network
         self.endpoint = endpoint
         self.clock = clock
@@ -272,9 +228,9 @@ class SimBus:
         self.network.publish(self.endpoint, key, message, self.clock.now() + self.send_delay_s)
 
     def subscribe(self, key_expr: str, handler: Handler, *, expected: type[wire.Message] | None = None,
-                  impairment=None, min_interval_s: float = 0.0) -> _Subscription:
-        # Receive-side impairment (``scaffold robot --loss``) is the link's loss here.
-        sub = _Subscription(self.endpoint, key_expr, handler, expected, min_interval_s)
+                  impairment: Impairment | None = None, min_interval_s: float = 0.0) -> _Subscription:
+        inbox = Inbox(self.rejections, expected=expected, min_interval_s=min_interval_s, impairment=impairment)
+        sub = _Subscription(self.endpoint, key_expr, handler, inbox)
         self.network.subscribe(sub)
         return sub
 

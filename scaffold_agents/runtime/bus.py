@@ -3,16 +3,32 @@
 The robot node takes a :class:`Clock` and a :class:`Bus` from outside, so the
 very same logic runs in a real process (wall clock, zenoh via
 :class:`~scaffold_agents.runtime.transport.Transport`) and in a faster-than-real-time
-evaluation harness (simulated clock, simulated network).
+evaluation harness (simulated clock, simulated network). A bus hands its
+subscribers :class:`Received` messages; this module needs only the wire format
+and the key layout.
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Callable, Protocol
 
-from scaffold_agents.runtime import wire
-from scaffold_agents.runtime.transport import Handler
+from scaffold_agents.runtime import keys, wire
+
+
+@dataclass(frozen=True)
+class Received:
+    """A valid message as a handler sees it."""
+
+    key: str
+    parsed: keys.ParsedKey
+    message: wire.AnyMessage
+    received_at: float  # receiver's Unix time when it reached us (after any impairment)
+    source_timestamp: float | None  # zenoh's HLC stamp (Unix s), if any
+
+
+Handler = Callable[[Received], None]
 
 
 class Clock(Protocol):
@@ -22,6 +38,8 @@ class Clock(Protocol):
 
 
 class WallClock:
+    """This machine's Unix time, as every wire stamp is: machines keep it in step (chrony or PTP)."""
+
     def now(self) -> float:
         return time.time()
 

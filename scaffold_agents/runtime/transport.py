@@ -10,35 +10,43 @@ Everything that touches zenoh lives here. What a process gets:
   certificate (``identity``, or the ``SCAFFOLD_IDENTITY`` environment variable)
   and nothing but TLS is allowed; a router also gets the fleet's access-control
   rules (:mod:`scaffold_agents.security.acl`). Plain TCP logs a warning.
-- :class:`Transport` wraps one session. ``subscribe`` decodes and validates
-  every sample (wire format, key layout, key-payload agreement) and hands the
-  handler only valid messages; anything else is counted per reason with a
-  rate-limited log line. Handlers run on zenoh threads: they must be short,
-  and whatever they raise is caught, counted and logged (a callback never raises).
-- :class:`Impairment` on a subscription delays, jitters, drops and duplicates
-  samples through a delay line that delivers in time order, as a real link would.
+- :class:`Transport` wraps one session. ``subscribe`` runs every sample through
+  an :class:`~scaffold_agents.runtime.inbox.Inbox` (impairment, wire format, key
+  layout, key-payload agreement, rate limit) and hands the handler only valid
+  messages; anything else is counted per reason with a rate-limited log line.
+  Handlers run on zenoh threads: they must be short, and whatever they raise is
+  caught, counted and logged (a callback never raises).
+- An :class:`~scaffold_agents.runtime.inbox.Impairment` on a subscription delays,
+  jitters, drops and duplicates samples; held ones wait in a delay line that
+  delivers in time order, as a real link would.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import heapq
 import itertools
 import json
 import logging
 import os
-import random
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import zenoh
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.bus import Handler, Received
 from scaffold_agents.runtime.config import Zenoh as ZenohSettings
 from scaffold_agents.runtime.config import is_loopback_endpoint
+from scaffold_agents.runtime.inbox import Impairment, Inbox, Rejections
+
+# Handlers, what they receive and the impairment are the inbox's and the bus's; callers name them here too.
+__all__ = ["Handler", "Impairment", "Received", "RejectionLog", "Subscription", "Transport", "TransportError",
+           "tls_settings", "zenoh_config"]
 
 log = logging.getLogger("scaffold.transport")
 
@@ -128,50 +136,12 @@ def zenoh_config(
     return config
 
 
-@dataclass(frozen=True)
-class Impairment:
-    """Artificial link trouble on a subscription: every sample is held for
-    ``delay_s + U(-jitter_s, jitter_s)`` (never reordered: a sample is released
-    no earlier than the one before it), dropped with probability ``loss``, or
-    delivered twice with probability ``duplicate``."""
-
-    delay_s: float = 0.0
-    jitter_s: float = 0.0
-    loss: float = 0.0
-    duplicate: float = 0.0
-    seed: int | None = None
-
-    def __post_init__(self) -> None:
-        if not (self.delay_s >= 0 and 0 <= self.jitter_s <= max(self.delay_s, 0.0)):
-            raise ValueError("need delay_s >= 0 and 0 <= jitter_s <= delay_s")
-        if not (0 <= self.loss < 1 and 0 <= self.duplicate < 1):
-            raise ValueError("loss and duplicate are probabilities in [0, 1)")
-
-    @property
-    def active(self) -> bool:
-        return self.delay_s > 0 or self.loss > 0 or self.duplicate > 0
-
-
-@dataclass(frozen=True)
-class Received:
-    """A valid message as a handler sees it."""
-
-    key: str
-    parsed: keys.ParsedKey
-    message: wire.AnyMessage
-    received_at: float  # receiver's Unix time when it reached us (after any impairment)
-    source_timestamp: float | None  # zenoh's HLC stamp (Unix s), if any
-
-
-Handler = Callable[[Received], None]
-
-
-class RejectionLog:
+class RejectionLog(Rejections):
     """Counts rejected samples per reason; logs at most one line per reason per ``period_s``."""
 
     def __init__(self, period_s: float = 5.0) -> None:
+        super().__init__()
         self.period_s = period_s
-        self.counts: Counter[str] = Counter()
         self._last_logged: dict[str, float] = {}
         self._suppressed: Counter[str] = Counter()
         self._lock = threading.Lock()
@@ -200,7 +170,12 @@ class RejectionLog:
 
 
 class _DelayLine:
-    """One thread that releases held samples at their due time, in order."""
+    """One thread that releases held samples at their due time, in order.
+
+    Dues are Unix times, as the inboxes give them (converting each to the monotonic clock would
+    add a different rounding to each and could swap two held to the same instant). A held sample
+    waits at most its impairment's delay, so a wall-clock step moves only those few.
+    """
 
     def __init__(self) -> None:
         self._heap: list[tuple[float, int, Callable[[], None]]] = []
@@ -224,8 +199,8 @@ class _DelayLine:
     def _run(self) -> None:
         while True:
             with self._cond:
-                while not self._closed and (not self._heap or self._heap[0][0] > time.monotonic()):
-                    timeout = None if not self._heap else max(0.0, self._heap[0][0] - time.monotonic())
+                while not self._closed and (not self._heap or self._heap[0][0] > time.time()):
+                    timeout = None if not self._heap else max(0.0, self._heap[0][0] - time.time())
                     self._cond.wait(timeout)
                 if self._closed:
                     return
@@ -234,23 +209,20 @@ class _DelayLine:
 
 
 class Subscription:
-    def __init__(self, transport: "Transport", key_expr: str, handler: Handler,
-                 expected: type[wire.Message] | None, impairment: Impairment | None,
-                 min_interval_s: float = 0.0) -> None:
+    """A zenoh subscriber driving an :class:`~scaffold_agents.runtime.inbox.Inbox` on the wall clock."""
+
+    def __init__(self, transport: "Transport", key_expr: str, handler: Handler, inbox: Inbox) -> None:
         self._transport = transport
         self._handler = handler
-        self._expected = expected
-        # Per key: samples closer than this to the last one taken are skipped before decoding
-        # (a 100 Hz mocap stream for a 10 Hz predictor). Not a rejection: nothing was wrong.
-        self._min_interval_s = min_interval_s
-        self._last_taken: dict[str, float] = {}
-        self.skipped = 0
-        self._impairment = impairment if impairment is not None and impairment.active else None
-        self._rng = random.Random(impairment.seed if impairment else None)
-        self._last_due = 0.0
-        self._lock = threading.Lock()
+        self._inbox = inbox
+        self._lock = threading.Lock()  # zenoh may call back on several threads; an inbox takes one at a time
         self.delivered = 0
         self._subscriber = transport.session.declare_subscriber(key_expr, self._on_sample)
+
+    @property
+    def skipped(self) -> int:
+        """Valid samples the rate limit (``min_interval_s``) let pass by."""
+        return self._inbox.skipped
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on a zenoh thread: it must never raise.
@@ -262,55 +234,27 @@ class Subscription:
         except Exception as exc:  # pragma: no cover - zenoh objects misbehaving
             self._transport.rejections.reject("envelope", "?", f"unreadable sample: {exc}")
             return
-        if self._min_interval_s > 0:
-            now = time.monotonic()
-            last = self._last_taken.get(key)
-            if last is not None and now - last < self._min_interval_s:
-                self.skipped += 1
-                return
-            if last is None and len(self._last_taken) > 4096:
-                self._last_taken.clear()  # hostile key churn must not grow this without bound
-            self._last_taken[key] = now
-        if self._impairment is None:
-            self._decode_and_deliver(key, payload, source_time)
-            return
-        imp = self._impairment
         with self._lock:
-            if self._rng.random() < imp.loss:
-                return
-            copies = 2 if self._rng.random() < imp.duplicate else 1
-            now = time.monotonic()
-            due = max(self._last_due, now + imp.delay_s + self._rng.uniform(-imp.jitter_s, imp.jitter_s))
-            self._last_due = due
-        for _ in range(copies):
-            self._transport._delay_line().push(due, lambda: self._decode_and_deliver(key, payload, source_time))
+            now = time.time()
+            taken = self._inbox.receive(key, payload, now, source_time)
+        for received in taken:
+            if received.received_at <= now:
+                self._deliver(received)
+            else:  # held by the impairment
+                release = functools.partial(self._deliver_held, received)
+                self._transport._delay_line().push(received.received_at, release)
 
-    def _decode_and_deliver(self, key: str, payload: bytes, source_time: float | None) -> None:
-        rejections = self._transport.rejections
-        try:
-            parsed = keys.parse(key)
-        except keys.KeyLayoutError as exc:
-            rejections.reject("key", key, str(exc))
-            return
-        try:
-            message = wire.decode(payload, self._expected or parsed.message_type)
-        except wire.DecodeError as exc:
-            rejections.reject(exc.reason, key, exc.detail)
-            return
-        except Exception as exc:  # decode is total; this is defence in depth
-            rejections.reject("schema", key, f"{type(exc).__name__}: {exc}")
-            return
-        mismatch = keys.payload_matches_key(parsed, message)
-        if mismatch is not None:
-            rejections.reject(mismatch[0], key, mismatch[1])
-            return
-        received = Received(key, parsed, message, time.time(), source_time)
+    def _deliver_held(self, received: Received) -> None:
+        # Stamped when it is released: the delay line's thread may wake late.
+        self._deliver(dataclasses.replace(received, received_at=time.time()))
+
+    def _deliver(self, received: Received) -> None:
         try:
             self._handler(received)
             self.delivered += 1
         except Exception:
-            rejections.reject("handler", key, "handler raised")
-            log.exception("handler for %s raised", key)
+            self._transport.rejections.reject("handler", received.key, "handler raised")
+            log.exception("handler for %s raised", received.key)
 
     def close(self) -> None:
         try:
@@ -377,7 +321,8 @@ class Transport:
 
     def subscribe(self, key_expr: str, handler: Handler, *, expected: type[wire.Message] | None = None,
                   impairment: Impairment | None = None, min_interval_s: float = 0.0) -> Subscription:
-        subscription = Subscription(self, key_expr, handler, expected, impairment, min_interval_s)
+        inbox = Inbox(self.rejections, expected=expected, min_interval_s=min_interval_s, impairment=impairment)
+        subscription = Subscription(self, key_expr, handler, inbox)
         self._subscriptions.append(subscription)
         return subscription
 

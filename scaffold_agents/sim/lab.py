@@ -10,9 +10,11 @@ UDP sockets until a datagram arrives or the next event is due (the next
 3. sends due log data to each drone's link peer,
 4. hands due mocap frames and ground-truth snapshots to the sink (Zenoh).
 
-The simulation clock is Unix time, taken from ``time.monotonic()`` offset
-to ``time.time()`` once at start, so that wire timestamps are absolute and
-a wall-clock step does not jerk the physics. cflib is wall-clock based, so
+The simulation clock is this machine's Unix time (a
+:class:`~scaffold_agents.runtime.bus.WallClock`, the robots' own), so wire
+timestamps are absolute and agree with every process that reads them; a
+wall-clock step moves the physics with it, as it moves every age the robots
+compute (machines are kept in step by chrony). cflib is wall-clock based, so
 the lab runs in real time; a stall (the loop not scheduled) is caught up in
 one go when it wakes.
 
@@ -25,12 +27,12 @@ from __future__ import annotations
 import logging
 import selectors
 import threading
-import time
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from scaffold_agents.runtime.bus import Clock, WallClock
 from scaffold_agents.runtime.config import Fleet
 from scaffold_agents.sim.control import LabControl
 from scaffold_agents.sim.core import CrowdLike, SimCore
@@ -41,16 +43,6 @@ from scaffold_agents.sim.udp_server import CrtpServer
 log = logging.getLogger(__name__)
 
 IDENTITY_QUATERNION = np.array([0.0, 0.0, 0.0, 1.0])
-
-
-class WallClock:
-    """Unix time that advances with the monotonic clock."""
-
-    def __init__(self) -> None:
-        self._offset = time.time() - time.monotonic()
-
-    def __call__(self) -> float:
-        return self._offset + time.monotonic()
 
 
 @dataclass(frozen=True)
@@ -97,7 +89,7 @@ class Lab:
         fleet: Fleet,
         sink: LabSink | None = None,
         crowd: CrowdLike | None | str = "fleet",
-        clock: Callable[[], float] | None = None,
+        clock: Clock | None = None,
     ) -> None:
         simulated = [r for r in fleet.robots if r.simulated]
         self.fleet = fleet
@@ -105,7 +97,7 @@ class Lab:
         self.sink = sink
         if crowd == "fleet":
             crowd = load_crowd(fleet)
-        t0 = self.clock()
+        t0 = self.clock.now()
         self.core = SimCore(fleet, t0, crowd=crowd if not isinstance(crowd, str) else None, robots=simulated)
         self.mocap = MocapSystem(fleet.mocap, self.core.rng_mocap, self.core.robot_ids + self.core.human_ids, t0)
         self.core.add_sampler(fleet.mocap.rate_hz, self._capture_mocap)
@@ -166,7 +158,7 @@ class Lab:
     def turn(self, timeout: float) -> None:
         """One loop turn: wait up to ``timeout`` for datagrams, then do everything due."""
         events = self.selector.select(max(0.0, timeout))
-        now = self.clock()
+        now = self.clock.now()
         with self.lock:
             self.loop_turns += 1
             for key, _ in events:
@@ -189,9 +181,9 @@ class Lab:
 
     def run(self, duration_s: float | None = None) -> None:
         """Run in this thread until :meth:`stop` or for ``duration_s`` seconds."""
-        end = None if duration_s is None else self.clock() + duration_s
+        end = None if duration_s is None else self.clock.now() + duration_s
         while not self._stop.is_set():
-            now = self.clock()
+            now = self.clock.now()
             if end is not None and now >= end:
                 break
             wake = self._next_event()

@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 
 from scaffold_agents.eval.episode import SimClock
-from scaffold_agents.eval.network import LinkModel, SimNetwork, key_matches
+from scaffold_agents.eval.network import LinkModel, SimBus, SimNetwork, key_matches
 from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.inbox import Impairment
 
 T0 = 1_700_000_000.0
 
@@ -27,6 +28,13 @@ def _drain(network: SimNetwork, clock: SimClock, until: float) -> None:
         clock.t = network.next_due
         for action in network.pop_due(clock.t):
             action()
+
+
+def _one_endpoint(wire_kinds: frozenset[str] = frozenset()) -> tuple[SimClock, SimNetwork, SimBus]:
+    """An ideal network and the bus of its endpoint cf2, on a clock at T0."""
+    clock = SimClock(T0)
+    network = SimNetwork({}, seed=0, wire_kinds=wire_kinds)
+    return clock, network, network.bus("cf2", clock)
 
 
 def test_wildcards_match_like_zenoh():
@@ -86,9 +94,7 @@ def test_loss_drops_about_that_fraction():
 
 
 def test_wire_round_trip_rejects_a_payload_that_does_not_match_its_key():
-    clock = SimClock(T0)
-    network = SimNetwork({}, seed=0, wire_kinds=frozenset({"plan"}))
-    bus = network.bus("cf2", clock)
+    clock, network, bus = _one_endpoint(frozenset({"plan"}))
     got = []
     bus.subscribe(keys.plans_all("lab"), lambda r: got.append(r.message), expected=wire.Plan)
     network.publish("cf1", keys.plan("lab", "cf1"), _plan("cf1", T0, 1), T0)
@@ -100,9 +106,7 @@ def test_wire_round_trip_rejects_a_payload_that_does_not_match_its_key():
 
 
 def test_min_interval_skips_per_key_like_the_transport():
-    clock = SimClock(T0)
-    network = SimNetwork({}, seed=0)
-    bus = network.bus("cf1", clock)
+    clock, network, bus = _one_endpoint()
     got = []
     bus.subscribe(keys.mocap_all("lab"), lambda r: got.append(r.message.body), min_interval_s=0.05)
     for k in range(10):  # 100 Hz of two bodies: each kept at 20 Hz
@@ -110,6 +114,28 @@ def test_min_interval_skips_per_key_like_the_transport():
             network.publish("lab", keys.mocap("lab", body), _pose(body, T0 + k * 0.01, k), T0 + k * 0.01)
     _drain(network, clock, T0 + 1)
     assert got.count("h1") == 2 and got.count("h2") == 2
+
+
+def test_a_rejected_pose_does_not_take_a_valid_ones_rate_slot():
+    """Checks before the rate limit: a forged pose on h1's key must not shut out h1's own just after it."""
+    clock, network, bus = _one_endpoint(frozenset({"mocap"}))
+    got = []
+    bus.subscribe(keys.mocap_all("lab"), lambda r: got.append(r.message.seq), expected=wire.Pose, min_interval_s=0.05)
+    network.publish("lab", keys.mocap("lab", "h1"), _pose("cf2", T0, 1), T0)  # cf2's pose on h1's key
+    network.publish("lab", keys.mocap("lab", "h1"), _pose("h1", T0 + 0.01, 2), T0 + 0.01)
+    _drain(network, clock, T0 + 1)
+    assert got == [2]
+    assert bus.rejections.snapshot() == {"key_mismatch": 1}
+
+
+def test_receive_side_impairment_holds_in_simulated_time():
+    clock, network, bus = _one_endpoint()
+    got = []
+    bus.subscribe(keys.mocap_all("lab"), lambda r: got.append((clock.t, r.received_at)),
+                  impairment=Impairment(delay_s=0.1, seed=2))
+    network.publish("lab", keys.mocap("lab", "h1"), _pose("h1", T0), T0)
+    _drain(network, clock, T0 + 1)
+    assert got == [(pytest.approx(T0 + 0.1), pytest.approx(T0 + 0.1))]
 
 
 def test_liveliness_history_and_loss():

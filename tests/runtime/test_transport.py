@@ -124,6 +124,19 @@ def test_ten_thousand_hostile_payloads_on_a_live_subscription(pair, caplog):
     assert len(caplog.records) <= 3 * len(wire.DECODE_REASONS)
 
 
+def test_a_rejected_sample_does_not_take_a_valid_ones_rate_slot(pair):
+    """Decode and check before the rate limit: garbage on cf1's key must not shut out cf1's pose just after it."""
+    a, b = pair
+    inbox = Inbox()
+    b.subscribe(keys.mocap_all("lab"), inbox, expected=wire.Pose, min_interval_s=5.0)
+    time.sleep(0.3)
+    a.publish_raw(keys.mocap("lab", "cf1"), b"\x93not a pose")
+    assert wait_for(lambda: b.rejections.total == 1)
+    a.publish(keys.mocap("lab", "cf1"), examples()[0])
+    assert wait_for(lambda: len(inbox) == 1, timeout=5)
+    assert b.rejections.snapshot() == {"msgpack": 1}
+
+
 def test_handler_exception_is_contained(pair):
     a, b = pair
     calls = []
