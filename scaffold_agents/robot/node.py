@@ -38,9 +38,9 @@ from scaffold_agents.robot.planning import OwnPose, PlanningInputs, PlanningOutp
 from scaffold_agents.robot.target import LAND_NEAR
 from scaffold_agents.robot.timing import PeriodStats, RateMeter
 from scaffold_agents.runtime import keys, wire
-from scaffold_agents.runtime.bus import Bus, Clock
+from scaffold_agents.runtime.bus import Bus, Clock, Received
 from scaffold_agents.runtime.config import Fleet
-from scaffold_agents.runtime.transport import Impairment, Received
+from scaffold_agents.runtime.inbox import Impairment
 
 log = logging.getLogger("scaffold.robot")
 

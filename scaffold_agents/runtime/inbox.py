@@ -7,14 +7,14 @@ and answers with what to deliver and when, or nothing. In order:
    ``delay_s + U(-jitter_s, jitter_s)`` (released no earlier than the one before it: a
    link keeps order) or doubled. It stands for the link, so it comes before anything the
    receiver does. The simulated network's links to its router are :class:`OrderedLink` too.
-2. The checks: the key is one of the fleet's (``keys.parse``), the payload decodes
+2. The rate limit: per key, a sample closer than ``min_interval_s`` to the last one
+   taken is skipped, undecoded (a 100 Hz mocap stream for a 10 Hz predictor: decoding
+   is most of the cost). Not a rejection: it was not looked at.
+3. The checks: the key is one of the fleet's (``keys.parse``), the payload decodes
    (``wire.decode``, restricted to ``expected``) and may travel on that key
    (``keys.payload_matches_key``). A sample that fails is counted in :class:`Rejections`
-   under its reason and not delivered.
-3. The throttle: per key, a valid sample closer than ``min_interval_s`` to the last one
-   taken is skipped (a 100 Hz mocap stream for a 10 Hz predictor). Not a rejection:
-   nothing was wrong. It comes after the checks, so a garbage payload cannot take a
-   valid message's slot.
+   under its reason and not delivered. Only a sample that passes takes its key's
+   rate-limit slot, so a garbage payload cannot shut out the valid one after it.
 
 The zenoh transport (:mod:`scaffold_agents.runtime.transport`) drives one per
 subscription with the wall clock and a delay-line thread; the harness's simulated
@@ -112,7 +112,7 @@ class Rejections:
 
 
 class Inbox:
-    """One subscription's receive pipeline: impairment, checks, throttle (see the module's text)."""
+    """One subscription's receive pipeline: impairment, rate limit, checks (see the module's text)."""
 
     # Hostile key churn must not grow the throttle's per-key table without bound.
     MAX_THROTTLED_KEYS = 4096
@@ -140,9 +140,13 @@ class Inbox:
         due = self._link.due(t) if self._link is not None else t
         if due is None:
             return ()
-        checked = self._check(key, payload)
-        if checked is None or self._throttled(key, due):
+        if self._too_soon(key, due):
+            self.skipped += 1
             return ()
+        checked = self._check(key, payload)
+        if checked is None:
+            return ()
+        self._take_slot(key, due)
         received = Received(key, checked[0], checked[1], due, source_time)
         if self._duplicate > 0 and self._rng.random() < self._duplicate:
             return received, received
@@ -176,16 +180,17 @@ class Inbox:
             return None
         return parsed, message
 
-    def _throttled(self, key: str, t: float) -> bool:
-        """True if a valid sample on ``key`` at ``t`` comes too soon after the last one taken."""
+    def _too_soon(self, key: str, t: float) -> bool:
+        """True if a sample on ``key`` at ``t`` comes within ``min_interval_s`` of the last valid one taken."""
         if self.min_interval_s <= 0:
             return False
         last = self._last_taken.get(key)
         # A clock that stepped back (t before the last one taken) restarts the interval.
-        if last is not None and 0 <= t - last < self.min_interval_s:
-            self.skipped += 1
-            return True
-        if last is None and len(self._last_taken) >= self.MAX_THROTTLED_KEYS:
+        return last is not None and 0 <= t - last < self.min_interval_s
+
+    def _take_slot(self, key: str, t: float) -> None:
+        if self.min_interval_s <= 0:
+            return
+        if key not in self._last_taken and len(self._last_taken) >= self.MAX_THROTTLED_KEYS:
             self._last_taken.clear()
         self._last_taken[key] = t
-        return False

@@ -44,10 +44,6 @@ from scaffold_agents.runtime.config import Zenoh as ZenohSettings
 from scaffold_agents.runtime.config import is_loopback_endpoint
 from scaffold_agents.runtime.inbox import Impairment, Inbox, Rejections
 
-# Handlers, what they receive and the impairment are the inbox's and the bus's; callers name them here too.
-__all__ = ["Handler", "Impairment", "Received", "RejectionLog", "Subscription", "Transport", "TransportError",
-           "tls_settings", "zenoh_config"]
-
 log = logging.getLogger("scaffold.transport")
 
 

@@ -36,6 +36,15 @@ def test_a_rejected_sample_does_not_take_the_rate_limits_slot(payload):
     assert inbox.skipped == 1 and rejections.total == 1
 
 
+def test_a_sample_within_the_interval_is_skipped_undecoded():
+    """Decoding is most of a sample's cost: what the rate limit skips is not looked at, so not rejected."""
+    rejections = Rejections()
+    inbox = Inbox(rejections, expected=wire.Pose, min_interval_s=0.05)
+    assert len(inbox.receive(H1, wire.encode(_pose("h1")), T0)) == 1
+    assert inbox.receive(H1, b"\x00garbage", T0 + 0.01) == ()
+    assert inbox.skipped == 1 and rejections.total == 0
+
+
 def test_the_rate_limit_is_per_key_and_restarts_when_the_clock_steps_back():
     inbox = Inbox(Rejections(), min_interval_s=0.05)
     h2 = keys.mocap("lab", "h2")
