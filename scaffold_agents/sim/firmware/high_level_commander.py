@@ -1,7 +1,7 @@
 """SETPOINT_HL 0x8: the high-level commander (firmware ``crtp_commander_high_level.c``).
 
 Set group mask, takeoff, land (also "with velocity"), stop, go_to (smooth or linear), define and
-start uploaded Poly4D trajectories. Every command is answered [command, group, byte 2, errno]; the
+start uploaded Poly4D trajectories. Every command is answered [its first three bytes, errno]; the
 planner (``sim/hl_planner.py``) flies the plans, and :func:`setpoint` turns its state into the
 high-level setpoint of each control tick.
 """
