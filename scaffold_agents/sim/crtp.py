@@ -12,25 +12,10 @@ to the power-management MCU.
 
 from __future__ import annotations
 
-from enum import IntEnum
 from typing import NamedTuple
 
 MAX_PAYLOAD = 30
 NULL_HEADER = 0xFF
-
-
-class Port(IntEnum):
-    CONSOLE = 0x0
-    PARAM = 0x2
-    COMMANDER = 0x3
-    MEM = 0x4
-    LOGGING = 0x5
-    LOCALIZATION = 0x6
-    COMMANDER_GENERIC = 0x7
-    SETPOINT_HL = 0x8
-    SUPERVISOR = 0x9
-    PLATFORM = 0xD
-    LINKCTRL = 0xF
 
 
 class Packet(NamedTuple):

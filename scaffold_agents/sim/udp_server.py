@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 from typing import Callable
 from urllib.parse import urlparse
 
+from cflib.crtp.crtpstack import CRTPPort
+
 from scaffold_agents.errors import UserError
 from scaffold_agents.sim import crtp
 from scaffold_agents.sim.firmware import Crazyflie
@@ -149,7 +151,7 @@ class CrtpServer:
                     link.send(reply, sender)
             if not well_formed:
                 link.stats.malformed += 1
-            elif not (packet.port == crtp.Port.LINKCTRL and packet.channel == 3):
+            elif not (packet.port == CRTPPort.LINKCTRL and packet.channel == 3):
                 if link.peer != sender:
                     link.stats.peers_seen += 1
                     link.peer = sender
