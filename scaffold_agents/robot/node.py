@@ -100,6 +100,19 @@ class _Counters:
     human_rejects: int = 0
 
 
+@dataclass(frozen=True, eq=False)
+class ActivePlan:
+    """The plan the tracker flies, with what was published with it, swapped as one reference.
+
+    The planning thread replaces it while the tracking thread reads it without the lock: one
+    assignment, read once a tick, so no tick pairs a new plan with the old tube or flight flag.
+    """
+
+    plan: PlannedTrajectory
+    is_flight: bool  # a flight to the goal (else a standing promise on the floor)
+    teb_m: np.ndarray  # the tube published with the plan
+
+
 @dataclass
 class NodeOptions:
     auto_start: bool = True
@@ -138,9 +151,7 @@ class RobotNode:
         self._pose_age_at_receipt_s = 0.0
         self._pose_received_at = -math.inf
         self._human_obs: dict[str, deque] = {}
-        self._plan: PlannedTrajectory | None = None  # what the tracker flies
-        self._plan_is_flight = False
-        self._plan_teb = self.teb  # the tube published with the plan in force
+        self._active: ActivePlan | None = None  # what the tracker flies
         self._plan_seq = 0
         self._hold_point: np.ndarray | None = None
         self._descent_z: float | None = None
@@ -245,11 +256,12 @@ class RobotNode:
         timing = self.fleet.timing
         pose_fresh = silence <= timing.mocap_timeout_s \
             and pose_age <= self.fleet.safety.delay_bound_s + timing.mocap_timeout_s
-        plan = self._plan
+        active = self._active  # once: the planning thread may swap it during this tick
+        is_flight = active is not None and active.is_flight
         ref_position = ref_velocity = None
-        if plan is not None:
-            ref_position = plan.trajectory.position_at(now)
-            ref_velocity = plan.trajectory.velocity_at(now)
+        if active is not None:
+            ref_position = active.plan.trajectory.position_at(now)
+            ref_velocity = active.plan.trajectory.velocity_at(now)
         position = pose.position if pose is not None else None
         health = self.link.health()
         if getattr(health, "locked", False) and self.mission.mode not in ("estopped", "failed"):
@@ -266,8 +278,8 @@ class RobotNode:
                 link_ok=health.connected,
                 pose_fresh=pose_fresh,
                 position=position,
-                reference_z=float(ref_position[2]) if (ref_position is not None and self._plan_is_flight) else None,
-                plan_reaches_goal=self._plan_is_flight,
+                reference_z=float(ref_position[2]) if (ref_position is not None and is_flight) else None,
+                plan_reaches_goal=is_flight,
             ))
         if pose is not None and pose.seq != self._pose_forwarded_seq and pose_fresh:
             self._pose_forwarded_seq = pose.seq
@@ -286,7 +298,7 @@ class RobotNode:
             return
         self._hold_point = None
         self._descent_z = None
-        if ref_position is None or pose is None:
+        if active is None or ref_position is None or pose is None:
             self.link.send_setpoint(0.0, 0.0, 0.0, 0)
             return
         if ref_position[2] < 0.03 and pose.position[2] < GROUND_Z_M:
@@ -302,10 +314,10 @@ class RobotNode:
         self.link.send_setpoint(roll, pitch, 0.0, thrust)
         error = np.asarray(position) - ref_position
         self._tracking_error = error
-        outside = bool(np.any(np.abs(error) > self._plan_teb))
+        outside = bool(np.any(np.abs(error) > active.teb_m))
         if outside and not self._teb_violation_active:
             self.counters.teb_violations += 1
-            log.warning("tracking error %s outside the TEB %s", np.round(error, 3), np.round(self._plan_teb, 3))
+            log.warning("tracking error %s outside the TEB %s", np.round(error, 3), np.round(active.teb_m, 3))
         self._teb_violation_active = outside
 
     def _onboard_hold(self, now: float, drive: Drive, ref_position, position) -> None:
@@ -341,7 +353,7 @@ class RobotNode:
             t_now=now, mode=mode, wants_flight=wants_flight, goal=goal, pose=own,
             pose_age_s=now - pose.t + self.skew if pose is not None else 0.0, observations=observations,
             peers=tuple(self._peer_plans(now)) if wants_flight else (),
-            previous=self._plan,
+            previous=self._active.plan if self._active is not None else None,
         )
         try:
             outputs = self.blocks.planning(inputs)
@@ -374,11 +386,9 @@ class RobotNode:
                 spot = outputs.target if outputs.target_kind == LAND_NEAR else None
                 self.mission.land_near(spot[:2] if spot is not None else None)
         self.replan_rate.tick(now)
-        self._plan = outputs.plan
-        self._plan_is_flight = outputs.is_flight
-        self._plan_teb = np.asarray(outputs.teb_m)
-        self._publish_plan(outputs.plan, np.asarray(outputs.teb_m), outputs.state, np.asarray(goal, dtype=float),
-                           outputs.urgent)
+        teb = np.asarray(outputs.teb_m)
+        self._active = ActivePlan(outputs.plan, outputs.is_flight, teb)
+        self._publish_plan(outputs.plan, teb, outputs.state, np.asarray(goal, dtype=float), outputs.urgent)
 
     def _peer_plans(self, now: float) -> list[PeerPlan]:
         out = []
