@@ -54,6 +54,7 @@ GROUND_Z_M = 0.05
 # cannot move until its process is back (and then its mocap shows it moving again).
 RESTING_SPEED_MPS = 0.05
 RESTING_HEIGHT_M = 0.15
+COMMAND_LOG_LENGTH = 100
 
 
 class DroneLink(Protocol):
@@ -167,7 +168,9 @@ class RobotNode:
         self.plan_ms: deque[float] = deque(maxlen=200)
         self.predict_ms: deque[float] = deque(maxlen=200)
         self.human_beta: dict[str, float] = {}
-        self.command_log: list[str] = []
+        # The last operator commands and what was done with them, for a look from a debugger or a test (the
+        # log has them all): bounded, as a robot up for days under a scripted operator must not grow without end.
+        self.command_log: deque[str] = deque(maxlen=COMMAND_LOG_LENGTH)
         self._lost_peers: set[str] = set()
 
     # -- wiring -------------------------------------------------------------------------

@@ -1,5 +1,6 @@
-"""The tracking thread never flies a new plan with the old plan's tube (or flight flag).
+"""The node's state between its threads, and what it keeps.
 
+The tracking thread never flies a new plan with the old plan's tube (or flight flag):
 ``RobotNode._apply`` runs on the planning thread and the tracking thread reads the
 plan in force without the node's lock, so a tracking tick may run between any two
 statements of ``_apply``. The node below runs one tracking tick after every attribute
@@ -17,7 +18,7 @@ from scaffold_agents.eval.drone_link import SimDroneLink
 from scaffold_agents.eval.episode import SimClock
 from scaffold_agents.eval.network import LinkModel, SimNetwork
 from scaffold_agents.robot.blocks import build_blocks
-from scaffold_agents.robot.node import RobotNode
+from scaffold_agents.robot.node import COMMAND_LOG_LENGTH, RobotNode
 from scaffold_agents.robot.planner.problem import Plan
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.planning import PlanningInputs, PlanningOutputs
@@ -93,3 +94,14 @@ def test_no_tracking_tick_pairs_a_new_plan_with_the_old_tube(node):
     assert node.counters.teb_violations == 0, "a tick checked the new plan against the old plan's tube"
     node.tracking_tick()
     assert np.allclose(node._tracking_error, [-0.5, 0.0, 0.0])  # FAR is in force: the test saw the swap
+
+
+def test_the_command_log_keeps_the_last_commands_only(node):
+    key = keys.command(node.fleet.name, "cf1", "op")
+    for seq in range(COMMAND_LOG_LENGTH + 50):
+        command = wire.Command(target="cf1", action="takeoff", sender="op", t=T0, seq=seq)
+        node.on_command(Received(key=key, parsed=keys.parse(key), message=command, received_at=T0,
+                                 source_timestamp=None))
+    assert len(node.command_log) == COMMAND_LOG_LENGTH
+    assert "(seq 50)" in node.command_log[0] and f"(seq {COMMAND_LOG_LENGTH + 49})" in node.command_log[-1]
+    assert node.counters.commands_accepted == COMMAND_LOG_LENGTH + 50
