@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from scaffold_agents.errors import UserError
+from scaffold_agents.robot.mission import MissionMode
 from scaffold_agents.runtime.wire import vector3
 
 T0 = 1_700_000_000.0
@@ -163,7 +164,7 @@ def replay(fleet, cycles: int, preroll_s: float) -> dict:
             else:
                 pos, vel = plan.trajectory.position_at(t_cycle), plan.trajectory.velocity_at(t_cycle)
             inputs = PlanningInputs(
-                t_now=t_cycle, mode="flying" if plan is not None else "grounded", wants_flight=True,
+                t_now=t_cycle, mode=MissionMode.FLYING if plan is not None else MissionMode.GROUNDED, wants_flight=True,
                 goal=robot.goal, pose=OwnPose(t_cycle - 0.005, vector3(pos), vector3(vel)), pose_age_s=0.009,
                 observations=observations, peers=tuple(p for p in peers_all if p.robot_id != robot.id))
             c0 = time.thread_time()

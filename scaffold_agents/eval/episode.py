@@ -50,6 +50,7 @@ from scaffold_agents.eval.variants import planning_for
 from scaffold_agents.record.report import compute_metrics
 from scaffold_agents.record.run_data import PlanRecord, RunData, StatusSeries, Truth
 from scaffold_agents.robot.blocks import build_blocks
+from scaffold_agents.robot.mission import MISSION_ENDED, MissionMode
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet
@@ -60,7 +61,6 @@ from scaffold_agents.sim.physics import quaternions
 
 T0 = 1_700_000_000.0
 SETTLE_S = 0.2  # simulated seconds after the last robot's mission ended
-TERMINAL_MODES = ("landed", "estopped", "failed")
 LAB = "lab"
 DEFAULT_WIRE_KINDS = frozenset({"plan", "cmd"})
 
@@ -352,7 +352,7 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
                 node_started[i] = True
                 node.start()
                 node.status_tick(force=True)
-                node.mission.mode = "connecting"
+                node.mission.mode = MissionMode.CONNECTING
         for frame in mocap.due(t):
             positions = frame.positions.tolist()
             orientations = frame.quaternions.tolist()
@@ -391,7 +391,7 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
                     next_plan[i] = t + spent
         if t >= done_check:
             done_check = t + 0.1
-            if all(node_started) and all(node.mission.mode in TERMINAL_MODES for node in nodes) \
+            if all(node_started) and all(node.mission.mode in MISSION_ENDED for node in nodes) \
                     and t > max(starts) + 1.0:
                 outcome = "completed"
                 # Let the last commands take effect (a landed drone's motors cut) before the truth ends.

@@ -26,12 +26,12 @@ from typing import cast
 from scaffold_agents.errors import UserError
 from scaffold_agents.launch.processes import Child, ProcessGroup, scaffold_command, wait_crtp, wait_log_line, wait_tcp
 from scaffold_agents.launch.supervise import Supervisor
+from scaffold_agents.robot.mission import MISSION_ENDED
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet, LinkDelay, load_fleet
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Received, Transport
 
-TERMINAL_MODES = {"landed", "estopped", "failed"}
 LAUNCH_NAME = "launch.json"  # what the launcher saw: outcome, deaths, restarts (metrics.json's "launch")
 
 
@@ -126,7 +126,7 @@ class Progress:
         """Every robot whose process lives has finished (and at least one lived to)."""
         with self._lock:
             live = [r.id for r in self.fleet.robots if r.id not in dead]
-            return bool(live) and all(rid in self.latest and self.latest[rid].mode in TERMINAL_MODES for rid in live)
+            return bool(live) and all(rid in self.latest and self.latest[rid].mode in MISSION_ENDED for rid in live)
 
     def summary(self, dead: AbstractSet[str] = frozenset()) -> str:
         with self._lock:

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from scaffold_agents.robot.mission import MissionMode
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Zenoh
 from scaffold_agents.runtime.net import free_port
@@ -99,7 +100,7 @@ def run(args: argparse.Namespace) -> dict:
                         positions=path, velocities=path * 0, teb_m=(0.2, 0.2, 0.15), body_radius_m=0.1,
                         speed_limit_mps=0.4, goal=(20.0, 18.0, 0.0)))
                     publisher.publish(keys.status("lab", rid), wire.Status(
-                        robot_id=rid, t=t, mode="flying", position=tuple(base[i]), goal=(20.0, 18.0, 0.0),
+                        robot_id=rid, t=t, mode=MissionMode.FLYING, position=tuple(base[i]), goal=(20.0, 18.0, 0.0),
                         plan_ms=30.0, predict_ms=10.0, replan_hz=10.0, message_ages_ms={r: 2.0 for r in ROBOTS},
                         human_beta={h: 1.0 for h in HUMANS}))
                 published += 2 * len(ROBOTS)

@@ -14,6 +14,7 @@ from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.controller import ActuatorMap, TrackingController
 from scaffold_agents.robot.fastrack.latency import blind_drift_m, latency_growth_m
 from scaffold_agents.robot.fastrack.params import FastrackParams
+from scaffold_agents.robot.mission import MissionMode
 from scaffold_agents.robot.node import Blocks, PlanningFn
 from scaffold_agents.robot.planner.fallback import WaitingMap, people_traffic
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
@@ -21,7 +22,6 @@ from scaffold_agents.robot.planner.problem import PlannerConfig
 from scaffold_agents.robot.planning import OwnPose, PlanningCycle, PlanningInputs, RobotPlanningSpec
 from scaffold_agents.robot.target import TargetSettings
 from scaffold_agents.runtime.config import Fleet
-from scaffold_agents.runtime.wire import Mode
 
 
 def _solution(fleet: Fleet, robot_id: str):
@@ -108,7 +108,7 @@ def _exercise(cycle: PlanningCycle, fleet: Fleet, robot_id: str) -> None:
     t0 = 1.0e9
     walk = [(t0 + 0.05 * k, hx, min(max(y - 1.0 + 0.06 * k, lo[1] + 0.3), hi[1] - 0.3)) for k in range(20)]
     pose = OwnPose(t0 + 1.0, (x, y, fleet.planner.flight_height_m), (0.0, 0.0, 0.0))
-    modes: tuple[tuple[Mode, bool], ...] = (("grounded", False), ("flying", True))
+    modes: tuple[tuple[MissionMode, bool], ...] = ((MissionMode.GROUNDED, False), (MissionMode.FLYING, True))
     for mode, wants in modes:
         cycle.run(PlanningInputs(t_now=t0 + 1.0, mode=mode, wants_flight=wants, goal=robot.goal,
                                  pose=pose, pose_age_s=0.01, observations={"warmup": walk}))

@@ -28,13 +28,32 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from scaffold_agents.runtime.wire import Mode
 
 # The landed detail of a robot that landed next to its pad because a person stood on it.
 LANDED_NEAR_GOAL = "landed_near_goal"
+
+
+class MissionMode(enum.StrEnum):
+    """The mission's modes. Their values are the strings on the wire (``wire.Status.mode`` is this
+    type), and a member equals its string: ``MissionMode.LANDED == "landed"``."""
+
+    STARTING = "starting"
+    CONNECTING = "connecting"
+    GROUNDED = "grounded"
+    TAKING_OFF = "taking_off"
+    FLYING = "flying"
+    HOLDING = "holding"
+    LANDING = "landing"
+    LANDED = "landed"
+    ESTOPPED = "estopped"
+    FAILED = "failed"
+
+
+# A robot in one of these is done until an operator says otherwise: a launcher's or the harness's run is over
+# once every robot is in one. "grounded" is not: a grounded robot takes off for its goal by itself.
+MISSION_ENDED = frozenset({MissionMode.LANDED, MissionMode.ESTOPPED, MissionMode.FAILED})
+# On the floor, or unable to fly: nothing to land before the process exits.
+NOTHING_TO_LAND = MISSION_ENDED | {MissionMode.GROUNDED}
 
 
 class Drive(enum.Enum):
@@ -67,7 +86,7 @@ class Mission:
     mocap_land_after_s: float
     auto_start: bool = True
     resume_after_s: float = 1.0  # fresh mocap this long after a blind landing before flying again
-    mode: Mode = "starting"
+    mode: MissionMode = MissionMode.STARTING
     detail: str = ""
     goal_reached: bool = False
     # Set while the planner aims at a spot next to the pad because a person blocks it.
@@ -83,13 +102,13 @@ class Mission:
     # -- operator commands --------------------------------------------------------
     def command(self, action: str, goal: tuple[float, float, float] | None, position) -> str:
         """Apply an operator command; return what was done (for the robot's log)."""
-        if self.mode == "estopped":
+        if self.mode == MissionMode.ESTOPPED:
             return f"ignored {action}: estopped (latching)"
         if action == "estop":
-            self._enter("estopped", "e-stop by operator")
+            self._enter(MissionMode.ESTOPPED, "e-stop by operator")
             return "estop"
         if action == "takeoff":
-            if self.mode in ("grounded", "landed"):
+            if self.mode in (MissionMode.GROUNDED, MissionMode.LANDED):
                 self._takeoff_requested = True
                 self.goal_reached = False
                 return "takeoff"
@@ -105,17 +124,18 @@ class Mission:
             self.goal = (float(goal[0]), float(goal[1]), float(goal[2]))
             self.goal_reached = False
             self._blind_goal = None
-            if self.mode in ("grounded", "landed"):
+            if self.mode in (MissionMode.GROUNDED, MissionMode.LANDED):
                 self._takeoff_requested = True
             return f"goto ({goal[0]:.2f}, {goal[1]:.2f}, {goal[2]:.2f})"
         return f"ignored {action}"
 
     def wants_flight(self) -> bool:
         """Whether the planner should plan a flight now (rather than a standing promise to stay put)."""
-        if self.mode in ("taking_off", "flying", "landing"):
+        if self.mode in (MissionMode.TAKING_OFF, MissionMode.FLYING, MissionMode.LANDING):
             return True
-        if self.mode in ("grounded", "landed") and not self._resume_pending:
-            return self._takeoff_requested or (self.auto_start and self.mode == "grounded" and not self.goal_reached)
+        if self.mode in (MissionMode.GROUNDED, MissionMode.LANDED) and not self._resume_pending:
+            return self._takeoff_requested or (
+                self.auto_start and self.mode == MissionMode.GROUNDED and not self.goal_reached)
         return False
 
     def land_near(self, spot: tuple[float, float] | None) -> None:
@@ -136,7 +156,7 @@ class Mission:
         self._airborne_seen = False
         self._resume_pending = True
         self._fresh_since = None
-        self._enter("grounded", f"{how}: flies on after {self.resume_after_s:g} s of mocap")
+        self._enter(MissionMode.GROUNDED, f"{how}: flies on after {self.resume_after_s:g} s of mocap")
 
     def _waiting_to_resume(self, inputs: MissionInputs) -> bool:
         """After a blind landing: True while the pose has not been fresh for ``resume_after_s``."""
@@ -152,36 +172,36 @@ class Mission:
         self._resume_pending = False
         if self._at_goal(inputs):  # it came down on its pad after all
             self.goal_reached = True
-            self._enter("landed", "on the pad (landed blind)")
+            self._enter(MissionMode.LANDED, "on the pad (landed blind)")
         else:
             self.goal_reached = False
         return False
 
     def fail(self, reason: str) -> None:
-        if self.mode != "estopped":
-            self._enter("failed", reason)
+        if self.mode != MissionMode.ESTOPPED:
+            self._enter(MissionMode.FAILED, reason)
 
     # -- one step -------------------------------------------------------------------
     def step(self, inputs: MissionInputs) -> Drive:
         mode = self.mode
-        if mode == "estopped":
+        if mode == MissionMode.ESTOPPED:
             return Drive.ESTOP
-        if mode == "failed":
+        if mode == MissionMode.FAILED:
             return Drive.MOTORS_OFF
-        if mode in ("starting", "connecting"):
+        if mode in (MissionMode.STARTING, MissionMode.CONNECTING):
             if inputs.link_ok:
-                self._enter("grounded", "link up")
+                self._enter(MissionMode.GROUNDED, "link up")
             else:
-                self._enter("connecting", "")
+                self._enter(MissionMode.CONNECTING, "")
             return Drive.MOTORS_OFF
         fresh = inputs.pose_fresh
-        if mode in ("grounded", "landed"):
+        if mode in (MissionMode.GROUNDED, MissionMode.LANDED):
             if self._waiting_to_resume(inputs):
                 return Drive.MOTORS_OFF
-            wants = self._takeoff_requested or (self.auto_start and mode == "grounded")
+            wants = self._takeoff_requested or (self.auto_start and mode == MissionMode.GROUNDED)
             if wants and fresh and inputs.link_ok and inputs.reference_z is not None and not self._at_goal(inputs):
                 self._takeoff_requested = False
-                self._enter("taking_off", "")
+                self._enter(MissionMode.TAKING_OFF, "")
                 return Drive.TRACK
             return Drive.MOTORS_OFF
         # Airborne modes from here on.
@@ -199,16 +219,16 @@ class Mission:
             if self._blind_goal is not None:  # the landing began blind: "land where we are"
                 self._landed_blind("landed where the mocap came back")
             else:
-                self._enter("landed", self._where_landed(position))
+                self._enter(MissionMode.LANDED, self._where_landed(position))
             return Drive.MOTORS_OFF
         if inputs.reference_z is not None and position is not None:
             aim = self.landing_spot or self.goal[:2]
             near_goal_xy = max(abs(position[0] - aim[0]), abs(position[1] - aim[1])) < 0.5
-            if self.mode == "taking_off" and position[2] >= 0.9 * self.flight_height_m:
-                self._enter("flying", "")
+            if self.mode == MissionMode.TAKING_OFF and position[2] >= 0.9 * self.flight_height_m:
+                self._enter(MissionMode.FLYING, "")
             elif near_goal_xy and self.goal[2] <= 0.05 and inputs.reference_z < 0.9 * self.flight_height_m \
-                    and self.mode in ("flying", "holding"):
-                self._enter("landing", "")
+                    and self.mode in (MissionMode.FLYING, MissionMode.HOLDING):
+                self._enter(MissionMode.LANDING, "")
         return Drive.TRACK
 
     def _mocap_gap(self, inputs: MissionInputs) -> Drive | None:
@@ -220,9 +240,9 @@ class Mission:
             if stale_for >= self.mocap_land_after_s:
                 if self._blind_goal is None:
                     self._blind_goal = self.goal
-                self._enter("holding", f"no mocap for {stale_for:.1f} s: descending on the onboard estimator")
+                self._enter(MissionMode.HOLDING, f"no mocap for {stale_for:.1f} s: descending on the onboard estimator")
                 return Drive.DESCEND_ONBOARD
-            self._enter("holding", "own mocap stale: holding on the onboard estimator")
+            self._enter(MissionMode.HOLDING, "own mocap stale: holding on the onboard estimator")
             return Drive.HOLD_ONBOARD
         if self._stale_since is not None:
             was_descending = inputs.now - self._stale_since >= self.mocap_land_after_s
@@ -231,9 +251,9 @@ class Mission:
                 # Mocap is back after we began an onboard descent: land where we are.
                 if inputs.position is not None:
                     self.goal = (inputs.position[0], inputs.position[1], 0.0)
-                self._enter("landing", "mocap back: landing where we are")
+                self._enter(MissionMode.LANDING, "mocap back: landing where we are")
             else:
-                self._enter("flying", "mocap back")
+                self._enter(MissionMode.FLYING, "mocap back")
         return None
 
     def _where_landed(self, position) -> str:
@@ -251,7 +271,7 @@ class Mission:
         dx = [abs(p - g) for p, g in zip(inputs.position, self.goal)]
         return max(dx[0], dx[1]) <= self.goal_tolerance_m and dx[2] <= max(self.goal_tolerance_m, 0.1)
 
-    def _enter(self, mode: Mode, detail: str) -> None:
+    def _enter(self, mode: MissionMode, detail: str) -> None:
         if mode != self.mode:
             self.events.append(f"{self.mode} -> {mode}" + (f": {detail}" if detail else ""))
             self.mode = mode

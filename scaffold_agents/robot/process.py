@@ -25,6 +25,7 @@ from scaffold_agents.robot.crazyflie_link import (
     default_toc_cache_dir,
     prepare_toc_cache,
 )
+from scaffold_agents.robot.mission import MISSION_ENDED, NOTHING_TO_LAND, MissionMode
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.runtime.bus import WallClock
@@ -158,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
         tracking.start()
         planning.start()
         exit_code = _supervise(node, link, stop)
-        if signals["count"] and node.mission.mode not in ("landed", "grounded", "estopped", "failed"):
+        if signals["count"] and node.mission.mode not in NOTHING_TO_LAND:
             exit_code = _land_before_exit(node, signals)
     except LinkError as exc:
         node.mission.fail(str(exc))
@@ -180,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _connect_with_retries(link: CrazyflieLink, node: RobotNode, stop: threading.Event, within_s: float) -> None:
     deadline = time.monotonic() + within_s
-    node.mission.mode = "connecting"
+    node.mission.mode = MissionMode.CONNECTING
     while not stop.is_set():
         try:
             link.connect()
@@ -238,7 +239,7 @@ def _land_before_exit(node: RobotNode, signals: dict) -> int:
     first = signals["count"]
     deadline = time.monotonic() + LAND_TIMEOUT_S
     while time.monotonic() < deadline and signals["count"] == first:
-        if node.mission.mode in ("landed", "estopped", "failed"):
+        if node.mission.mode in MISSION_ENDED:
             return 0
         time.sleep(0.05)
     log.warning("landing not finished (%s): giving up", node.mission.mode)

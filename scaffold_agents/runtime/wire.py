@@ -22,6 +22,8 @@ import msgpack
 import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
+from scaffold_agents.robot.mission import MissionMode
+
 SCHEMA_VERSION = 1
 ARRAY_EXT = 1
 MAX_PAYLOAD_BYTES = 1 << 20
@@ -191,10 +193,19 @@ class Plan(Message):
         return self
 
 
-Mode = Literal[
-    "starting", "connecting", "grounded", "taking_off", "flying", "holding", "landing",
-    "landed", "estopped", "failed",
-]
+def _mission_mode(value: Any) -> Any:
+    # A decoded string becomes its member; anything else but a member fails the strict check after this.
+    if isinstance(value, str) and not isinstance(value, MissionMode):
+        try:
+            return MissionMode(value)
+        except ValueError:
+            raise ValueError(f"{value[:32]!r} is not a mission mode ({', '.join(MissionMode)})") from None
+    return value
+
+
+# The mission's modes (robot/mission.py), one list for both so they cannot drift; on the wire, the members'
+# strings (a str enum packs as its string).
+Mode = Annotated[MissionMode, BeforeValidator(_mission_mode)]
 
 
 class Status(Message):

@@ -18,6 +18,7 @@ from scaffold_agents.eval.drone_link import SimDroneLink
 from scaffold_agents.eval.episode import SimClock
 from scaffold_agents.eval.network import LinkModel, SimNetwork
 from scaffold_agents.robot.blocks import build_blocks
+from scaffold_agents.robot.mission import MissionMode
 from scaffold_agents.robot.node import COMMAND_LOG_LENGTH, RobotNode
 from scaffold_agents.robot.planner.problem import Plan
 from scaffold_agents.robot.planner.trajectory import Trajectory
@@ -78,7 +79,7 @@ def node() -> TicksWhileSwapping:
                               link=SimDroneLink(core.firmware("cf1"), clock),
                               blocks=build_blocks(fleet, "cf1", planning=_scripted([NEAR, FAR])))
     node.ticks_mid_swap = 0
-    node.mission.mode = "flying"
+    node.mission.mode = MissionMode.FLYING
     node.mission.goal = (6.0, 5.0, 0.0)  # far away: no landing
     key = keys.mocap(fleet.name, "cf1")
     pose = wire.Pose(body="cf1", t=T0, position=tuple(WHERE), velocity=(0.0, 0.0, 0.0))
@@ -90,7 +91,7 @@ def test_no_tracking_tick_pairs_a_new_plan_with_the_old_tube(node):
     node.planning_tick()  # NEAR in force
     node.planning_tick()  # NEAR -> FAR, with tracking ticks at every step of the swap
     assert node.ticks_mid_swap >= 2, "the hook must have run ticks during the swaps"
-    assert node.mission.mode == "flying"  # every tick tracked (no hold, no landing)
+    assert node.mission.mode == MissionMode.FLYING  # every tick tracked (no hold, no landing)
     assert node.counters.teb_violations == 0, "a tick checked the new plan against the old plan's tube"
     node.tracking_tick()
     assert np.allclose(node._tracking_error, [-0.5, 0.0, 0.0])  # FAR is in force: the test saw the swap
