@@ -44,14 +44,21 @@ from pathlib import Path
 import numpy as np
 
 from scaffold_agents.eval.drone_link import SimDroneLink
-from scaffold_agents.eval.network import LinkModel, SimNetwork
+from scaffold_agents.eval.network import LinkModel, SimBus, SimNetwork
 from scaffold_agents.eval.outcomes import episode_outcomes
 from scaffold_agents.eval.variants import planning_for
 from scaffold_agents.record.report import compute_metrics
 from scaffold_agents.record.run_data import PlanRecord, RunData, StatusSeries, Truth
 from scaffold_agents.robot.blocks import build_blocks
-from scaffold_agents.robot.mission import MISSION_ENDED, MissionMode
 from scaffold_agents.robot.node import NodeOptions, RobotNode
+from scaffold_agents.robot.runner import (
+    Schedule,
+    bring_up,
+    missions_ended,
+    planning_period_s,
+    planning_step,
+    tracking_period_s,
+)
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet
 from scaffold_agents.sim.core import SimCore
@@ -273,87 +280,34 @@ def reference_conflicts(run: RunData, airborne: np.ndarray) -> dict:
     return {"episodes": count, "min_gap_m": None if min_gap is None else round(min_gap, 4)}
 
 
-# Over 80 lines. Not yet split into steps: it shares the robot loop schedule with robot/process.py, which the
-# refactoring issue unifies (issue 19).
-def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOptions()) -> EpisodeResult:  # noqa: C901
-    """Fly ``fleet`` once in simulated time; ``seed`` draws the network, the loop phases and (via the
-    fleet's ``sim.seed``) the lab's randomness."""
-    started = time.perf_counter()
-    rng = random.Random(seed)
-    clock = SimClock(T0)
-    core = SimCore(fleet, T0, crowd=load_crowd(fleet))
-    mocap = MocapSystem(fleet.mocap, core.rng_mocap, core.robot_ids + core.human_ids, T0)
+@dataclass
+class _Lab:
+    """The simulated lab: physics, firmware and crowd, the mocap sampling them, and the ground truth log."""
 
-    def capture(t: float) -> None:
-        robot_q = quaternions(core.drones.truth.attitude)
-        humans = core.human_positions(t)
-        positions = np.vstack([core.drones.truth.position, humans]) if len(humans) else core.drones.truth.position
-        quats = np.vstack([robot_q, np.tile(IDENTITY_QUATERNION, (len(humans), 1))]) if len(humans) else robot_q
-        mocap.capture(t, positions, quats)
+    core: SimCore
+    mocap: MocapSystem
+    truth_log: _TruthLog
 
-    core.add_sampler(fleet.mocap.rate_hz, capture)
-    truth_log = _TruthLog(fleet, core)
-    core.add_sampler(fleet.sim.truth_rate_hz, truth_log.sample)
+    @classmethod
+    def build(cls, fleet: Fleet) -> "_Lab":
+        core = SimCore(fleet, T0, crowd=load_crowd(fleet))
+        mocap = MocapSystem(fleet.mocap, core.rng_mocap, core.robot_ids + core.human_ids, T0)
 
-    link = LinkModel(options.delay_s, options.jitter_s, options.loss)
-    network = SimNetwork({r.id: link for r in fleet.robots}, seed=rng.getrandbits(32),
-                         wire_kinds=options.wire_kinds, scope=options.delay_scope)
-    recorder = _Recorder()
-    network.taps.append(recorder.tap)
+        def capture(t: float) -> None:
+            robot_q = quaternions(core.drones.truth.attitude)
+            humans = core.human_positions(t)
+            positions = np.vstack([core.drones.truth.position, humans]) if len(humans) else core.drones.truth.position
+            quats = np.vstack([robot_q, np.tile(IDENTITY_QUATERNION, (len(humans), 1))]) if len(humans) else robot_q
+            mocap.capture(t, positions, quats)
 
-    compute_ms: list[float] = []
-    planner_log: dict[str, list[tuple[float, str, str]]] = defaultdict(list)  # (t, status, reason) per search
-    nodes: list[RobotNode] = []
-    buses = []
-    for robot in fleet.robots:
-        bus = network.bus(robot.id, clock)
-        planning = planning_for(fleet, robot.id, options.variant)
+        core.add_sampler(fleet.mocap.rate_hz, capture)
+        truth_log = _TruthLog(fleet, core)
+        core.add_sampler(fleet.sim.truth_rate_hz, truth_log.sample)
+        return cls(core, mocap, truth_log)
 
-        def timed(inputs, _planning=planning, _bus=bus, _log=planner_log[robot.id]):
-            t_wall, t_cpu = time.perf_counter(), time.thread_time()
-            outputs = _planning(inputs)
-            if outputs.status != "none":
-                _log.append((inputs.t_now, outputs.status, outputs.reason))
-            spent = {"cpu": time.thread_time() - t_cpu, "wall": time.perf_counter() - t_wall}
-            if outputs.plan_ms is not None:
-                compute_ms.append(spent["cpu"] * 1e3)
-            _bus.send_delay_s = spent[options.compute] if isinstance(options.compute, str) else float(options.compute)
-            return outputs
-
-        blocks = build_blocks(fleet, robot.id, planning=timed)
-        node = RobotNode(fleet, robot.id, clock=clock, bus=bus, link=SimDroneLink(core.firmware(robot.id), clock),
-                         blocks=blocks, options=NodeOptions(auto_start=True))
-        nodes.append(node)
-        buses.append(bus)
-
-    tracking_dt = 1.0 / fleet.timing.tracking_rate_hz
-    planning_dt = 1.0 / fleet.timing.planning_rate_hz
-    starts = [T0 + (options.robots_start_s.get(r.id, 0.0) if isinstance(options.robots_start_s, dict)
-                    else options.robots_start_s) for r in fleet.robots]
-    node_started = [False] * len(nodes)
-    next_track = [start + rng.uniform(0.0, tracking_dt) for start in starts]
-    next_plan = [start + rng.uniform(0.0, planning_dt) for start in starts]
-    pose_keys = {body: keys.mocap(fleet.name, body) for body in mocap.body_ids}
-    max_time = options.max_time_s if options.max_time_s is not None else fleet.timing.mission_timeout_s
-    end = T0 + max_time
-    outcome = "timeout"
-    done_check = T0
-    cost: defaultdict[str, float] = defaultdict(float)  # CPU seconds by part: lab (sim + mocap), network, ...
-    ticks: defaultdict[str, int] = defaultdict(int)
-    while True:
-        t = min(min(next_track), min(next_plan), network.next_due, mocap.next_delivery)
-        if t > end:
-            break
-        c0 = time.thread_time()
-        core.advance(t)
-        clock.t = t
-        for i, node in enumerate(nodes):
-            if not node_started[i] and t >= starts[i]:  # as scaffold robot: subscribe, first status, then connect
-                node_started[i] = True
-                node.start()
-                node.status_tick(force=True)
-                node.mission.mode = MissionMode.CONNECTING
-        for frame in mocap.due(t):
+    def publish_mocap(self, network: SimNetwork, pose_keys: dict[str, str], t: float) -> None:
+        """The mocap frames due by ``t``, one pose per body, onto the network from the lab's endpoint."""
+        for frame in self.mocap.due(t):
             positions = frame.positions.tolist()
             orientations = frame.quaternions.tolist()
             velocities = frame.velocities.tolist()
@@ -363,58 +317,166 @@ def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOption
                                  orientation=tuple(orientations[k]), velocity=tuple(velocities[k]),
                                  seq=sequence[k], source="sim")
                 network.publish(LAB, pose_keys[body], pose, t)
+
+
+@dataclass
+class _Robot:
+    """One robot's node, its bus, and its two loops' schedules (from a random phase after its start)."""
+
+    node: RobotNode
+    bus: SimBus
+    start_s: float
+    tracking: Schedule
+    planning: Schedule
+    started: bool = False
+
+
+@dataclass
+class _Accounts:
+    """Where an episode's CPU went, by part (lab, network, tracking, planning), and how many ticks ran."""
+
+    cost: defaultdict[str, float] = field(default_factory=lambda: defaultdict(float))
+    ticks: defaultdict[str, int] = field(default_factory=lambda: defaultdict(int))
+    compute_ms: list[float] = field(default_factory=list)  # each search's CPU time
+    planner_log: defaultdict[str, list[tuple[float, str, str]]] = field(
+        default_factory=lambda: defaultdict(list))  # (t, status, reason) per search, per robot
+
+
+def _timed_planning(fleet: Fleet, robot_id: str, options: EpisodeOptions, bus: SimBus, accounts: _Accounts):
+    """The robot's planning cycle, timed: its plan leaves the bus when the computation would have ended."""
+    planning = planning_for(fleet, robot_id, options.variant)
+    planner_log = accounts.planner_log[robot_id]
+
+    def timed(inputs):
+        t_wall, t_cpu = time.perf_counter(), time.thread_time()
+        outputs = planning(inputs)
+        if outputs.status != "none":
+            planner_log.append((inputs.t_now, outputs.status, outputs.reason))
+        spent = {"cpu": time.thread_time() - t_cpu, "wall": time.perf_counter() - t_wall}
+        if outputs.plan_ms is not None:
+            accounts.compute_ms.append(spent["cpu"] * 1e3)
+        bus.send_delay_s = spent[options.compute] if isinstance(options.compute, str) else float(options.compute)
+        return outputs
+
+    return timed
+
+
+def _robots(fleet: Fleet, options: EpisodeOptions, lab: _Lab, network: SimNetwork, clock: SimClock,
+            rng: random.Random, accounts: _Accounts) -> list[_Robot]:
+    nodes, buses = [], []
+    for robot in fleet.robots:
+        bus = network.bus(robot.id, clock)
+        blocks = build_blocks(fleet, robot.id, planning=_timed_planning(fleet, robot.id, options, bus, accounts))
+        nodes.append(RobotNode(fleet, robot.id, clock=clock, bus=bus,
+                               link=SimDroneLink(lab.core.firmware(robot.id), clock), blocks=blocks,
+                               options=NodeOptions(auto_start=True)))
+        buses.append(bus)
+    late = options.robots_start_s
+    starts = [T0 + (late.get(r.id, 0.0) if isinstance(late, dict) else late) for r in fleet.robots]
+    tracking_dt, planning_dt = tracking_period_s(fleet), planning_period_s(fleet)
+    # Every robot's tracking phase, then every robot's planning phase: the draws' order fixes an episode.
+    tracking = [Schedule(tracking_dt, start + rng.uniform(0.0, tracking_dt)) for start in starts]
+    planning = [Schedule(planning_dt, start + rng.uniform(0.0, planning_dt)) for start in starts]
+    return [_Robot(*parts) for parts in zip(nodes, buses, starts, tracking, planning)]
+
+
+def _tick(robot: _Robot, t: float, accounts: _Accounts) -> None:
+    """The robot's loops due at ``t``; a planning cycle's compute time delays its plan and its next cycle."""
+    node, cost, ticks = robot.node, accounts.cost, accounts.ticks
+    if robot.tracking.due(t):
+        c = time.thread_time()
+        node.tracking_tick()
+        cost["tracking"] += time.thread_time() - c
+        ticks["tracking"] += 1
+        robot.tracking.ticked(t)
+    if robot.planning.due(t):
+        c = time.thread_time()
+        spent = 0.0
+
+        def cycle_done() -> None:  # the plan is out (late by the compute time), the status is not yet
+            nonlocal spent
+            cost["planning"] += time.thread_time() - c
+            ticks["planning"] += 1
+            spent, robot.bus.send_delay_s = robot.bus.send_delay_s, 0.0
+
+        planning_step(node, cycle_done)
+        robot.planning.ticked(t + spent)
+
+
+def _fly(fleet: Fleet, options: EpisodeOptions, clock: SimClock, lab: _Lab, network: SimNetwork,
+         robots: list[_Robot], accounts: _Accounts) -> str:
+    """Step every event in time order until every mission has ended ("completed") or time is up ("timeout")."""
+    pose_keys = {body: keys.mocap(fleet.name, body) for body in lab.mocap.body_ids}
+    max_time = options.max_time_s if options.max_time_s is not None else fleet.timing.mission_timeout_s
+    end, done_check, last_start = T0 + max_time, T0, max(r.start_s for r in robots)
+    cost = accounts.cost
+    while True:
+        t = min(min(r.tracking.next_s for r in robots), min(r.planning.next_s for r in robots),
+                network.next_due, lab.mocap.next_delivery)
+        if t > end:
+            return "timeout"
+        c0 = time.thread_time()
+        lab.core.advance(t)
+        clock.t = t
+        for robot in robots:
+            if not robot.started and t >= robot.start_s:  # as scaffold robot: subscribe, first status, connect
+                robot.started = True
+                bring_up(robot.node)
+        lab.publish_mocap(network, pose_keys, t)
         c1 = time.thread_time()
         for action in network.pop_due(t):
             action()
         c2 = time.thread_time()
         cost["lab"] += c1 - c0
         cost["network"] += c2 - c1
-        for i, node in enumerate(nodes):
-            if next_track[i] <= t:
-                c3 = time.thread_time()
-                node.tracking_tick()
-                cost["tracking"] += time.thread_time() - c3
-                ticks["tracking"] += 1
-                next_track[i] += tracking_dt
-                if next_track[i] <= t:
-                    next_track[i] = t + tracking_dt
-            if next_plan[i] <= t:
-                c3 = time.thread_time()
-                node.planning_tick()
-                cost["planning"] += time.thread_time() - c3
-                ticks["planning"] += 1
-                spent = buses[i].send_delay_s
-                buses[i].send_delay_s = 0.0
-                node.status_tick()
-                next_plan[i] += planning_dt
-                if next_plan[i] < t + spent:
-                    next_plan[i] = t + spent
+        for robot in robots:
+            _tick(robot, t, accounts)
         if t >= done_check:
             done_check = t + 0.1
-            if all(node_started) and all(node.mission.mode in MISSION_ENDED for node in nodes) \
-                    and t > max(starts) + 1.0:
-                outcome = "completed"
+            if all(r.started for r in robots) and missions_ended(r.node for r in robots) and t > last_start + 1.0:
                 # Let the last commands take effect (a landed drone's motors cut) before the truth ends.
-                core.advance(t + SETTLE_S)
-                break
-    for node in nodes:
-        node.status_tick(force=True)
-    truth = truth_log.truth()
+                lab.core.advance(t + SETTLE_S)
+                return "completed"
+
+
+def _score(fleet: Fleet, seed: int, options: EpisodeOptions, lab: _Lab, network: SimNetwork, recorder: _Recorder,
+           robots: list[_Robot], accounts: _Accounts, outcome: str, sim_end: float, started: float) -> EpisodeResult:
+    truth = lab.truth_log.truth()
     run = RunData(
         fleet=fleet, log_path=Path("<fast-time harness>"), truth=truth, plans=dict(recorder.plans),
         statuses=dict(recorder.statuses), poses={}, liveliness=[], recorder_stats=None,
-        message_counts=dict(network.sent), first_log_time=T0, last_log_time=clock.t, truncated=False,
+        message_counts=dict(network.sent), first_log_time=T0, last_log_time=sim_end, truncated=False,
         problem="", unreadable=0,
     )
     metrics, score = compute_metrics(run)
     metrics["outcome"] = outcome
     metrics["reference_conflicts"] = reference_conflicts(run, score.airborne)
-    metrics["outcomes"] = episode_outcomes(run, score, metrics, planner_log, outcome)
-    metrics["rejected_messages"] = {n.robot.id: buses[i].rejections.snapshot() for i, n in enumerate(nodes)}
+    metrics["outcomes"] = episode_outcomes(run, score, metrics, accounts.planner_log, outcome)
+    metrics["rejected_messages"] = {r.node.robot.id: r.bus.rejections.snapshot() for r in robots}
     return EpisodeResult(
-        seed=seed, variant=options.variant, outcome=outcome, sim_time_s=clock.t - T0,
+        seed=seed, variant=options.variant, outcome=outcome, sim_time_s=sim_end - T0,
         wall_time_s=time.perf_counter() - started, metrics=metrics,
         path_length_m=_path_lengths(truth, [r.id for r in fleet.robots]),
-        plan_compute_ms=compute_ms, truth=truth if options.keep_series else None,
-        cpu_by_part_s={k: round(v, 3) for k, v in cost.items()}, ticks=dict(ticks),
+        plan_compute_ms=accounts.compute_ms, truth=truth if options.keep_series else None,
+        cpu_by_part_s={k: round(v, 3) for k, v in accounts.cost.items()}, ticks=dict(accounts.ticks),
     )
+
+
+def run_episode(fleet: Fleet, seed: int, options: EpisodeOptions = EpisodeOptions()) -> EpisodeResult:
+    """Fly ``fleet`` once in simulated time; ``seed`` draws the network, the loop phases and (via the
+    fleet's ``sim.seed``) the lab's randomness."""
+    started = time.perf_counter()
+    rng = random.Random(seed)
+    clock = SimClock(T0)
+    lab = _Lab.build(fleet)
+    link = LinkModel(options.delay_s, options.jitter_s, options.loss)
+    network = SimNetwork({r.id: link for r in fleet.robots}, seed=rng.getrandbits(32),
+                         wire_kinds=options.wire_kinds, scope=options.delay_scope)
+    recorder = _Recorder()
+    network.taps.append(recorder.tap)
+    accounts = _Accounts()
+    robots = _robots(fleet, options, lab, network, clock, rng, accounts)
+    outcome = _fly(fleet, options, clock, lab, network, robots, accounts)
+    for robot in robots:
+        robot.node.status_tick(force=True)
+    return _score(fleet, seed, options, lab, network, recorder, robots, accounts, outcome, clock.t, started)

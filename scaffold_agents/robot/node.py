@@ -248,6 +248,12 @@ class RobotNode:
             self.link.emergency_stop()
             self.link.send_stop()
 
+    def land_here(self) -> str:
+        """Land where the robot is now, as an operator's land command does; returns what was done."""
+        with self._lock:
+            position = self._pose.position if self._pose is not None else None
+            return self.mission.command("land", None, position)
+
     # -- tracking loop ----------------------------------------------------------------------
     def tracking_tick(self) -> None:
         now = self.clock.now()

@@ -25,9 +25,17 @@ from scaffold_agents.robot.crazyflie_link import (
     default_toc_cache_dir,
     prepare_toc_cache,
 )
-from scaffold_agents.robot.mission import MISSION_ENDED, NOTHING_TO_LAND, MissionMode
 from scaffold_agents.robot.node import NodeOptions, RobotNode
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
+from scaffold_agents.robot.runner import (
+    Schedule,
+    bring_up,
+    land_on_signal,
+    missions_ended,
+    planning_period_s,
+    planning_step,
+    tracking_period_s,
+)
 from scaffold_agents.runtime.bus import WallClock
 from scaffold_agents.runtime.config import load_fleet
 from scaffold_agents.runtime.realtime import COMMS_PRIORITY, make_realtime
@@ -75,7 +83,7 @@ REALTIME_PRIORITY_THREADS = COMMS_PRIORITY
 
 
 class _Loop(threading.Thread):
-    """Calls ``fn`` every ``period_s`` on an absolute schedule; a tick that overruns is not made up."""
+    """Calls ``fn`` on the runner's schedule (every ``period_s``; a tick that overruns is not made up)."""
 
     def __init__(self, name: str, period_s: float, fn, stop: threading.Event, realtime: bool = False) -> None:
         super().__init__(name=name, daemon=True)
@@ -88,19 +96,17 @@ class _Loop(threading.Thread):
     def run(self) -> None:
         if self.realtime:
             make_realtime(f"{self.name} loop", priority=REALTIME_PRIORITY_TRACKING)
-        next_tick = time.monotonic()
+        schedule = Schedule(self.period_s, time.monotonic())
         while not self.stop.is_set():
             try:
                 self.fn()
             except Exception:
                 self.errors += 1
                 log.exception("%s tick failed", self.name)
-            next_tick += self.period_s
-            delay = next_tick - time.monotonic()
+            schedule.ticked(time.monotonic())
+            delay = schedule.next_s - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            else:
-                next_tick = time.monotonic()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,23 +150,20 @@ def run(args: argparse.Namespace) -> int:
     node = RobotNode(fleet, args.id, clock=WallClock(), bus=transport, link=link, blocks=blocks,
                      options=NodeOptions(auto_start=not args.wait_for_takeoff,
                                          impairment=Impairment(loss=args.loss) if args.loss else None))
-    node.start()
-    node.status_tick(force=True)
+    bring_up(node)
     exit_code = 0
     tracking = planning = None
     try:
         _connect_with_retries(link, node, stop, RECONNECT_WITHIN_S * 2)
         if stop.is_set():
             return 0
-        tracking = _Loop("tracking", 1.0 / fleet.timing.tracking_rate_hz, node.tracking_tick, loops_stop,
-                         realtime=True)
-        planning = _Loop("planning", 1.0 / fleet.timing.planning_rate_hz,
-                         lambda: (node.planning_tick(), node.status_tick()), loops_stop)
+        tracking = _Loop("tracking", tracking_period_s(fleet), node.tracking_tick, loops_stop, realtime=True)
+        planning = _Loop("planning", planning_period_s(fleet), lambda: planning_step(node), loops_stop)
         tracking.start()
         planning.start()
         exit_code = _supervise(node, link, stop)
-        if signals["count"] and node.mission.mode not in NOTHING_TO_LAND:
-            exit_code = _land_before_exit(node, signals)
+        if signals["count"] and land_on_signal(node):
+            exit_code = _wait_for_landing(node, signals)
     except LinkError as exc:
         node.mission.fail(str(exc))
         log.error("%s", exc)
@@ -181,7 +184,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _connect_with_retries(link: CrazyflieLink, node: RobotNode, stop: threading.Event, within_s: float) -> None:
     deadline = time.monotonic() + within_s
-    node.mission.mode = MissionMode.CONNECTING
     while not stop.is_set():
         try:
             link.connect()
@@ -226,20 +228,17 @@ def _supervise(node: RobotNode, link: CrazyflieLink, stop: threading.Event) -> i
     return 0
 
 
-def _land_before_exit(node: RobotNode, signals: dict) -> int:
-    """SIGINT/SIGTERM in flight: land where we are (the loops keep running), then exit.
+def _wait_for_landing(node: RobotNode, signals: dict) -> int:
+    """SIGINT/SIGTERM in flight began a landing where we are: wait for it (the loops keep running), then exit.
 
     A second signal gives up on the landing: the loops stop and the drone's
     watchdog levels it out and cuts the motors.
     """
     log.info("signal received in flight: landing before exit")
-    with node._lock:
-        position = node._pose.position if node._pose is not None else None
-        node.mission.command("land", None, position)
     first = signals["count"]
     deadline = time.monotonic() + LAND_TIMEOUT_S
     while time.monotonic() < deadline and signals["count"] == first:
-        if node.mission.mode in MISSION_ENDED:
+        if missions_ended([node]):
             return 0
         time.sleep(0.05)
     log.warning("landing not finished (%s): giving up", node.mission.mode)

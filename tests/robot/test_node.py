@@ -23,6 +23,7 @@ from scaffold_agents.robot.node import COMMAND_LOG_LENGTH, RobotNode
 from scaffold_agents.robot.planner.problem import Plan
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.planning import PlanningInputs, PlanningOutputs
+from scaffold_agents.robot.runner import land_on_signal
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import load_fleet
 from scaffold_agents.runtime.transport import Received
@@ -106,3 +107,11 @@ def test_the_command_log_keeps_the_last_commands_only(node):
     assert len(node.command_log) == COMMAND_LOG_LENGTH
     assert "(seq 50)" in node.command_log[0] and f"(seq {COMMAND_LOG_LENGTH + 49})" in node.command_log[-1]
     assert node.counters.commands_accepted == COMMAND_LOG_LENGTH + 50
+
+
+def test_a_stop_signal_lands_a_flying_robot_where_it_is_and_leaves_a_grounded_one(node):
+    assert land_on_signal(node)
+    assert node.mission.goal == (WHERE[0], WHERE[1], 0.0)
+    node.mission.mode = MissionMode.GROUNDED
+    node.mission.goal = (6.0, 5.0, 0.0)
+    assert not land_on_signal(node) and node.mission.goal == (6.0, 5.0, 0.0)
