@@ -20,7 +20,7 @@ from typing import Annotated, Any, ClassVar, Literal, Union
 
 import msgpack
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema, model_validator
 
 from scaffold_agents.robot.mission import MissionMode
 
@@ -204,8 +204,9 @@ def _mission_mode(value: Any) -> Any:
 
 
 # The mission's modes (robot/mission.py), one list for both so they cannot drift; on the wire, the members'
-# strings (a str enum packs as its string).
-Mode = Annotated[MissionMode, BeforeValidator(_mission_mode)]
+# strings (a str enum packs as its string); its JSON schema the strings inline, as when it was a Literal.
+Mode = Annotated[MissionMode, BeforeValidator(_mission_mode),
+                 WithJsonSchema({"enum": [mode.value for mode in MissionMode], "title": "Mode", "type": "string"})]
 
 
 class Status(Message):

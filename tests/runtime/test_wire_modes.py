@@ -5,6 +5,7 @@ from __future__ import annotations
 import msgpack
 import pytest
 
+from scaffold_agents.record import schemas
 from scaffold_agents.robot.mission import MISSION_ENDED, MissionMode
 from scaffold_agents.runtime import wire
 
@@ -55,3 +56,9 @@ def test_a_mode_that_is_not_one_is_a_schema_error():
 
 def test_a_status_as_json_carries_the_string():
     assert '"mode":"landed"' in _status(MissionMode.LANDED).model_dump_json()
+
+
+def test_the_logged_schema_of_the_mode_is_the_inline_list_it_was():
+    schema = schemas.message_schema(wire.Status)
+    assert schema["properties"]["mode"] == {"enum": list(WIRE_MODES), "title": "Mode", "type": "string"}
+    assert "$defs" not in schema
