@@ -3,7 +3,9 @@
 Threads: zenoh's callback threads feed the node; a tracking thread ticks at the
 tracking rate; a planning thread ticks at the planning rate and publishes the
 status; the main thread owns the drone link (connect, watch, reconnect) and
-the signals (SIGINT/SIGTERM land first, then exit).
+the signals (SIGINT/SIGTERM land first, then exit). How the node is run (its
+start, the loops' schedule, when to land) is :mod:`scaffold_agents.robot.runner`'s,
+shared with the fast-time harness; this module is the real-world wiring.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from scaffold_agents.robot.crazyflie_link import (
     default_toc_cache_dir,
     prepare_toc_cache,
 )
-from scaffold_agents.robot.node import NodeOptions, RobotNode
+from scaffold_agents.robot.node import Blocks, NodeOptions, RobotNode
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.robot.runner import (
     Schedule,
@@ -37,7 +39,7 @@ from scaffold_agents.robot.runner import (
     tracking_period_s,
 )
 from scaffold_agents.runtime.bus import WallClock
-from scaffold_agents.runtime.config import load_fleet
+from scaffold_agents.runtime.config import Fleet, load_fleet
 from scaffold_agents.runtime.realtime import COMMS_PRIORITY, make_realtime
 from scaffold_agents.runtime.transport import Impairment, Transport
 
@@ -109,6 +111,22 @@ class _Loop(threading.Thread):
                 time.sleep(delay)
 
 
+class _Signals:
+    """SIGINT/SIGTERM: each is counted (a second one gives up a landing) and sets ``stop``."""
+
+    def __init__(self) -> None:
+        self.stop = threading.Event()
+        self.count = 0
+
+    def install(self) -> None:
+        signal.signal(signal.SIGINT, self._on_signal)
+        signal.signal(signal.SIGTERM, self._on_signal)
+
+    def _on_signal(self, signum, frame) -> None:
+        self.count += 1
+        self.stop.set()
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level, format=f"%(asctime)s {args.id} %(name)s %(levelname)s: %(message)s")
     logging.getLogger("cflib").setLevel(logging.WARNING)
@@ -121,24 +139,9 @@ def run(args: argparse.Namespace) -> int:
     log.info("cflib TOC cache: %s", toc_cache or "off")
     # Short GIL slices: the tracking thread must not wait behind the planner for long.
     sys.setswitchinterval(0.0005)
-    stop = threading.Event()  # set by SIGINT/SIGTERM
-    loops_stop = threading.Event()
-    signals = {"count": 0}
-
-    def on_signal(signum, frame):
-        signals["count"] += 1
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-
-    log.info("computing or loading the tracking error bound; starting the planning worker")
-    try:
-        worker = PlanningWorker(str(args.fleet), args.id)
-    except WorkerError as exc:
-        raise UserError(f"robot {args.id}: {exc}") from None
-    blocks = build_blocks(fleet, args.id, planning=worker)
-    log.info("TEB %s m", [round(float(v), 3) for v in blocks.tracking_error_bound_m])
+    signals = _Signals()
+    signals.install()
+    worker, blocks = _planning_blocks(args, fleet)
     # Every thread that can hold the GIL the tracking loop waits for (zenoh's and cflib's
     # callbacks, the planning loop) must not sit preempted behind other processes while
     # holding it: the threads created from here on inherit a real-time priority below the
@@ -151,35 +154,53 @@ def run(args: argparse.Namespace) -> int:
                      options=NodeOptions(auto_start=not args.wait_for_takeoff,
                                          impairment=Impairment(loss=args.loss) if args.loss else None))
     bring_up(node)
-    exit_code = 0
-    tracking = planning = None
     try:
-        _connect_with_retries(link, node, stop, RECONNECT_WITHIN_S * 2)
-        if stop.is_set():
-            return 0
-        tracking = _Loop("tracking", tracking_period_s(fleet), node.tracking_tick, loops_stop, realtime=True)
-        planning = _Loop("planning", planning_period_s(fleet), lambda: planning_step(node), loops_stop)
-        tracking.start()
-        planning.start()
-        exit_code = _supervise(node, link, stop)
-        if signals["count"] and land_on_signal(node):
-            exit_code = _wait_for_landing(node, signals)
-    except LinkError as exc:
-        node.mission.fail(str(exc))
-        log.error("%s", exc)
-        exit_code = 3
+        return _fly(node, link, signals)
     finally:
-        loops_stop.set()
-        for loop in (tracking, planning):
-            if loop is not None:
-                loop.join(timeout=2.0)
         node.status_tick(force=True)
         node.planning_tick()  # a last plan (grounded / estopped) so peers know where we stay
         time.sleep(0.1)
         link.close()
         transport.close()
         worker.close()
-    return exit_code
+
+
+def _planning_blocks(args: argparse.Namespace, fleet: Fleet) -> tuple[PlanningWorker, Blocks]:
+    """The planning worker process, and the blocks that plan through it."""
+    log.info("computing or loading the tracking error bound; starting the planning worker")
+    try:
+        worker = PlanningWorker(str(args.fleet), args.id)
+    except WorkerError as exc:
+        raise UserError(f"robot {args.id}: {exc}") from None
+    blocks = build_blocks(fleet, args.id, planning=worker)
+    log.info("TEB %s m", [round(float(v), 3) for v in blocks.tracking_error_bound_m])
+    return worker, blocks
+
+
+def _fly(node: RobotNode, link: CrazyflieLink, signals: _Signals) -> int:
+    """Connect the drone, run the two loops until the mission fails or a signal comes (then land), stop them."""
+    loops_stop = threading.Event()
+    loops: list[_Loop] = []
+    try:
+        _connect_with_retries(link, node, signals.stop, RECONNECT_WITHIN_S * 2)
+        if signals.stop.is_set():
+            return 0
+        loops = [_Loop("tracking", tracking_period_s(node.fleet), node.tracking_tick, loops_stop, realtime=True),
+                 _Loop("planning", planning_period_s(node.fleet), lambda: planning_step(node), loops_stop)]
+        for loop in loops:
+            loop.start()
+        exit_code = _supervise(node, link, signals.stop)
+        if signals.count and land_on_signal(node):
+            exit_code = _wait_for_landing(node, signals)
+        return exit_code
+    except LinkError as exc:
+        node.mission.fail(str(exc))
+        log.error("%s", exc)
+        return 3
+    finally:
+        loops_stop.set()
+        for loop in loops:
+            loop.join(timeout=2.0)
 
 
 def _connect_with_retries(link: CrazyflieLink, node: RobotNode, stop: threading.Event, within_s: float) -> None:
@@ -228,16 +249,16 @@ def _supervise(node: RobotNode, link: CrazyflieLink, stop: threading.Event) -> i
     return 0
 
 
-def _wait_for_landing(node: RobotNode, signals: dict) -> int:
+def _wait_for_landing(node: RobotNode, signals: _Signals) -> int:
     """SIGINT/SIGTERM in flight began a landing where we are: wait for it (the loops keep running), then exit.
 
     A second signal gives up on the landing: the loops stop and the drone's
     watchdog levels it out and cuts the motors.
     """
     log.info("signal received in flight: landing before exit")
-    first = signals["count"]
+    first = signals.count
     deadline = time.monotonic() + LAND_TIMEOUT_S
-    while time.monotonic() < deadline and signals["count"] == first:
+    while time.monotonic() < deadline and signals.count == first:
         if missions_ended([node]):
             return 0
         time.sleep(0.05)
