@@ -20,7 +20,9 @@ from typing import Annotated, Any, ClassVar, Literal, Union
 
 import msgpack
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, WithJsonSchema, model_validator
+
+from scaffold_agents.robot.mission import MissionMode
 
 SCHEMA_VERSION = 1
 ARRAY_EXT = 1
@@ -191,10 +193,20 @@ class Plan(Message):
         return self
 
 
-Mode = Literal[
-    "starting", "connecting", "grounded", "taking_off", "flying", "holding", "landing",
-    "landed", "estopped", "failed",
-]
+def _mission_mode(value: Any) -> Any:
+    # A decoded string becomes its member; anything else but a member fails the strict check after this.
+    if isinstance(value, str) and not isinstance(value, MissionMode):
+        try:
+            return MissionMode(value)
+        except ValueError:
+            raise ValueError(f"{value[:32]!r} is not a mission mode ({', '.join(MissionMode)})") from None
+    return value
+
+
+# The mission's modes (robot/mission.py), one list for both so they cannot drift; on the wire, the members'
+# strings (a str enum packs as its string); its JSON schema the strings inline, as when it was a Literal.
+Mode = Annotated[MissionMode, BeforeValidator(_mission_mode),
+                 WithJsonSchema({"enum": [mode.value for mode in MissionMode], "title": "Mode", "type": "string"})]
 
 
 class Status(Message):
