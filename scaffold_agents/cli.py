@@ -23,7 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("scaffold_agents.sim.lab_cmd", "run the simulated lab: Crazyflies over CRTP/UDP, humans, mocap on Zenoh"),
     "router": ("scaffold_agents.launch.router", "run a zenoh router (the fleet's endpoint, TLS and access control)"),
     "mocap": ("scaffold_agents.mocap.bridge_cmd", "republish a real motion-capture system on Zenoh"),
-    "teb": ("scaffold_agents.robot.fastrack.teb_cmd",
+    "teb": ("scaffold_agents.robot.teb_cmd",
             "compute (or load from cache) the tracking error bound and controller"),
     "record": ("scaffold_agents.record.record_cmd", "log every fleet message to an MCAP file"),
     "report": ("scaffold_agents.record.report_cmd", "turn a run's log into metrics.json and figures"),

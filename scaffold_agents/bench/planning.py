@@ -77,8 +77,8 @@ def _percentile(values, q: float) -> float:
 def _teb(robot_type) -> tuple[np.ndarray, str]:
     """The tracking error bound for a robot type: FaSTrack's, or a labelled stand-in."""
     try:
-        from scaffold_agents.robot.fastrack.cache import load_or_compute
         from scaffold_agents.robot.fastrack.params import FastrackParams
+        from scaffold_agents.robot.teb_cache import load_or_compute
 
         solution = load_or_compute(FastrackParams.from_robot_type(robot_type), margin_m=robot_type.teb_margin_m)
         teb = np.asarray(solution.tracking_error_bound_m, dtype=np.float64).reshape(3)
@@ -179,19 +179,19 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
     ``teb_m``: use this TEB for every robot instead of asking the FaSTrack block.
     ``humans_ahead_s``: how long the humans have been walking (and observed) at take-off.
     """
-    from scaffold_agents.human_pred.fleet import model_from_fleet
     from scaffold_agents.human_pred.predictor import HumanPredictor
     from scaffold_agents.human_pred.risk import CollisionRisk
+    from scaffold_agents.robot.block_settings import model_from_fleet, planner_config_from_fleet
     from scaffold_agents.robot.planner.checker import check_plan
     from scaffold_agents.robot.planner.planner import TrajectoryPlanner
-    from scaffold_agents.robot.planner.problem import PeerPlan, PlannerConfig, PlanRequest
+    from scaffold_agents.robot.planner.problem import PeerPlan, PlanRequest
 
     log = _log if progress else (lambda message: None)
     log("bench planning: building the prediction model ...")
     model = model_from_fleet(fleet)
     config = dict(human_speed_mps=max(fleet.prediction.human_speed_mps, float(model.reach_speed)))
     config.update(overrides or {})
-    cfg = PlannerConfig.from_fleet(fleet, **config)
+    cfg = planner_config_from_fleet(fleet, **config)
     walkers = [_Walker(h, model.graph) for h in fleet.humans]
     predictors = [HumanPredictor(model, h.id) for h in fleet.humans]
 

@@ -43,11 +43,11 @@ import numpy as np
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.human_pred.calibration import CoverageTally
-from scaffold_agents.human_pred.fleet import model_from_fleet
 from scaffold_agents.human_pred.goals import infer_goals
 from scaffold_agents.human_pred.model import boltzmann, q_at_points
 from scaffold_agents.human_pred.predictor import HumanPredictor, ModelSettings, PredictionModel
 from scaffold_agents.human_pred.risk import CollisionRisk
+from scaffold_agents.robot.block_settings import model_from_fleet
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_FLEET = ROOT / "deploy" / "paper.toml"

@@ -71,11 +71,11 @@ def _controller_call_us(solution, actuator, rng: np.random.Generator, calls: int
 
 
 def run(args: argparse.Namespace) -> dict:
-    from scaffold_agents.robot.fastrack.cache import load_or_compute
     from scaffold_agents.robot.fastrack.closed_loop import Plant, run_monte_carlo
     from scaffold_agents.robot.fastrack.controller import ActuatorMap
     from scaffold_agents.robot.fastrack.params import FastrackParams
     from scaffold_agents.robot.fastrack.tracking_error_bound import GROUPS, continuous_game_bound
+    from scaffold_agents.robot.teb_cache import load_or_compute
 
     if args.episodes < 1 or args.duration <= 0:
         raise UserError("--episodes must be >= 1 and --duration > 0")

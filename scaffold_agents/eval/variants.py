@@ -91,7 +91,7 @@ def _fixed_beta_model(fleet: Fleet):
     key = (structure_key(fleet), "fixed_beta")
     model = _models.get(key)
     if model is None:
-        from scaffold_agents.human_pred.fleet import model_from_fleet
+        from scaffold_agents.robot.block_settings import model_from_fleet
 
         model = _models[key] = model_from_fleet(fleet, betas=[max(fleet.prediction.betas)])
     return model

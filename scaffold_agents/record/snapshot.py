@@ -44,7 +44,7 @@ def snapshot_time(run, score) -> float | None:
 
 def build_model(fleet):
     """The same static model the robots build from the fleet file."""
-    from scaffold_agents.human_pred.fleet import model_from_fleet
+    from scaffold_agents.robot.block_settings import model_from_fleet
 
     return model_from_fleet(fleet)
 

@@ -8,18 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from scaffold_agents.human_pred.fleet import model_from_fleet
 from scaffold_agents.human_pred.predictor import PredictionModel
-from scaffold_agents.robot.fastrack.cache import load_or_compute
+from scaffold_agents.robot.block_settings import model_from_fleet, planner_config_from_fleet
 from scaffold_agents.robot.fastrack.controller import ActuatorMap, TrackingController
 from scaffold_agents.robot.fastrack.latency import blind_drift_m, latency_growth_m
 from scaffold_agents.robot.fastrack.params import FastrackParams
 from scaffold_agents.robot.node import Blocks, PlanningFn
 from scaffold_agents.robot.planner.fallback import WaitingMap, people_traffic
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner, warm_up
-from scaffold_agents.robot.planner.problem import PlannerConfig
 from scaffold_agents.robot.planning import OwnPose, PlanningCycle, PlanningInputs, RobotPlanningSpec
 from scaffold_agents.robot.target import TargetSettings
+from scaffold_agents.robot.teb_cache import load_or_compute
 from scaffold_agents.runtime.config import Fleet
 from scaffold_agents.runtime.wire import Mode
 
@@ -63,7 +62,7 @@ def build_planning_cycle(fleet: Fleet, robot_id: str) -> PlanningCycle:
             return solution.tracking_error_bound_m + blind_drift_m(solution, pose_age_s)
         return solution.tracking_error_bound_m + latency_growth_m(solution, min(max(pose_age_s, 0.0), cap_s))
 
-    config = PlannerConfig.from_fleet(fleet)
+    config = planner_config_from_fleet(fleet)
     warm_up(config)
     spec = RobotPlanningSpec(
         priority=robot.priority,

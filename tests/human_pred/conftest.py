@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from scaffold_agents.human_pred.fleet import model_from_fleet
 from scaffold_agents.human_pred.predictor import PredictionModel
+from scaffold_agents.robot.block_settings import model_from_fleet
 from scaffold_agents.runtime.config import load_fleet
 
 PAPER = Path(__file__).resolve().parents[2] / "deploy" / "paper.toml"

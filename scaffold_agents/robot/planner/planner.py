@@ -1,6 +1,6 @@
 """One planning cycle, end to end: splice, obstacle map, human window, search, output.
 
-    planner = TrajectoryPlanner(PlannerConfig.from_fleet(fleet))
+    planner = TrajectoryPlanner(config)   # a PlannerConfig; robot/block_settings.py makes one from a fleet file
     result = planner.plan(PlanRequest(t_now, position, goal, v_p, teb, radius, priority,
                                       peers=..., risk=..., previous=last_plan))
     fly(result.plan)          # always flyable, also when result.status == "failed"

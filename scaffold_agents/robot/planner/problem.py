@@ -13,14 +13,11 @@ above every robot that is not (:func:`rank`; docs/safety.md, rule 4).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Callable, Literal
+from typing import Callable, Literal
 
 import numpy as np
 
 from scaffold_agents.robot.planner.trajectory import Trajectory
-
-if TYPE_CHECKING:
-    from scaffold_agents.runtime.config import Fleet
 
 # risk(xy (N, 2), t (N,), half_width (2,) or (N, 2)) -> (N,) probability that some human's
 # centre lies in the box [x - hw_x, x + hw_x] x [y - hw_y, y + hw_y] at time t.
@@ -50,7 +47,8 @@ class PlannerConfig:
     """The fleet-wide settings the planner needs, as plain numbers.
 
     ``obstacles`` is a tuple of ``(min_xyz, max_xyz)`` boxes. Build it from a
-    fleet file with :meth:`from_fleet`; the defaults match the fleet file's.
+    fleet file with ``scaffold_agents.robot.block_settings.planner_config_from_fleet``;
+    the defaults match the fleet file's.
     """
 
     arena_min: tuple[float, float, float]
@@ -105,54 +103,10 @@ class PlannerConfig:
         if self.commit_horizon_s <= 0 or self.max_plan_duration_s <= 0:
             raise ValueError("commit_horizon_s and max_plan_duration_s must be positive")
 
-    @classmethod
-    def from_fleet(cls, fleet: "Fleet", **overrides) -> "PlannerConfig":
-        """Settings from a validated fleet file; keyword arguments override single fields."""
-        values: dict[str, Any] = dict(
-            arena_min=tuple(fleet.arena.min),
-            arena_max=tuple(fleet.arena.max),
-            obstacles=tuple((tuple(o.min), tuple(o.max)) for o in fleet.obstacles),
-            resolution_m=fleet.planner.resolution_m,
-            flight_height_m=fleet.planner.flight_height_m,
-            z_levels=fleet.planner.z_levels,
-            max_plan_duration_s=fleet.planner.max_plan_duration_s,
-            goal_tolerance_m=fleet.planner.goal_tolerance_m,
-            p_th=fleet.safety.p_th,
-            human_height_m=fleet.safety.human_height_m,
-            clock_skew_bound_s=fleet.safety.clock_skew_bound_s,
-            delay_bound_s=fleet.safety.delay_bound_s,
-            planning_rate_hz=fleet.timing.planning_rate_hz,
-            commit_horizon_s=fleet.timing.commit_horizon_s,
-            peer_timeout_s=fleet.timing.peer_timeout_s,
-            human_speed_mps=_walking_speed_bound(fleet),
-            human_horizon_s=fleet.prediction.horizon_s,
-            human_check_step_s=min(0.05, fleet.prediction.time_step_s),
-        )
-        if fleet.humans:
-            values["human_radius_m"] = max(h.radius_m for h in fleet.humans)
-        values.update(overrides)
-        return cls(**values)
-
     @property
     def obstacle_array(self) -> np.ndarray:
         """(B, 2, 3) float64: [b, 0] = min corner, [b, 1] = max corner."""
         return np.array(self.obstacles, dtype=np.float64).reshape(-1, 2, 3)
-
-
-def _walking_speed_bound(fleet: "Fleet") -> float:
-    """The fastest a predicted human moves: the predictor's fastest speed class.
-
-    The dense risk sampling grows each footprint by this speed times half a slice,
-    which is only sound if no predicted human moves faster (pass the prediction
-    model's ``reach_speed`` explicitly when it is configured differently).
-    """
-    speed = float(fleet.prediction.human_speed_mps)
-    try:
-        from scaffold_agents.human_pred.predictor import ModelSettings
-
-        return speed * max(1.0, max(ModelSettings().speed_factors))
-    except Exception:  # the predictor's defaults unavailable: a generous bound
-        return speed * 1.5
 
 
 @dataclass(frozen=True, eq=False)

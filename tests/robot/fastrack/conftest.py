@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.controller import ActuatorMap
 from scaffold_agents.robot.fastrack.params import FastrackParams
+from scaffold_agents.robot.teb_cache import load_or_compute
 from scaffold_agents.runtime.config import load_fleet
 from tests.conftest import ROOT
 

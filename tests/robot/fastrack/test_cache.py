@@ -11,8 +11,9 @@ import sys
 import numpy as np
 import pytest
 
-from scaffold_agents.robot.fastrack.cache import cache_path, default_cache_dir, load_or_compute
-from scaffold_agents.robot.fastrack.tracking_error_bound import SolverSettings
+from scaffold_agents.robot.fastrack.tables import axes_from_arrays, solution_arrays, table_key
+from scaffold_agents.robot.fastrack.tracking_error_bound import SolverSettings, compute_solution
+from scaffold_agents.robot.teb_cache import cache_path, default_cache_dir, load_or_compute
 from tests.conftest import ROOT
 
 FAST = SolverSettings(grid_points=61, min_periods=2.0, max_periods=3.0)  # the cache does not care how good the tables are
@@ -24,6 +25,24 @@ def test_default_dir_follows_the_environment(monkeypatch, tmp_path):
     monkeypatch.delenv("SCAFFOLD_CACHE_DIR")
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert default_cache_dir() == tmp_path / "home" / ".cache" / "scaffold-agents" / "fastrack"
+
+
+def test_the_tables_go_to_arrays_and_back_without_a_file(paper_params):
+    solution = compute_solution(paper_params, FAST)
+    key = table_key(paper_params, FAST)
+    arrays = solution_arrays(solution, key)
+    axes, compute_s = axes_from_arrays(arrays, paper_params, key)
+    assert compute_s == solution.compute_s and len(axes) == 2
+    for a, b in zip(solution.axes, axes):
+        np.testing.assert_array_equal(a.hold_values, b.hold_values)
+        np.testing.assert_array_equal(a.controls, b.controls)
+        assert (a.level, a.bound_terms, a.grid, a.game) == (b.level, b.bound_terms, b.grid, b.game)
+    other = dataclasses.replace(paper_params, planner_speed_mps=0.3)
+    with pytest.raises(ValueError, match="other parameters"):
+        axes_from_arrays(arrays, other, table_key(other, FAST))
+    arrays["controls_0"] = arrays["controls_0"][:-1]
+    with pytest.raises(ValueError, match="shape"):
+        axes_from_arrays(arrays, paper_params, key)
 
 
 def test_miss_then_hit_gives_the_same_solution(paper_params, tmp_path):
@@ -80,9 +99,10 @@ def test_a_bad_file_is_recomputed_not_trusted(paper_params, tmp_path, damage):
 
 CHILD = """
 import json, sys
-from scaffold_agents.robot.fastrack.cache import load_or_compute
 from scaffold_agents.robot.fastrack.params import FastrackParams
-from scaffold_agents.robot.fastrack.tracking_error_bound import SolverSettings
+from scaffold_agents.robot.fastrack.tables import axes_from_arrays, solution_arrays, table_key
+from scaffold_agents.robot.fastrack.tracking_error_bound import SolverSettings, compute_solution
+from scaffold_agents.robot.teb_cache import load_or_compute
 params = FastrackParams(**json.loads(sys.argv[1]))
 s = load_or_compute(params, cache_dir=sys.argv[2], settings=SolverSettings(grid_points=61, min_periods=2.0, max_periods=3.0))
 print(json.dumps({"teb": list(s.tracking_error_bound_m), "cache": s.extra["cache"]}))

@@ -63,9 +63,9 @@ def test_without_disturbance_the_smooth_controller_does_most_of_the_work(paper_s
 def test_an_asymmetric_thrust_range_iterates_longer_and_still_holds(tmp_path):
     """With more push up than down the z game converges more slowly; iterating until the level
     set stops rising (not a fixed horizon) keeps it invariant."""
-    from scaffold_agents.robot.fastrack.cache import load_or_compute
     from scaffold_agents.robot.fastrack.controller import ActuatorMap
     from scaffold_agents.robot.fastrack.params import FastrackParams
+    from scaffold_agents.robot.teb_cache import load_or_compute
     from scaffold_agents.runtime.config import RobotType
 
     robot_type = RobotType(thrust_min_mps2=8.81, thrust_max_mps2=12.81, mass_kg=0.03, planner_speed_mps=0.3,

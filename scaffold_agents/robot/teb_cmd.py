@@ -7,9 +7,9 @@ import json
 import sys
 
 from scaffold_agents.errors import UserError
-from scaffold_agents.robot.fastrack.cache import cache_path, load_or_compute
 from scaffold_agents.robot.fastrack.params import FastrackParams
 from scaffold_agents.robot.fastrack.tracking_error_bound import SolverSettings
+from scaffold_agents.robot.teb_cache import cache_path, load_or_compute
 from scaffold_agents.runtime.config import load_fleet
 
 
