@@ -14,25 +14,22 @@ from scaffold_agents.human_pred.predictor import ModelSettings, PredictionModel
 from scaffold_agents.robot.planner.problem import PlannerConfig
 from scaffold_agents.runtime.config import Fleet
 
+# PlannerConfig fields the fleet file holds under the same name, by section.
+_PLANNER_FIELDS_BY_SECTION = {
+    "planner": ("resolution_m", "flight_height_m", "z_levels", "max_plan_duration_s", "goal_tolerance_m"),
+    "safety": ("p_th", "human_height_m", "clock_skew_bound_s", "delay_bound_s"),
+    "timing": ("planning_rate_hz", "commit_horizon_s", "peer_timeout_s"),
+}
+
 
 def planner_config_from_fleet(fleet: Fleet, **overrides: Any) -> PlannerConfig:
     """The planner's settings from a validated fleet file; keyword arguments override single fields."""
-    values: dict[str, Any] = dict(
+    values: dict[str, Any] = {name: getattr(getattr(fleet, section), name)
+                              for section, names in _PLANNER_FIELDS_BY_SECTION.items() for name in names}
+    values.update(
         arena_min=tuple(fleet.arena.min),
         arena_max=tuple(fleet.arena.max),
         obstacles=tuple((tuple(o.min), tuple(o.max)) for o in fleet.obstacles),
-        resolution_m=fleet.planner.resolution_m,
-        flight_height_m=fleet.planner.flight_height_m,
-        z_levels=fleet.planner.z_levels,
-        max_plan_duration_s=fleet.planner.max_plan_duration_s,
-        goal_tolerance_m=fleet.planner.goal_tolerance_m,
-        p_th=fleet.safety.p_th,
-        human_height_m=fleet.safety.human_height_m,
-        clock_skew_bound_s=fleet.safety.clock_skew_bound_s,
-        delay_bound_s=fleet.safety.delay_bound_s,
-        planning_rate_hz=fleet.timing.planning_rate_hz,
-        commit_horizon_s=fleet.timing.commit_horizon_s,
-        peer_timeout_s=fleet.timing.peer_timeout_s,
         human_speed_mps=walking_speed_bound(fleet),
         human_horizon_s=fleet.prediction.horizon_s,
         human_check_step_s=min(0.05, fleet.prediction.time_step_s),
