@@ -78,8 +78,8 @@ def _percentile(values, q: float) -> float:
 def _teb(robot_type) -> tuple[np.ndarray, str]:
     """The tracking error bound for a robot type: FaSTrack's, or a labelled stand-in."""
     try:
-        from scaffold_agents.robot.fastrack.cache import load_or_compute
         from scaffold_agents.robot.fastrack.params import FastrackParams
+        from scaffold_agents.robot.teb_cache import load_or_compute
 
         solution = load_or_compute(FastrackParams.from_robot_type(robot_type), margin_m=robot_type.teb_margin_m)
         teb = np.asarray(solution.tracking_error_bound_m, dtype=np.float64).reshape(3)
@@ -221,16 +221,15 @@ class _Tally:
 
 def _mission(fleet, overrides: dict | None, teb_m: np.ndarray | None, humans_ahead_s: float, log) -> _Mission:
     """Build the prediction model, planners and TEBs of a fleet file's mission."""
-    from scaffold_agents.human_pred.fleet import model_from_fleet
     from scaffold_agents.human_pred.predictor import HumanPredictor
+    from scaffold_agents.robot.block_settings import model_from_fleet, planner_config_from_fleet
     from scaffold_agents.robot.planner.planner import TrajectoryPlanner
-    from scaffold_agents.robot.planner.problem import PlannerConfig
 
     log("bench planning: building the prediction model ...")
     model = model_from_fleet(fleet)
     config = dict(human_speed_mps=max(fleet.prediction.human_speed_mps, float(model.reach_speed)))
     config.update(overrides or {})
-    cfg = PlannerConfig.from_fleet(fleet, **config)
+    cfg = planner_config_from_fleet(fleet, **config)
     robots = sorted(fleet.robots, key=lambda r: r.priority)
     types = {r.id: fleet.robot_type(r.id) for r in robots}
     tebs = {}
