@@ -269,7 +269,7 @@ def replay_mission(fleet, overrides: dict | None = None, *, max_cycles: int = 12
             parts["search"].append(result.stats.search_ms)
             statuses[result.status] += 1
             if result.status != "ok":
-                reasons[result.reason.split(":")[0]] += 1
+                reasons[result.outcome.value] += 1
                 relaxed.update(result.relaxed)
             if n_plans % check_every == 0 and result.status != "failed" and result.plan is not None:
                 checked += 1

@@ -33,7 +33,8 @@ import numpy as np
 from scaffold_agents.human_pred.predictor import HumanPredictor, PredictionError, PredictionModel
 from scaffold_agents.human_pred.risk import CollisionRisk
 from scaffold_agents.robot.planner.fallback import WaitingMap, landing_candidates, landing_spot, near_any, waiting_place
-from scaffold_agents.robot.planner.planner import ASSUMING_MOVE_ON, TrajectoryPlanner
+from scaffold_agents.robot.planner.outcome import PlanOutcome
+from scaffold_agents.robot.planner.planner import TrajectoryPlanner
 from scaffold_agents.robot.planner.problem import PeerPlan, Plan, PlanRequest, PlanResult, rank
 from scaffold_agents.robot.planner.trajectory import Trajectory
 from scaffold_agents.robot.target import GOAL, LAND_NEAR, WAIT, TargetKeeper, TargetSettings
@@ -362,4 +363,4 @@ class PlanningCycle:
 
 def _clean(result: PlanResult) -> bool:
     """The plan reaches the goal with every constraint holding and nobody assumed to move on."""
-    return result.status == "ok" and bool(result.reaches_goal) and result.reason != ASSUMING_MOVE_ON
+    return result.status == "ok" and bool(result.reaches_goal) and result.outcome is not PlanOutcome.ASSUMING_MOVE_ON

@@ -48,6 +48,7 @@ from scaffold_agents.robot.planner.geometry import segment_hits_static
 from scaffold_agents.robot.planner.human_window import RiskTables, segment_samples, window_risk_tables
 from scaffold_agents.robot.planner.lattice import DIRECTIONS, Lattice, StaticMap, build_lattice, build_static_map
 from scaffold_agents.robot.planner.obstacle_map import MovingObstacles, pack_obstacles
+from scaffold_agents.robot.planner.outcome import PlanOutcome
 from scaffold_agents.robot.planner.peer_model import peer_obstacles
 from scaffold_agents.robot.planner.problem import Plan, PlannerConfig, PlanRequest, PlanResult, PlanStats, Status
 from scaffold_agents.robot.planner.search import (
@@ -62,8 +63,6 @@ from scaffold_agents.robot.planner.search import (
 from scaffold_agents.robot.planner.trajectory import Trajectory
 
 _TOL = 1e-9
-# The reason of a plan that reaches the goal only if the people held near its way move on.
-ASSUMING_MOVE_ON = "reached goal (assuming the humans near the way move on)"
 # How long a hold past the window must be clear of the peers' plans, tried in order (s).
 HOLD_FREE_S = np.array([np.inf, 30.0, 15.0, 8.0, 4.0])
 # Positions closer than this are the same point: absolute Unix times carry ~2e-7 s of rounding,
@@ -298,18 +297,23 @@ class _Outcome:
     """The search's answer: what it found and what it gave up for it, or why it found nothing."""
 
     mode: Status
-    reason: str
+    kind: PlanOutcome  # with found None: why the result failed
+    detail: str = ""
     relaxed: tuple[str, ...] = ()
     found: _Found | None = None
-    fail: str | None = None  # the failed result's reason, exactly when found is None
 
 
 class _Refused(Exception):
-    """Ends the cycle early in the plain rule-5 hold; the message is the result's reason."""
+    """Ends the cycle early in the plain rule-5 hold, with the failed result's outcome and detail."""
+
+    def __init__(self, kind: PlanOutcome, detail: str = "") -> None:
+        super().__init__(kind.value, detail)
+        self.kind = kind
+        self.detail = detail
 
 
 def _ending(found: _Found) -> str:
-    """How an escape or a yield ends, for its reason."""
+    """How an escape or a yield ends, for its detail."""
     if found.reaches_goal:
         return "then the goal"
     if np.isinf(found.hold_free_s):
@@ -317,9 +321,9 @@ def _ending(found: _Found) -> str:
     return f"holding there (clear of peers' plans for {found.hold_free_s:g} s)"
 
 
-def _risk_error(exc: Exception) -> str:
+def _risk_error(exc: Exception) -> _Refused:
     """A predictor that raises fails the cycle (rule-5 hold); plan() itself never raises."""
-    return f"risk_error: {type(exc).__name__}: {exc}"
+    return _Refused(PlanOutcome.RISK_ERROR, f"{type(exc).__name__}: {exc}")
 
 
 class TrajectoryPlanner:
@@ -349,11 +353,11 @@ class TrajectoryPlanner:
         started = time.perf_counter()
         problem = _validate(request, self.config)
         if problem:
-            return self._failed(request, None, f"bad_request: {problem}", started)
+            return self._failed(request, None, PlanOutcome.BAD_REQUEST, problem, started)
         try:
             return self._plan(request, started)
         except Exception as exc:  # a bad scene must never take the robot down
-            return self._failed(request, None, f"internal_error: {type(exc).__name__}: {exc}", started)
+            return self._failed(request, None, PlanOutcome.INTERNAL_ERROR, f"{type(exc).__name__}: {exc}", started)
 
     def _plan(self, request: PlanRequest, started: float) -> PlanResult:
         """The stages of the module docstring in order; a refusal on the way ends in the plain rule-5 hold."""
@@ -374,11 +378,11 @@ class TrajectoryPlanner:
             search = _Search(request, start, moving, special, layers, graph, humans, e_kept, e2_src, e2_dst)
             outcome = self._search(search)
         except _Refused as refused:
-            return self._failed(request, start.sp, str(refused), started)
+            return self._failed(request, start.sp, refused.kind, refused.detail, started)
         search_done = time.perf_counter()
         if outcome.found is None:
-            return self._failed(request, start.sp, outcome.fail, started, moving.hard, map_done, risk_done, search_done,
-                                humans.committed_max_risk)
+            return self._failed(request, start.sp, outcome.kind, outcome.detail, started, moving.hard, map_done,
+                                risk_done, search_done, humans.committed_max_risk)
         return self._output(search, outcome, started, map_done, risk_done, search_done)
 
     # -- 1-3: splice, obstacle map, special nodes, layer times ----------------------------------
@@ -400,9 +404,9 @@ class TrajectoryPlanner:
             inside = np.all(goal[:2] - h_static[:2] >= self._arena_lo[:2] - _TOL) and np.all(
                 goal[:2] + h_static[:2] <= self._arena_hi[:2] + _TOL
             )
-            raise _Refused("goal_in_static_obstacle" if inside else "goal_outside_arena")
+            raise _Refused(PlanOutcome.GOAL_IN_STATIC_OBSTACLE if inside else PlanOutcome.GOAL_OUTSIDE_ARENA)
         if not self._point_free(start.sp.p0, h_static, exempt=True):
-            raise _Refused("start_in_static_obstacle")
+            raise _Refused(PlanOutcome.START_IN_STATIC_OBSTACLE)
 
     def _obstacle_map(self, request: PlanRequest, start: _Start) -> _ObstacleMap:
         """Stage 2: every peer as moving boxes (peer_model); the hard part apart, for yields and holds."""
@@ -414,7 +418,7 @@ class TrajectoryPlanner:
             try:
                 boxes.extend(peer_obstacles(peer, request.priority, start.own_h, cfg, t_now, commit_end, horizon_end))
             except ValueError as exc:
-                raise _Refused(f"bad_peer_plan: {exc}") from exc
+                raise _Refused(PlanOutcome.BAD_PEER_PLAN, str(exc)) from exc
         obstacles = pack_obstacles(boxes, t_now)
         # the hard part: every peer's possible positions and the gone peers, without the STP tubes
         hard = obstacles
@@ -518,7 +522,7 @@ class TrajectoryPlanner:
             held = self._frozen_humans(request, special, graph.ids, start.t_now + layers.window_end, start.own_h,
                                        cfg.human_hold_margin_m)
         except Exception as exc:
-            raise _Refused(_risk_error(exc)) from exc
+            raise _risk_error(exc) from exc
         committed_max_risk = float(prefix_risk.max()) if prefix_risk is not None and prefix_risk.size else 0.0
         return _HumanTables(tables, held, committed_max_risk)
 
@@ -562,7 +566,7 @@ class TrajectoryPlanner:
         """Every constraint holds in the window; past it the held humans give way step by step (liveness)."""
         cfg = self.config
         held = s.humans.held
-        reason = "reached goal"
+        kind = PlanOutcome.REACHED_GOAL
         wave = self._wavefront(s, strict.frontier, held)
         if wave.status != FOUND and cfg.human_hold_margin_m > 0 and held.any():
             # the margin closes the way (a human standing near the goal): hold them tighter
@@ -573,10 +577,10 @@ class TrajectoryPlanner:
             # the held human distribution closes the way (someone walking past the goal):
             # plan as if they move on; the window check still applies every cycle
             wave = self._wavefront(s, strict.frontier, held.released())
-            reason = ASSUMING_MOVE_ON
+            kind = PlanOutcome.ASSUMING_MOVE_ON
         if wave.status == FOUND:
-            return _Outcome("ok", reason, found=self._assemble(s, strict.parent, wave))
-        return _Outcome("ok", reason, fail="goal_unreachable" if wave.status == UNREACHABLE else "timeout")
+            return _Outcome("ok", kind, found=self._assemble(s, strict.parent, wave))
+        return _Outcome("ok", PlanOutcome.GOAL_UNREACHABLE if wave.status == UNREACHABLE else PlanOutcome.TIMEOUT)
 
     def _yield_search(self, s: _Search) -> _Outcome | None:
         """Human risk <= P_th by crossing higher-priority tubes inside the window (never their commitments)."""
@@ -592,9 +596,9 @@ class TrajectoryPlanner:
                                    s.humans.held.unsafe)
         if found is None:
             return None
-        reason = ("yield: keeping clear of a higher-priority plan would mean human risk above P_th; "
+        detail = ("keeping clear of a higher-priority plan would mean human risk above P_th; "
                   "crosses it inside the prediction window (its commitment is still avoided), ")
-        return _Outcome("escape", reason + _ending(found), ("priority",), found)
+        return _Outcome("escape", PlanOutcome.YIELD, detail + _ending(found), ("priority",), found)
 
     def _escape_search(self, s: _Search) -> _Outcome:
         """No path keeps risk <= P_th: the least exposure, each person walking on as predicted or standing."""
@@ -609,7 +613,7 @@ class TrajectoryPlanner:
             )
             now = self._frozen_humans(request, s.special, g.ids, start.t_now, start.own_h, cfg.human_hold_margin_m)
         except Exception as exc:
-            raise _Refused(_risk_error(exc)) from exc
+            raise _risk_error(exc) from exc
         relaxed: tuple[str, ...]
         obs, relaxed = s.moving.obstacles, ("humans",)
         labels = self._window(s, obs, standing)
@@ -619,14 +623,14 @@ class TrajectoryPlanner:
             labels = self._window(s, obs, standing)
             frontier = np.nonzero(np.isfinite(labels.best[s.layers.k1]))[0]
         if not frontier.size:
-            return _Outcome("escape", "", relaxed, fail="start_blocked_by_peer")
+            return _Outcome("escape", PlanOutcome.START_BLOCKED_BY_PEER, relaxed=relaxed)
         # Where the humans are headed (or stand) counts first: an escape that ends in
         # their held distribution is caught again next cycle (a walker is faster than us).
         found = self._least_exposure(s, labels, frontier, obs, s.humans.held.unsafe | now.unsafe)
         if found is None:
-            return _Outcome("escape", "", relaxed, fail="escape_blocked")
-        reason = "escape: human risk above P_th on every reachable path; least exposure, "
-        return _Outcome("escape", reason + _ending(found), relaxed, found)
+            return _Outcome("escape", PlanOutcome.ESCAPE_BLOCKED, relaxed=relaxed)
+        detail = "human risk above P_th on every reachable path; least exposure, "
+        return _Outcome("escape", PlanOutcome.ESCAPE, detail + _ending(found), relaxed, found)
 
     def _least_exposure(self, s: _Search, labels: _WindowLabels, frontier: np.ndarray, hold_obs: MovingObstacles,
                         unsafe: np.ndarray) -> _Found | None:
@@ -750,8 +754,8 @@ class TrajectoryPlanner:
         )
         stats = self._stats(started, map_done, risk_done, search_done, int(n_layers - 1), tables.queries,
                             s.moving.obstacles.n, s.humans.committed_max_risk)
-        return PlanResult(outcome.mode, plan, outcome.reason, found.reaches_goal, max_risk, exposure_total, stats,
-                          outcome.relaxed)
+        return PlanResult(outcome.mode, plan, outcome.kind, found.reaches_goal, max_risk, exposure_total, stats,
+                          outcome.relaxed, outcome.detail)
 
     # -- helpers ----------------------------------------------------------------------------
 
@@ -891,7 +895,7 @@ class TrajectoryPlanner:
             committed_max_risk=committed_risk,
         )
 
-    def _failed(self, request, sp, reason, started, obstacles: MovingObstacles | None = None,
+    def _failed(self, request, sp, kind: PlanOutcome, detail: str, started, obstacles: MovingObstacles | None = None,
                 map_done=None, risk_done=None, search_done=None, committed_risk=0.0) -> PlanResult:
         """Rule 5: the committed part and a hover at its end, promised for a fresh ``H_c`` (or longer, below).
 
@@ -921,7 +925,7 @@ class TrajectoryPlanner:
             obstacles=obstacles.n if obstacles is not None else 0,
             committed_max_risk=committed_risk,
         )
-        return PlanResult("failed", plan, reason, False, float("nan"), 0.0, stats)
+        return PlanResult("failed", plan, kind, False, float("nan"), 0.0, stats, detail=detail)
 
     def _hold_promise_s(self, request: PlanRequest, sp: commitment.Splice) -> float:
         """How long a hold promises: ``H_c``, or ``H_c + D + T_r`` when it lies in a higher-ranked peer's set.

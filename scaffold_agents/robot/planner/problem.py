@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any, Callable, Literal
 
 import numpy as np
 
+from scaffold_agents.robot.planner.outcome import PlanOutcome, reason_text
 from scaffold_agents.robot.planner.trajectory import Trajectory
 
 if TYPE_CHECKING:
@@ -280,17 +281,25 @@ class PlanResult:
       boxes and every peer's possible positions on the new piece always hold. It may
       stop short of the goal (``reaches_goal``).
     - "failed": no new plan; ``plan`` is the previous plan's committed part and a hover
-      at its end (docs/design.md section 4, rule 5), with ``reason`` saying why.
+      at its end (docs/design.md section 4, rule 5), with ``outcome`` saying why.
+
+    ``outcome`` is the kind (compare it, never parse ``reason``); ``detail`` free text.
     """
 
     status: Status
     plan: Plan | None
-    reason: str
+    outcome: PlanOutcome
     reaches_goal: bool
     max_risk: float
     exposure: float = 0.0
     stats: PlanStats = PlanStats()
     relaxed: tuple[str, ...] = ()  # what an "escape" gave up: "priority", "humans"
+    detail: str = ""
+
+    @property
+    def reason(self) -> str:
+        """The outcome as logged and published: ``"<kind>"`` or ``"<kind>: <detail>"``."""
+        return reason_text(self.outcome, self.detail)
 
     @property
     def ok(self) -> bool:

@@ -102,7 +102,7 @@ def test_every_plan_passes_the_dense_time_checker(scene):
     req = S.request(t, start, goal, priority=2, speed=speed, teb=teb, radius=radius, peers=peers, risk=risk,
                     previous=previous, per_human=per_human)
     result = planner.plan(req)
-    event(f"status={result.status}: {result.reason.split(':')[0]}")
+    event(f"status={result.status}: {result.outcome.value}")
     assert result.plan is not None
     assert result.reason
     if result.status == "ok":

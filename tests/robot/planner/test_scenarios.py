@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from scaffold_agents.robot.planner.checker import check_plan
+from scaffold_agents.robot.planner.outcome import PlanOutcome
 from scaffold_agents.robot.planner.planner import TrajectoryPlanner
 from scaffold_agents.robot.planner.peer_model import possible_positions
 from scaffold_agents.robot.planner.problem import PeerPlan, Plan
@@ -102,7 +103,7 @@ def test_more_flight_levels_fly_over_a_low_wall(z_levels):
     req = S.request(T, (1.0, 3.0, 0.0), (7.0, 3.0, 0.0))
     result = TrajectoryPlanner(cfg).plan(req)
     if z_levels == 1:  # at 1 m the box (0.32 m below the reference) cannot clear 0.8 m
-        assert result.status == "failed" and result.reason == "goal_unreachable"
+        assert result.status == "failed" and result.outcome is PlanOutcome.GOAL_UNREACHABLE
     else:
         assert result.ok, result.reason
         assert not check_plan(req, result.plan, cfg)
@@ -272,7 +273,7 @@ def test_enclosed_goal_fails_cleanly_and_fast():
     planner = TrajectoryPlanner(cfg)
     req = S.request(T, (1.0, 1.0, 0.0), (7.0, 4.0, 0.0))
     result = planner.plan(req)
-    assert result.status == "failed" and result.reason == "goal_unreachable"
+    assert result.status == "failed" and result.outcome is PlanOutcome.GOAL_UNREACHABLE
     assert result.stats.steps == 0
     hold = result.plan.trajectory
     assert np.allclose(hold.position_at(T + 100.0), [1.0, 1.0, 0.0])  # rule 5: stay where the promise ends
@@ -287,7 +288,7 @@ def test_enclosed_by_a_peer_hovering_on_the_goal_forever():
     cfg = S.config((8.0, 6.0, 3.0))
     parked = S.peer("parked", 0, [T, T + 5.0], [(6.0, 3.0, 1.0), (6.0, 3.0, 1.0)])
     result = TrajectoryPlanner(cfg).plan(S.request(T, (1.0, 3.0, 1.0), (6.0, 3.0, 1.0), priority=1, peers=(parked,)))
-    assert result.status == "failed" and result.reason == "goal_unreachable"
+    assert result.status == "failed" and result.outcome is PlanOutcome.GOAL_UNREACHABLE
 
 
 def test_two_holding_robots_renew_their_promises_and_neither_grows_over_the_other():
@@ -313,7 +314,7 @@ def test_two_holding_robots_renew_their_promises_and_neither_grows_over_the_othe
                                             peers=(peer,), previous=plans[robot]))
             assert result.status == "failed"
             if cycle >= 1:  # once both renewed, each is clear of the other's set
-                assert result.reason == "goal_unreachable", (cycle, robot, result.reason)
+                assert result.outcome is PlanOutcome.GOAL_UNREACHABLE, (cycle, robot, result.reason)
             assert result.plan.committed_until == pytest.approx(t + cfg.commit_horizon_s, abs=1e-6)
             # the renewed promise is inside what the peers already had to avoid
             taus = np.linspace(t, t + 5.0, 51)
@@ -351,8 +352,8 @@ def test_two_robots_holding_inside_each_others_grown_sets_get_free_and_stay_apar
             results[robot] = planner.plan(S.request(t, here, goals[robot], priority=priority[robot], peers=(peer,),
                                                     previous=sent[robot][-1]))
         if cycle == 0:
-            assert {r: res.reason for r, res in results.items()} == {"a": "start_blocked_by_peer",
-                                                                      "b": "start_blocked_by_peer"}
+            assert {r: res.outcome for r, res in results.items()} == {"a": PlanOutcome.START_BLOCKED_BY_PEER,
+                                                                       "b": PlanOutcome.START_BLOCKED_BY_PEER}
             hold = cfg.commit_horizon_s + cfg.delay_bound_s + 1 / cfg.planning_rate_hz
             assert results["b"].plan.committed_until == pytest.approx(t + hold, abs=1e-6)
             assert results["a"].plan.committed_until == pytest.approx(t + cfg.commit_horizon_s, abs=1e-6)
@@ -377,26 +378,26 @@ def _reach(peer: PeerPlan, cfg, taus: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 @pytest.mark.parametrize(
-    "change, reason",
+    "change, outcome",
     [
-        (dict(start=(np.nan, 1.0, 1.0)), "bad_request"),
-        (dict(goal=(30.0, 1.0, 0.0)), "goal_outside_arena"),
-        (dict(goal=(4.0, 3.0, 0.0)), "goal_in_static_obstacle"),
-        (dict(start=(4.0, 3.0, 1.0)), "start_in_static_obstacle"),
-        (dict(speed=0.0), "bad_request"),
-        (dict(teb=np.array([0.1, -1.0, 0.1])), "bad_request"),
-        (dict(risk=lambda xy, t, hw: 1 / 0), "risk_error"),
-        (dict(risk=lambda xy, t, hw: np.zeros(3)), "risk_error"),
+        (dict(start=(np.nan, 1.0, 1.0)), PlanOutcome.BAD_REQUEST),
+        (dict(goal=(30.0, 1.0, 0.0)), PlanOutcome.GOAL_OUTSIDE_ARENA),
+        (dict(goal=(4.0, 3.0, 0.0)), PlanOutcome.GOAL_IN_STATIC_OBSTACLE),
+        (dict(start=(4.0, 3.0, 1.0)), PlanOutcome.START_IN_STATIC_OBSTACLE),
+        (dict(speed=0.0), PlanOutcome.BAD_REQUEST),
+        (dict(teb=np.array([0.1, -1.0, 0.1])), PlanOutcome.BAD_REQUEST),
+        (dict(risk=lambda xy, t, hw: 1 / 0), PlanOutcome.RISK_ERROR),
+        (dict(risk=lambda xy, t, hw: np.zeros(3)), PlanOutcome.RISK_ERROR),
     ],
 )
-def test_bad_scenes_fail_with_a_reason_and_never_raise(change, reason):
+def test_bad_scenes_fail_with_a_reason_and_never_raise(change, outcome):
     cfg = S.config((8.0, 6.0, 3.0), obstacles=(((3.5, 2.5, 0.0), (4.5, 3.5, 3.0)),))
     args = dict(start=(1.0, 1.0, 1.0), goal=(7.0, 5.0, 1.0))
     args.update(change)
     start, goal = args.pop("start"), args.pop("goal")
     result = TrajectoryPlanner(cfg).plan(S.request(T, start, goal, **args))
     assert result.status == "failed"
-    assert result.reason.startswith(reason), result.reason
+    assert result.outcome is outcome and result.reason.startswith(outcome.value), result.reason
 
 
 def test_a_malformed_peer_plan_fails_safe():
@@ -404,7 +405,7 @@ def test_a_malformed_peer_plan_fails_safe():
     good = S.peer("p", 0, [T, T + 5.0], [(6.0, 3.0, 1.0), (6.0, 4.0, 1.0)])
     bad = PeerPlan("p", 0, good.trajectory, np.array([0.2, np.nan, 0.2]), 0.1, 0.4, T, T + 0.6)
     result = TrajectoryPlanner(cfg).plan(S.request(T, (1.0, 3.0, 1.0), (6.0, 1.0, 1.0), priority=1, peers=(bad,)))
-    assert result.status == "failed" and result.reason.startswith("bad_peer_plan")
+    assert result.status == "failed" and result.outcome is PlanOutcome.BAD_PEER_PLAN
 
 
 # -- gone peers ---------------------------------------------------------------------------------
@@ -426,7 +427,7 @@ def test_a_dead_peer_grows_and_is_kept_clear_of():
     # with uncapped growth it eventually covers everything: no plan, but a clean answer
     forever = S.peer("dead", 5, [T - 1.0, T + 20.0], [(5.0, 3.0, 1.0), (9.0, 3.0, 1.0)], made_at=T - 1.0, alive=False)
     stuck = planner.plan(S.request(T, (1.25, 3.25, 1.0), (8.75, 3.25, 1.0), priority=1, peers=(forever,)))
-    assert stuck.status == "failed" and stuck.reason == "goal_unreachable"
+    assert stuck.status == "failed" and stuck.outcome is PlanOutcome.GOAL_UNREACHABLE
 
 
 # -- replanning loops ------------------------------------------------------------------------
