@@ -92,7 +92,9 @@ def _propagate(p, v, alpha, u, h, lag):
     return p_new, v_new, u + gap * e
 
 
-# Over 80 lines. One compiled kernel called every tracking tick (100 Hz), not yet split into inlined helpers (issue 19).
+# Over 80 lines, on purpose: one compiled kernel called every tracking tick (100 Hz) and by the Monte Carlo over
+# thousands of episodes. Split into inlined stages (predict, blend, units, history) it gave the same outputs but
+# ran 1.2x (batch 1) to 1.5x (batch 2000) slower (issue 19, measured A/B in one process), so it stays one loop.
 @njit(cache=True)
 def control_kernel(  # noqa: C901 (see above)
     state_in,  # (N, 4, 3): position, velocity, reference position, reference velocity

@@ -135,7 +135,6 @@ def _horizon(request: PlanRequest, plan: Plan, config: PlannerConfig) -> float:
     return max(ends) + 1.0
 
 
-# Over 80 lines. One compiled dense-time check over every sample pair, not yet split into inlined helpers (issue 19).
 def check_samples(
     request: PlanRequest,
     trajectory,
@@ -156,21 +155,30 @@ def check_samples(
     kept commitment, checked when it was made). Pads for the floor rule are the
     trajectory's first and last xy.
     """
-    out: list[Violation] = []
-    t_now = float(request.t_now)
-    v_p = float(request.speed_mps)
-    clearance = clearance_m
     h = request.teb_m + request.body_radius_m
     times = np.unique(np.concatenate([np.arange(t_from, t_to, sample_dt), [t_to],
                                       trajectory.times[(trajectory.times >= t_from) & (trajectory.times <= t_to)]]))
     p = trajectory.position_at(times)
-    v = trajectory.velocity_at(times)
-    own_margin = v_p * sample_dt / 2.0
+    own_margin = float(request.speed_mps) * sample_dt / 2.0
+    out = _arena_violations(config, trajectory, times, p, h + own_margin)
+    out += _static_violations(config, times, p, h + clearance_m + own_margin)
+    new_piece = (times >= t_new - 1e-9) & (times <= committed_until + 1e-9)
+    remainder = times > committed_until - 1e-9
+    for peer in request.peers:
+        out += _peer_violations(request, peer, config, times, p, new_piece, remainder, check_priority=check_priority,
+                                sample_dt=sample_dt, clearance_m=clearance_m)
+    if check_humans and request.risk is not None:
+        out += _human_violations(request, config, times, p, t_new)
+    return out
 
-    # arena and floor
+
+def _arena_violations(config: PlannerConfig, trajectory, times: np.ndarray, p: np.ndarray,
+                      grown: np.ndarray) -> list[Violation]:
+    """The own box (half-widths ``grown``) in the arena; on the floor only vertically over a pad (first, last xy)."""
+    out: list[Violation] = []
+    v = trajectory.velocity_at(times)
     lo = np.asarray(config.arena_min, dtype=np.float64)
     hi = np.asarray(config.arena_max, dtype=np.float64)
-    grown = h + own_margin
     bad_xy = np.any((p[:, :2] - grown[:2] < lo[:2] - 1e-9) | (p[:, :2] + grown[:2] > hi[:2] + 1e-9), axis=1)
     bad_top = p[:, 2] + grown[2] > hi[2] + 1e-9
     low = p[:, 2] - grown[2] < lo[2] - 1e-9
@@ -184,63 +192,76 @@ def check_samples(
         if mask.any():
             i = int(np.argmax(mask))
             out.append(Violation(kind, float(times[i]), f"box at {p[i]} leaves the arena"))
+    return out
 
-    # static obstacles
-    own_static = h + clearance + own_margin
+
+def _static_violations(config: PlannerConfig, times: np.ndarray, p: np.ndarray,
+                       own_static: np.ndarray) -> list[Violation]:
+    """The own box (half-widths ``own_static``) off every static obstacle."""
+    out: list[Violation] = []
     for box in config.obstacle_array:
         hit = _overlap(p, own_static, box[0], box[1], np.zeros(3))
         if hit.any():
             i = int(np.argmax(hit))
             out.append(Violation("static", float(times[i]), f"box at {p[i]} enters obstacle {box.tolist()}"))
-
-    # peers
-    eps = config.clock_skew_bound_s
-    new_piece = (times >= t_new - 1e-9) & (times <= committed_until + 1e-9)
-    remainder = times > committed_until - 1e-9
-    for peer in request.peers:
-        v_j = _peer_speed(peer)
-        other = peer.teb_m + peer.body_radius_m + clearance
-        rel_margin = (v_p + 2.0 * v_j) * sample_dt / 2.0
-        own = h + rel_margin
-        c_j = max(peer.committed_until, peer.trajectory.times[0])
-        if config.peers_may_stop:
-            box_lo, box_hi = _committed_box(peer, sample_dt)
-            growth = v_j * np.maximum(0.0, times + eps - c_j)
-            centre_lo, centre_hi = box_lo[None, :], box_hi[None, :]
-        else:
-            growth = v_j * (eps + np.maximum(0.0, times - c_j))
-            centre_lo = centre_hi = peer.trajectory.position_at(np.minimum(times, c_j))
-        if peer.max_growth_s is not None:
-            growth = np.minimum(growth, v_j * (peer.max_growth_s + (0.0 if config.peers_may_stop else eps)))
-        x_lo = centre_lo - growth[:, None]
-        x_hi = centre_hi + growth[:, None]
-        gone = (not peer.alive) or (t_now - peer.made_at + eps) > config.peer_timeout_s
-        possible_hit = _overlap(p, own, x_lo, x_hi, other)
-        mask = possible_hit & (new_piece | (remainder & gone))
-        if mask.any():
-            i = int(np.argmax(mask))
-            kind = "peer_gone" if gone and not new_piece[i] else "peer_commit"
-            out.append(Violation(kind, float(times[i]), f"inside {peer.robot_id}'s possible positions"))
-        if check_priority and not gone and peer.priority <= request.priority:
-            age = max(t_now - peer.made_at + eps, 0.0)
-            center = peer.trajectory.position_at(times)
-            tube_hit = _overlap(p, own, center - v_j * age, center + v_j * age, other) & remainder
-            if tube_hit.any():
-                i = int(np.argmax(tube_hit))
-                out.append(Violation("peer_tube", float(times[i]), f"inside {peer.robot_id}'s tube (age {age:.3f} s)"))
-
-    # humans
-    if check_humans and request.risk is not None:
-        window_end = (request.human_window_end if request.human_window_end is not None
-                      else t_now + config.human_horizon_s)
-        inside = (times >= t_new - 1e-9) & (times <= window_end) & (p[:, 2] - h[2] < config.human_height_m)
-        if inside.any():
-            footprint = h[:2] + config.human_radius_m
-            risk = np.asarray(request.risk(p[inside, :2], times[inside], footprint), dtype=np.float64)
-            risk = np.where(np.isfinite(risk), risk, 1.0)
-            over = risk > config.p_th + 1e-12
-            if over.any():
-                i = int(np.argmax(over))
-                t_bad = float(times[inside][i])
-                out.append(Violation("human", t_bad, f"risk {risk[i]:.4f} > P_th {config.p_th}"))
     return out
+
+
+def _peer_violations(request: PlanRequest, peer: PeerPlan, config: PlannerConfig, times: np.ndarray, p: np.ndarray,
+                     new_piece: np.ndarray, remainder: np.ndarray, *, check_priority: bool, sample_dt: float,
+                     clearance_m: float) -> list[Violation]:
+    """One peer: off its possible positions on the new piece (and after, once it is gone), off its tube after."""
+    out: list[Violation] = []
+    t_now = float(request.t_now)
+    eps = config.clock_skew_bound_s
+    v_j = _peer_speed(peer)
+    other = peer.teb_m + peer.body_radius_m + clearance_m
+    rel_margin = (float(request.speed_mps) + 2.0 * v_j) * sample_dt / 2.0
+    own = request.teb_m + request.body_radius_m + rel_margin
+    c_j = max(peer.committed_until, peer.trajectory.times[0])
+    if config.peers_may_stop:
+        box_lo, box_hi = _committed_box(peer, sample_dt)
+        growth = v_j * np.maximum(0.0, times + eps - c_j)
+        centre_lo, centre_hi = box_lo[None, :], box_hi[None, :]
+    else:
+        growth = v_j * (eps + np.maximum(0.0, times - c_j))
+        centre_lo = centre_hi = peer.trajectory.position_at(np.minimum(times, c_j))
+    if peer.max_growth_s is not None:
+        growth = np.minimum(growth, v_j * (peer.max_growth_s + (0.0 if config.peers_may_stop else eps)))
+    x_lo = centre_lo - growth[:, None]
+    x_hi = centre_hi + growth[:, None]
+    gone = (not peer.alive) or (t_now - peer.made_at + eps) > config.peer_timeout_s
+    possible_hit = _overlap(p, own, x_lo, x_hi, other)
+    mask = possible_hit & (new_piece | (remainder & gone))
+    if mask.any():
+        i = int(np.argmax(mask))
+        kind = "peer_gone" if gone and not new_piece[i] else "peer_commit"
+        out.append(Violation(kind, float(times[i]), f"inside {peer.robot_id}'s possible positions"))
+    if check_priority and not gone and peer.priority <= request.priority:
+        age = max(t_now - peer.made_at + eps, 0.0)
+        center = peer.trajectory.position_at(times)
+        tube_hit = _overlap(p, own, center - v_j * age, center + v_j * age, other) & remainder
+        if tube_hit.any():
+            i = int(np.argmax(tube_hit))
+            out.append(Violation("peer_tube", float(times[i]), f"inside {peer.robot_id}'s tube (age {age:.3f} s)"))
+    return out
+
+
+def _human_violations(request: PlanRequest, config: PlannerConfig, times: np.ndarray, p: np.ndarray,
+                      t_new: float) -> list[Violation]:
+    """The predicted human risk in the footprint <= P_th at every sample of the new piece inside the window."""
+    assert request.risk is not None
+    h = request.teb_m + request.body_radius_m
+    t_now = float(request.t_now)
+    window_end = request.human_window_end if request.human_window_end is not None else t_now + config.human_horizon_s
+    inside = (times >= t_new - 1e-9) & (times <= window_end) & (p[:, 2] - h[2] < config.human_height_m)
+    if not inside.any():
+        return []
+    footprint = h[:2] + config.human_radius_m
+    risk = np.asarray(request.risk(p[inside, :2], times[inside], footprint), dtype=np.float64)
+    risk = np.where(np.isfinite(risk), risk, 1.0)
+    over = risk > config.p_th + 1e-12
+    if not over.any():
+        return []
+    i = int(np.argmax(over))
+    return [Violation("human", float(times[inside][i]), f"risk {risk[i]:.4f} > P_th {config.p_th}")]

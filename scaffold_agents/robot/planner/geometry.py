@@ -23,7 +23,8 @@ interval found from its end values; the segment collides iff the six
 intervals share a point. Splitting at the breakpoints makes this exact in
 continuous time, not sampled.
 
-All times in these kernels are seconds relative to the cycle's ``t_now``.
+All times in these kernels are seconds relative to the cycle's ``t_now``; ``ob`` is the
+moving obstacles' :class:`~.obstacle_map.ObstacleArrays`.
 """
 
 from __future__ import annotations
@@ -143,20 +144,20 @@ def _piece_hits(ua, ub, t0, t1, p0, p1, ob_ts, ob_lo, ob_hi, start, count, H, lo
 
 
 @njit(cache=True)
-def segment_hits_moving_box(t0, t1, p0, p1, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+def segment_hits_moving_box(t0, t1, p0, p1, o, ob, scratch):
     """True if own box moving linearly p0 (at t0) -> p1 (at t1) overlaps moving obstacle ``o`` at some time."""
-    u0 = max(t0, ob_ta[o])
-    u1 = min(t1, ob_tb[o])
+    u0 = max(t0, ob.ta[o])
+    u1 = min(t1, ob.tb[o])
     if u0 > u1:
         return False
-    start = ob_start[o]
-    count = ob_count[o]
+    start = ob.start[o]
+    count = ob.n_breaks[o]
     lo_a = scratch[0]
     hi_a = scratch[1]
     lo_b = scratch[2]
     hi_b = scratch[3]
-    H = ob_H[o]
-    ts = ob_ts[start : start + count]
+    H = ob.H[o]
+    ts = ob.ts[start : start + count]
     i = np.searchsorted(ts, u0, side="right")
     a = u0
     while True:
@@ -164,7 +165,7 @@ def segment_hits_moving_box(t0, t1, p0, p1, o, ob_ts, ob_lo, ob_hi, ob_start, ob
             b = ts[i]
         else:
             b = u1
-        if _piece_hits(a, b, t0, t1, p0, p1, ob_ts, ob_lo, ob_hi, start, count, H, lo_a, hi_a, lo_b, hi_b):
+        if _piece_hits(a, b, t0, t1, p0, p1, ob.ts, ob.lo, ob.hi, start, count, H, lo_a, hi_a, lo_b, hi_b):
             return True
         if b >= u1:
             return False
@@ -173,20 +174,21 @@ def segment_hits_moving_box(t0, t1, p0, p1, o, ob_ts, ob_lo, ob_hi, ob_start, ob
 
 
 @njit(cache=True)
-def obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch):
+def obstacle_step_bounds(t0, t1, ob, active, bb, scratch):
     """For every obstacle: is it active on [t0, t1], and the box (grown by H) it covers there."""
-    n = ob_ta.shape[0]
+    n = ob.ta.shape[0]
+    ob_ts, ob_lo, ob_hi, ob_H = ob.ts, ob.lo, ob.hi, ob.H
     lo = scratch[0]
     hi = scratch[1]
     for o in range(n):
-        u0 = max(t0, ob_ta[o])
-        u1 = min(t1, ob_tb[o])
+        u0 = max(t0, ob.ta[o])
+        u1 = min(t1, ob.tb[o])
         if u0 > u1:
             active[o] = False
             continue
         active[o] = True
-        start = ob_start[o]
-        count = ob_count[o]
+        start = ob.start[o]
+        count = ob.n_breaks[o]
         box_at(ob_ts, ob_lo, ob_hi, start, count, u0, lo, hi)
         for a in range(3):
             bb[o, 0, a] = lo[a]
@@ -208,7 +210,7 @@ def obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta,
 
 
 @njit(cache=True)
-def segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+def segment_blocked(t0, t1, p0, p1, active, bb, ob, scratch):
     """True if the segment hits any active obstacle (bounding-box rejection first, then exact)."""
     for o in range(active.shape[0]):
         if not active[o]:
@@ -222,7 +224,6 @@ def segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, o
                 break
         if separate:
             continue
-        if segment_hits_moving_box(t0, t1, p0, p1, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H,
-                                   scratch):
+        if segment_hits_moving_box(t0, t1, p0, p1, o, ob, scratch):
             return True
     return False

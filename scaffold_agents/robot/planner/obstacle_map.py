@@ -11,13 +11,26 @@ inside the prediction window, see :mod:`.human_window`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from scaffold_agents.robot.planner.peer_model import MovingBox
 
 FAR = 1e18  # stands for +-infinity in the kernels
+
+
+class ObstacleArrays(NamedTuple):
+    """The moving obstacles as the numba kernels read them: one argument (numba passes it as a struct)."""
+
+    ts: np.ndarray  # (total,) breakpoint times, relative
+    lo: np.ndarray  # (total, 3) lower corners at the breakpoints
+    hi: np.ndarray  # (total, 3) upper corners
+    start: np.ndarray  # (n,) int64 offset of obstacle o's breakpoints
+    n_breaks: np.ndarray  # (n,) int64: how many breakpoints obstacle o has
+    ta: np.ndarray  # (n,) valid from (relative)
+    tb: np.ndarray  # (n,) valid until (relative)
+    H: np.ndarray  # (n, 3) combined half-widths the box is grown by
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,8 +51,8 @@ class MovingObstacles:
     def n(self) -> int:
         return int(self.ta.shape[0])
 
-    def kernel_args(self) -> tuple:
-        return (self.ts, self.lo, self.hi, self.start, self.count, self.ta, self.tb, self.half_width)
+    def kernel_args(self) -> ObstacleArrays:
+        return ObstacleArrays(self.ts, self.lo, self.hi, self.start, self.count, self.ta, self.tb, self.half_width)
 
 
 def pack_obstacles(boxes: Sequence[MovingBox], t_ref: float) -> MovingObstacles:

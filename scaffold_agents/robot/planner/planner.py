@@ -54,6 +54,7 @@ from scaffold_agents.robot.planner.problem import Plan, PlannerConfig, PlanReque
 from scaffold_agents.robot.planner.search import (
     FOUND,
     UNREACHABLE,
+    SearchGraph,
     backtrack,
     hover_free,
     hover_free_until,
@@ -80,18 +81,18 @@ def _edges_static_free(p0, p1, exempt, half_width, arena_lo, arena_hi, boxes):
 
 
 @njit(cache=True)
-def _hovers_free(points, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
+def _hovers_free(points, t_from, ob):
     """(N,) uint8: 1 where holding the point from t_from on never meets an obstacle."""
     scratch = np.zeros((4, 3))
     out = np.zeros(points.shape[0], dtype=np.uint8)
     for i in range(points.shape[0]):
-        if hover_free(points[i], t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+        if hover_free(points[i], t_from, ob, scratch):
             out[i] = 1
     return out
 
 
 @njit(cache=True)
-def _longest_free_hover(points, t_from, horizons_s, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H):
+def _longest_free_hover(points, t_from, horizons_s, ob):
     """(index, horizon): the first point whose hover from t_from is free for the longest of the horizons.
 
     Horizons are tried longest first; (-1, -1) if no point is free even for the shortest.
@@ -99,8 +100,7 @@ def _longest_free_hover(points, t_from, horizons_s, ob_ts, ob_lo, ob_hi, ob_star
     scratch = np.zeros((4, 3))
     for h in range(horizons_s.shape[0]):
         for i in range(points.shape[0]):
-            if hover_free_until(points[i], t_from, t_from + horizons_s[h], ob_ts, ob_lo, ob_hi, ob_start, ob_count,
-                                ob_ta, ob_tb, ob_H, scratch):
+            if hover_free_until(points[i], t_from, t_from + horizons_s[h], ob, scratch):
                 return i, h
     return -1, -1
 
@@ -258,8 +258,7 @@ class _Search:
     graph: _WindowGraph
     humans: _HumanTables
     e_kept: np.ndarray  # (k1, E) window edges continuing the previous plan
-    e2_src: np.ndarray  # phase-2 edges touching a special node
-    e2_dst: np.ndarray
+    phase2: SearchGraph  # the lattice, its static moves, the special nodes and edges
 
 
 @dataclass(frozen=True, eq=False)
@@ -373,9 +372,8 @@ class TrajectoryPlanner:
             humans = self._human_tables(request, start, special, layers, graph, extra)
             risk_done = time.perf_counter()
             e_kept = self._kept_edges(request, start, layers, graph)
-            e2_src, e2_dst = self._special_edges(special.nodes, special.positions, special.pads,
-                                                 start.static.half_width)
-            search = _Search(request, start, moving, special, layers, graph, humans, e_kept, e2_src, e2_dst)
+            phase2 = self._phase2_graph(start, special)
+            search = _Search(request, start, moving, special, layers, graph, humans, e_kept, phase2)
             outcome = self._search(search)
         except _Refused as refused:
             return self._failed(request, start.sp, refused.kind, refused.detail, started)
@@ -542,7 +540,7 @@ class TrajectoryPlanner:
         g = s.graph
         reach_strict, parent, best, best_parent = window_dp(
             g.pos, g.e_src, g.e_dst, g.e_static, g.e_reach, costs.risk, costs.exposure, self.config.p_th, g.start_v,
-            s.layers.t_layers, *obs.kernel_args(), s.e_kept,
+            s.layers.t_layers, obs.kernel_args(), s.e_kept,
         )
         return _WindowLabels(np.nonzero(reach_strict[s.layers.k1])[0], parent, best, best_parent)
 
@@ -662,10 +660,10 @@ class TrajectoryPlanner:
         if relax_tubes:
             # Only the priority tubes may give way past the window: the hard rules (a gone
             # peer's possible positions) hold for the whole hover.
-            hard_free = _hovers_free(s.graph.pos[candidates], t_end, *s.moving.hard.kernel_args())
+            hard_free = _hovers_free(s.graph.pos[candidates], t_end, s.moving.hard.kernel_args())
             candidates = candidates[hard_free.astype(bool)]
         horizons = HOLD_FREE_S if relax_tubes else HOLD_FREE_S[:1]
-        i, h = _longest_free_hover(s.graph.pos[candidates], t_end, horizons, *hold_obs.kernel_args())
+        i, h = _longest_free_hover(s.graph.pos[candidates], t_end, horizons, hold_obs.kernel_args())
         if i < 0:
             return None
         path = self._window_path(int(candidates[i]), parents, s.graph.e_src, k1)
@@ -688,23 +686,16 @@ class TrajectoryPlanner:
                 R_lat[k1, level, iy, ix // 64] |= np.uint64(1) << np.uint64(ix % 64)
             else:
                 R_sp[k1, node - lattice.size] = 1
-        obstacles, static = s.moving.obstacles, s.start.static
-        status, K = wavefront(
-            nx, ny, lattice.x0, lattice.y0, lattice.levels, lattice.resolution, s.start.dt, layers.tg0, k1, k_max,
-            static.bits, static.ok, DIRECTIONS, special.positions, s.e2_src, s.e2_dst, *obstacles.kernel_args(),
-            obstacles.t_static, special.goal_id, R_lat, R_sp, held.lat_block, held.sp_block,
-        )
+        obstacles = s.moving.obstacles
+        status, K = wavefront(s.phase2, obstacles.kernel_args(), obstacles.t_static, s.start.dt, layers.tg0, k1, k_max,
+                              R_lat, R_sp, held.lat_block, held.sp_block)
         return _Wave(status, K, R_lat, R_sp)
 
     def _assemble(self, s: _Search, frontier_parent: np.ndarray, wave: _Wave) -> _Found:
         """The path to the goal: phase 2's parent walk back, then the window path to its first node."""
-        lattice, layers, special = self.lattice, s.layers, s.special
-        ids = backtrack(
-            lattice.nx, lattice.ny, lattice.x0, lattice.y0, lattice.levels, lattice.resolution, s.start.dt, layers.tg0,
-            layers.k1, wave.K, s.start.static.ok, DIRECTIONS, special.positions, s.e2_src, s.e2_dst,
-            *s.moving.obstacles.kernel_args(), special.goal_id, s.start.sp.p0, wave.R_lat, wave.R_sp,
-            self._previous_at(s, wave.K),
-        )
+        layers, special = s.layers, s.special
+        ids = backtrack(s.phase2, s.moving.obstacles.kernel_args(), s.start.dt, layers.tg0, layers.k1, wave.K,
+                        s.start.sp.p0, wave.R_lat, wave.R_sp, self._previous_at(s, wave.K))
         if ids[0] < 0:
             raise RuntimeError("backtrack found no predecessor (forward and backward checks disagree)")
         v = int(np.nonzero(s.graph.ids == ids[0])[0][0])
@@ -855,6 +846,13 @@ class TrajectoryPlanner:
     def _point_free(self, p: np.ndarray, half_width: np.ndarray, exempt: bool) -> bool:
         return not segment_hits_static(p, p, half_width, self._arena_lo, self._arena_hi, self._boxes, exempt)
 
+    def _phase2_graph(self, start: _Start, special: _Special) -> SearchGraph:
+        """Phase 2's graph for the kernels: the lattice and its static moves, the special nodes and their edges."""
+        lattice, static = self.lattice, start.static
+        e_src, e_dst = self._special_edges(special.nodes, special.positions, special.pads, static.half_width)
+        return SearchGraph(lattice.nx, lattice.ny, lattice.x0, lattice.y0, lattice.levels, lattice.resolution,
+                           static.bits, static.ok, DIRECTIONS, special.positions, e_src, e_dst, special.goal_id)
+
     def _special_edges(self, nodes: _Nodes, sp_pos: np.ndarray, pads, h_static) -> tuple[np.ndarray, np.ndarray]:
         """Phase-2 edges touching a special node (both directions), statically free."""
         lattice = self.lattice
@@ -945,7 +943,7 @@ class TrajectoryPlanner:
                      for box in peer_obstacles(peer, request.priority, request.half_width, cfg, t_now, commit_end,
                                                commit_end)
                      if box.kind == "commit"]
-            if not boxes or _hovers_free(sp.p0[None], sp.t0 - t_now, *pack_obstacles(boxes, t_now).kernel_args())[0]:
+            if not boxes or _hovers_free(sp.p0[None], sp.t0 - t_now, pack_obstacles(boxes, t_now).kernel_args())[0]:
                 return cfg.commit_horizon_s
         except Exception:  # a bad request or peer plan: the plain hold (the cycle failed anyway); never raise
             return cfg.commit_horizon_s

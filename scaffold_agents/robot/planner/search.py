@@ -34,6 +34,8 @@ stops with that answer instead of running out the clock.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -50,30 +52,49 @@ _S1 = np.uint64(1)
 _S63 = np.uint64(63)
 
 
+class SearchGraph(NamedTuple):
+    """Phase 2's graph as the kernels read it: the lattice, its static moves, the special nodes and edges.
+
+    Node ids: lattice nodes ``(l * ny + iy) * nx + ix`` first, then the special nodes.
+    """
+
+    nx: int
+    ny: int
+    x0: float
+    y0: float
+    levels: np.ndarray  # (nz,) z of each flight level
+    res: float
+    bits: np.ndarray  # (27, nz, ny, words) uint64: move d statically free from the node (lattice.StaticMap)
+    ok: np.ndarray  # (nz, ny, nx, 27) uint8: the same, one entry per node
+    dirs: np.ndarray  # (27, 3) int64: the moves (lattice.DIRECTIONS)
+    sp_pos: np.ndarray  # (M, 3) positions of the special nodes
+    e_src: np.ndarray  # (E,) special edges (any edge that has a special end), statically free
+    e_dst: np.ndarray  # (E,)
+    goal_id: int
+
+
 @njit(cache=True)
-def hover_free(p, t_from, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+def hover_free(p, t_from, ob, scratch):
     """True if holding p from t_from on never meets an obstacle (checked to where each one stops changing)."""
-    return hover_free_until(p, t_from, np.inf, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch)
+    return hover_free_until(p, t_from, np.inf, ob, scratch)
 
 
 @njit(cache=True)
-def hover_free_until(p, t_from, t_until, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+def hover_free_until(p, t_from, t_until, ob, scratch):
     """True if holding p on [t_from, t_until] meets no obstacle (t_until = inf: forever)."""
-    for o in range(ob_ta.shape[0]):
-        if ob_tb[o] < t_from or ob_ta[o] > t_until:
+    for o in range(ob.ta.shape[0]):
+        if ob.tb[o] < t_from or ob.ta[o] > t_until:
             continue
-        last = ob_ts[ob_start[o] + ob_count[o] - 1]
-        u_end = max(last, ob_ta[o], t_from) + 1.0
-        u_end = min(u_end, ob_tb[o], t_until)
-        if segment_hits_moving_box(t_from, u_end, p, p, o, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H,
-                                   scratch):
+        last = ob.ts[ob.start[o] + ob.n_breaks[o] - 1]
+        u_end = max(last, ob.ta[o], t_from) + 1.0
+        u_end = min(u_end, ob.tb[o], t_until)
+        if segment_hits_moving_box(t_from, u_end, p, p, o, ob, scratch):
             return False
     return True
 
 
 @njit(cache=True)
-def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, start_v, t_layers,
-              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, e_kept):
+def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, start_v, t_layers, ob, e_kept):
     """Phase 1 over layers 0..K: (strict reach, strict parent edge, least exposure, its parent edge).
 
     A node's strict parent is the first edge that reaches it. ``e_kept[k, e]`` marks the
@@ -83,7 +104,7 @@ def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, s
     K = t_layers.shape[0] - 1
     V = node_pos.shape[0]
     E = e_src.shape[0]
-    n_ob = ob_ta.shape[0]
+    n_ob = ob.ta.shape[0]
     reach = np.zeros((K + 1, V), dtype=np.uint8)
     parent = -np.ones((K + 1, V), dtype=np.int64)
     best = np.full((K + 1, V), np.inf)
@@ -96,7 +117,7 @@ def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, s
     for k in range(K):
         t0 = t_layers[k]
         t1 = t_layers[k + 1]
-        obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
+        obstacle_step_bounds(t0, t1, ob, active, bb, scratch)
         for i in range(2 * E):
             e = i if i < E else i - E
             if (i < E) != (e_kept[k, e] == 1):
@@ -112,8 +133,7 @@ def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, s
             improves = cost < best[k + 1, d]
             if not strict and not improves:
                 continue
-            if segment_blocked(t0, t1, node_pos[s], node_pos[d], active, bb,
-                               ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+            if segment_blocked(t0, t1, node_pos[s], node_pos[d], active, bb, ob, scratch):
                 continue
             if strict:
                 reach[k + 1, d] = 1
@@ -124,13 +144,19 @@ def window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, s
     return reach, parent, best, best_parent
 
 
+@njit(cache=True, inline="always")
+def _cell(node, nx, ny):
+    """(level, iy, ix) of a lattice node id."""
+    l = node // (nx * ny)
+    rest = node - l * nx * ny
+    iy = rest // nx
+    return l, iy, rest - iy * nx
+
+
 @njit(cache=True)
 def _is_set(R_lat, R_sp, k, node, nx, ny, n_lat):
     if node < n_lat:
-        l = node // (nx * ny)
-        rest = node - l * nx * ny
-        iy = rest // nx
-        ix = rest - iy * nx
+        l, iy, ix = _cell(node, nx, ny)
         return (R_lat[k, l, iy, ix // 64] >> np.uint64(ix % 64)) & _ONE == _ONE
     return R_sp[k, node - n_lat] == 1
 
@@ -138,10 +164,7 @@ def _is_set(R_lat, R_sp, k, node, nx, ny, n_lat):
 @njit(cache=True)
 def _set(R_lat, R_sp, k, node, nx, ny, n_lat):
     if node < n_lat:
-        l = node // (nx * ny)
-        rest = node - l * nx * ny
-        iy = rest // nx
-        ix = rest - iy * nx
+        l, iy, ix = _cell(node, nx, ny)
         R_lat[k, l, iy, ix // 64] |= _ONE << np.uint64(ix % 64)
     else:
         R_sp[k, node - n_lat] = 1
@@ -150,10 +173,7 @@ def _set(R_lat, R_sp, k, node, nx, ny, n_lat):
 @njit(cache=True)
 def _blocked(lat_block, sp_block, node, nx, ny, n_lat):
     if node < n_lat:
-        l = node // (nx * ny)
-        rest = node - l * nx * ny
-        iy = rest // nx
-        ix = rest - iy * nx
+        l, iy, ix = _cell(node, nx, ny)
         return (lat_block[l, iy, ix // 64] >> np.uint64(ix % 64)) & _ONE == _ONE
     return sp_block[node - n_lat] == 1
 
@@ -161,10 +181,7 @@ def _blocked(lat_block, sp_block, node, nx, ny, n_lat):
 @njit(cache=True)
 def _position(node, nx, ny, n_lat, x0, y0, levels, res, sp_pos, out):
     if node < n_lat:
-        l = node // (nx * ny)
-        rest = node - l * nx * ny
-        iy = rest // nx
-        ix = rest - iy * nx
+        l, iy, ix = _cell(node, nx, ny)
         out[0] = x0 + ix * res
         out[1] = y0 + iy * res
         out[2] = levels[l]
@@ -196,22 +213,24 @@ def _mark_zones(Z, active, bb, x0, y0, levels, res, nx, ny):
                     Z[l, iy, ix // 64] |= _ONE << np.uint64(ix % 64)
 
 
-# Over 80 lines. One compiled search loop over the time layers, not yet split into inlined helpers; its 30 arguments
-# are to be packed into a record (issue 19).
+# Over 80 lines, on purpose: the compiled search loop over the time layers. Split into stages (bulk shifts, exact
+# zone moves, special edges, blocks, stop tests) it gave the same answers but ran 1.2x (one plain call per stage
+# and layer) to 1.3x (inlined stages) slower on the planning bench's own calls (issue 19, A/B in one process).
 @njit(cache=True)
-def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,  # noqa: C901 (see above)
-              sp_pos, e_src, e_dst,
-              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, t_static,
-              goal_id, R_lat, R_sp, lat_block, sp_block):
-    """Phase 2 from layer k1 (already filled in R_lat / R_sp) on; returns (status, layer).
+def wavefront(g, ob, t_static, dt, tg0, k1, k_max, R_lat, R_sp, lat_block, sp_block):  # noqa: C901 (see above)
+    """Phase 2 over ``g`` (:class:`SearchGraph`) from layer k1 (already filled in R_lat / R_sp) on.
 
-    ``lat_block`` (nz, ny, words) / ``sp_block`` (M,): nodes no layer may hold (past the
-    prediction window, the places the humans' last predicted distribution makes unsafe).
+    Returns (status, layer). ``lat_block`` (nz, ny, words) / ``sp_block`` (M,): nodes no layer
+    may hold (past the prediction window, the places the humans' last predicted distribution
+    makes unsafe). ``t_static``: after it no obstacle changes any more.
     """
+    # locals, as the loops read them (a tuple field read inside the loops costs speed)
+    nx, ny, x0, y0, levels, res = g.nx, g.ny, g.x0, g.y0, g.levels, g.res
+    sbits, sok, dirs, sp_pos, e_src, e_dst, goal_id = g.bits, g.ok, g.dirs, g.sp_pos, g.e_src, g.e_dst, g.goal_id
     nz = levels.shape[0]
     n_lat = nx * ny * nz
     W = R_lat.shape[3]
-    n_ob = ob_ta.shape[0]
+    n_ob = ob.ta.shape[0]
     Z = np.zeros((nz, ny, W), dtype=np.uint64)
     src = np.zeros(W, dtype=np.uint64)
     active = np.zeros(n_ob, dtype=np.bool_)
@@ -225,12 +244,12 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
         t0 = tg0 + k * dt
         if (_is_set(R_lat, R_sp, k, goal_id, nx, ny, n_lat)
                 and not _blocked(lat_block, sp_block, goal_id, nx, ny, n_lat)):
-            if hover_free(goal, t0, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, scratch):
+            if hover_free(goal, t0, ob, scratch):
                 return FOUND, k
         if k == k_max:
             break
         t1 = t0 + dt
-        obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
+        obstacle_step_bounds(t0, t1, ob, active, bb, scratch)
         _mark_zones(Z, active, bb, x0, y0, levels, res, nx, ny)
         # bulk: every reachable node outside the zones, every statically free move, as word shifts
         for d in range(27):
@@ -293,8 +312,7 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
                             p1[0] = x0 + tx * res
                             p1[1] = y0 + ty * res
                             p1[2] = levels[tl]
-                            if not segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start,
-                                                   ob_count, ob_ta, ob_tb, ob_H, scratch):
+                            if not segment_blocked(t0, t1, p0, p1, active, bb, ob, scratch):
                                 R_lat[k + 1, tl, ty, tx // 64] |= _ONE << np.uint64(tx % 64)
         # special nodes: explicit edges, exact
         for e in range(e_src.shape[0]):
@@ -304,8 +322,7 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
                 continue
             _position(s, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p0)
             _position(g, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p1)
-            if not segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
-                                   ob_ta, ob_tb, ob_H, scratch):
+            if not segment_blocked(t0, t1, p0, p1, active, bb, ob, scratch):
                 _set(R_lat, R_sp, k + 1, g, nx, ny, n_lat)
         for l in range(nz):
             for iy in range(ny):
@@ -342,11 +359,11 @@ def wavefront(nx, ny, x0, y0, levels, res, dt, tg0, k1, k_max, sbits, sok, dirs,
     return TIMEOUT, k_max
 
 
+# One loop on purpose: with its special-edge step as a separate per-layer call it gave the same paths but ran 2x
+# slower on the planning bench's own calls (issue 19, A/B in one process).
 @njit(cache=True)
-def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_src, e_dst,
-              ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, goal_id, start_pos, R_lat, R_sp,
-              previous):
-    """Node ids for layers k1..K of one minimum-time path ending at goal_id.
+def backtrack(g, ob, dt, tg0, k1, K, start_pos, R_lat, R_sp, previous):
+    """Node ids for layers k1..K of one minimum-time path ending at ``g.goal_id``.
 
     ``previous`` (K + 1, 3): where the previous plan is at each layer's time (NaN where
     unknown). Among equally fast paths the one that stays on it wins, so a robot does
@@ -357,9 +374,11 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
     off), then keeping the previous move's direction, then the node nearest the
     straight line from the start: straight runs, few turns.
     """
+    nx, ny, x0, y0, levels, res = g.nx, g.ny, g.x0, g.y0, g.levels, g.res
+    sok, dirs, sp_pos, e_src, e_dst, goal_id = g.ok, g.dirs, g.sp_pos, g.e_src, g.e_dst, g.goal_id
     nz = levels.shape[0]
     n_lat = nx * ny * nz
-    n_ob = ob_ta.shape[0]
+    n_ob = ob.ta.shape[0]
     path = np.empty(K - k1 + 1, dtype=np.int64)
     path[K - k1] = goal_id
     cur = goal_id
@@ -373,15 +392,12 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
     for k in range(K - 1, k1 - 1, -1):
         t0 = tg0 + k * dt
         t1 = t0 + dt
-        obstacle_step_bounds(t0, t1, ob_ts, ob_lo, ob_hi, ob_start, ob_count, ob_ta, ob_tb, ob_H, active, bb, scratch)
+        obstacle_step_bounds(t0, t1, ob, active, bb, scratch)
         _position(cur, nx, ny, n_lat, x0, y0, levels, res, sp_pos, p1)
         best = -1
         best_score = np.inf
         if cur < n_lat:
-            l = cur // (nx * ny)
-            rest = cur - l * nx * ny
-            iy = rest // nx
-            ix = rest - iy * nx
+            l, iy, ix = _cell(cur, nx, ny)
             for d in range(27):
                 sx = ix - dirs[d, 0]
                 sy = iy - dirs[d, 1]
@@ -398,8 +414,7 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
                          - _kept(p0, previous, k) - _kept(p0, previous, k))
                 if score >= best_score:
                     continue
-                if segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
-                                   ob_ta, ob_tb, ob_H, scratch):
+                if segment_blocked(t0, t1, p0, p1, active, bb, ob, scratch):
                     continue
                 best = pred
                 best_score = score
@@ -413,8 +428,7 @@ def backtrack(nx, ny, x0, y0, levels, res, dt, tg0, k1, K, sok, dirs, sp_pos, e_
             score = _score(p0, p1, last_move, have_move, start_pos) - _kept(p0, previous, k)
             if score >= best_score:
                 continue
-            if segment_blocked(t0, t1, p0, p1, active, bb, ob_ts, ob_lo, ob_hi, ob_start, ob_count,
-                               ob_ta, ob_tb, ob_H, scratch):
+            if segment_blocked(t0, t1, p0, p1, active, bb, ob, scratch):
                 continue
             best = pred
             best_score = score

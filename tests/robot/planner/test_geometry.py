@@ -34,8 +34,8 @@ def test_moving_box_test_matches_dense_sampling(ends, corners, half, grow):
     active = np.zeros(1, dtype=np.bool_)
     bb = np.zeros((1, 2, 3))
     scratch = np.zeros((4, 3))
-    obstacle_step_bounds(0.0, 1.6, *ob.kernel_args(), active, bb, scratch)
-    exact = segment_blocked(0.0, 1.6, p0, p1, active, bb, *ob.kernel_args(), scratch)
+    obstacle_step_bounds(0.0, 1.6, ob.kernel_args(), active, bb, scratch)
+    exact = segment_blocked(0.0, 1.6, p0, p1, active, bb, ob.kernel_args(), scratch)
     sampled, depth = sampled_overlap(p0, p1, 0.0, 1.6, box)
     if sampled and depth > 1e-9:
         assert exact

@@ -10,7 +10,7 @@ import pytest
 from scaffold_agents.robot.planner.lattice import DIRECTIONS, build_lattice, build_static_map
 from scaffold_agents.robot.planner.obstacle_map import pack_obstacles
 from scaffold_agents.robot.planner.problem import PlannerConfig
-from scaffold_agents.robot.planner.search import FOUND, UNREACHABLE, wavefront, window_dp
+from scaffold_agents.robot.planner.search import FOUND, UNREACHABLE, SearchGraph, wavefront, window_dp
 
 NO_OBSTACLES = pack_obstacles([], 0.0).kernel_args()
 HALF_WIDTH = np.full(3, 0.1)
@@ -35,7 +35,7 @@ def _window(risk=None, e_static=None, e_kept=None, p_th=0.1):
     e_kept = np.zeros((n_layers, n_edges), dtype=np.uint8) if e_kept is None else e_kept
     t_layers = np.array([0.0, 1.0, 2.0])
     return window_dp(node_pos, e_src, e_dst, e_static, e_reach, risk, exposure, p_th, A, t_layers,
-                     *NO_OBSTACLES, e_kept)
+                     NO_OBSTACLES, e_kept)
 
 
 def test_window_dp_reaches_one_edge_per_layer():
@@ -94,12 +94,11 @@ def _arrival(lattice, static, start: tuple[int, int], goal: tuple[int, int], k_m
     R_sp = np.zeros((k_max + 1, 1), dtype=np.uint8)
     ix, iy = start
     R_lat[0, 0, iy, ix // 64] |= np.uint64(1) << np.uint64(ix % 64)
-    status, k = wavefront(
-        lattice.nx, lattice.ny, lattice.x0, lattice.y0, lattice.levels, lattice.resolution, 1.0, 0.0, 0, k_max,
-        static.bits, static.ok, DIRECTIONS, np.zeros((1, 3)), np.zeros(0, dtype=np.int64),
-        np.zeros(0, dtype=np.int64), *NO_OBSTACLES, -1e9, lattice.node_id(goal[0], goal[1], 0),
-        R_lat, R_sp, np.zeros((nz, ny, words), dtype=np.uint64), np.zeros(1, dtype=np.uint8),
-    )
+    graph = SearchGraph(lattice.nx, lattice.ny, lattice.x0, lattice.y0, lattice.levels, lattice.resolution,
+                        static.bits, static.ok, DIRECTIONS, np.zeros((1, 3)), np.zeros(0, dtype=np.int64),
+                        np.zeros(0, dtype=np.int64), lattice.node_id(goal[0], goal[1], 0))
+    status, k = wavefront(graph, NO_OBSTACLES, -1e9, 1.0, 0.0, 0, k_max, R_lat, R_sp,
+                          np.zeros((nz, ny, words), dtype=np.uint64), np.zeros(1, dtype=np.uint8))
     return status, k
 
 
