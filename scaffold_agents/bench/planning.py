@@ -284,7 +284,7 @@ def _count_plan(mission: _Mission, tally: _Tally, rank: int, request, result, wa
     tally.parts["search"].append(result.stats.search_ms)
     tally.statuses[result.status] += 1
     if result.status != "ok":
-        tally.reasons[result.reason.split(":")[0]] += 1
+        tally.reasons[result.outcome.value] += 1
         tally.relaxed.update(result.relaxed)
     if tally.n_plans % check_every == 0 and result.status != "failed" and result.plan is not None:
         tally.checked += 1
