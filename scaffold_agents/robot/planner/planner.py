@@ -628,6 +628,9 @@ class TrajectoryPlanner:
         if found is None:
             return _Outcome("escape", PlanOutcome.ESCAPE_BLOCKED, relaxed=relaxed)
         detail = "human risk above P_th on every reachable path; least exposure, "
+        if np.isfinite(found.hold_free_s) and "priority" not in relaxed:
+            # A hold clear of the priority tubes only for a while gives them up after that.
+            relaxed = (*relaxed, "priority")
         return _Outcome("escape", PlanOutcome.ESCAPE, detail + _ending(found), relaxed, found)
 
     def _least_exposure(self, s: _Search, labels: _WindowLabels, frontier: np.ndarray, hold_obs: MovingObstacles,

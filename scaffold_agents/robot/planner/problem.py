@@ -228,7 +228,8 @@ class PlanResult:
     - "escape": not every constraint can hold, so the least important ones give way
       (``relaxed`` says which): first the priority order ("priority": the plan crosses a
       higher-priority robot's tube inside the prediction window rather than fly into a
-      human; every peer's commitment is still avoided), then human risk ("humans": no
+      human, or holds where those tubes come only after a while, when no hover is free of
+      them for ever; every peer's commitment is still avoided), then human risk ("humans": no
       path keeps risk <= P_th, e.g. a human walked onto the robot; the plan minimises
       exposure ``sum (risk - P_th)^+ dt`` over the window, each person either walking on
       as predicted or standing where they are now). The arena, the

@@ -211,7 +211,7 @@ def test_an_escape_next_to_a_higher_priority_route_holds_where_that_route_comes_
     walker = S.Walker((3.6, 3.0), (0.5, 0.0), T, sigma=0.25)  # walks at the hovering robot
     req = S.request(T, (4.0, 3.0, 1.0), (7.5, 3.0, 1.0), priority=1, peers=(high,), risk=S.WalkerRisk([walker]))
     result = planner.plan(req)
-    assert result.status == "escape" and result.relaxed == ("humans",), result.reason
+    assert result.status == "escape" and result.relaxed == ("humans", "priority"), result.reason
     assert "clear of peers' plans" in result.reason, result.reason
     # every hard rule holds; the higher-priority plan is crossed only after the hold's promise
     assert not check_plan(req, result.plan, cfg, check_humans=False, check_priority=False)
