@@ -220,63 +220,74 @@ def propagate(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0,
     leaked = np.zeros(n_steps + 1, dtype=np.float64)
     local = _window_stencils(policy, free, edge, chain_policy, speed_mix, slot, weight, i0, j0, size, radius)
     planes = np.zeros((2, n, wp * wp), dtype=np.float32)
-    lo_i, hi_i, lo_j, hi_j = size, -1, size, -1
-    for c in range(n):
-        for a in range(size):
-            for b in range(size):
-                v = initial[c, a, b]
-                if v != 0.0:
-                    planes[0, c, (a + pad) * wp + b + pad] = v
-                    occupancy[0, a, b] += v
-                    lo_i = min(lo_i, a)
-                    hi_i = max(hi_i, a)
-                    lo_j = min(lo_j, b)
-                    hi_j = max(hi_j, b)
+    lo_i, hi_i, lo_j, hi_j = _seed_planes(initial, planes[0], occupancy[0], pad, wp)
     if hi_i < 0:
         return occupancy, leaked
     mixture = np.zeros((n_steps + 1, wp * wp), dtype=np.float32)
     lost = 0.0
     for k in range(1, n_steps + 1):
-        src = planes[(k - 1) % 2]
         dst = planes[k % 2]
         start = (lo_i + pad) * wp + lo_j + pad
         end = (hi_i + pad) * wp + hi_j + pad + 1
-        _step(local, src, dst, start, end, side, radius, wp)
+        _step(local, planes[(k - 1) % 2], dst, start, end, side, radius, wp)
         if switch > 0.0:
-            lo = max(start - radius * wp - radius, 0)
-            hi = min(end + radius * wp + radius, wp * wp)
-            _switch(dst, lo, hi, np.float32(switch))
+            _switch(dst, max(start - radius * wp - radius, 0), min(end + radius * wp + radius, wp * wp),
+                    np.float32(switch))
         # Where mass may have landed: the old box grown by the stencil radius.
-        land_lo_i = lo_i - radius
-        land_hi_i = hi_i + radius
-        land_lo_j = lo_j - radius
-        land_hi_j = hi_j + radius
-        if land_lo_i < 0 or land_lo_j < 0 or land_hi_i > size - 1 or land_hi_j > size - 1:
-            for c in range(n):
-                for a in range(land_lo_i + pad, land_hi_i + pad + 1):
-                    for b in range(land_lo_j + pad, land_hi_j + pad + 1):
-                        if a < pad or a >= size + pad or b < pad or b >= size + pad:
-                            lost += dst[c, a * wp + b]
-                            dst[c, a * wp + b] = 0.0
-        lo_i = max(land_lo_i, 0)
-        lo_j = max(land_lo_j, 0)
-        hi_i = min(land_hi_i, size - 1)
-        hi_j = min(land_hi_j, size - 1)
-        # The mixture: one contiguous sum per chain over the occupied rows.
-        mix = mixture[k]
-        start = (lo_i + pad) * wp
-        end = (hi_i + pad + 1) * wp
-        for c in range(n):
-            total = mix[start:end]
-            plane = dst[c, start:end]
-            for idx in range(end - start):
-                total[idx] += plane[idx]
+        lo_i, hi_i, lo_j, hi_j = lo_i - radius, hi_i + radius, lo_j - radius, hi_j + radius
+        if lo_i < 0 or lo_j < 0 or hi_i > size - 1 or hi_j > size - 1:
+            lost += _drop_ring(dst, lo_i, hi_i, lo_j, hi_j, size, pad, wp)
+        lo_i, lo_j, hi_i, hi_j = max(lo_i, 0), max(lo_j, 0), min(hi_i, size - 1), min(hi_j, size - 1)
+        _add_planes(dst, mixture[k], (lo_i + pad) * wp, (hi_i + pad + 1) * wp)
         leaked[k] = lost
     for k in range(1, n_steps + 1):
         for a in range(size):
             base = (a + pad) * wp + pad
             occupancy[k, a, :] = mixture[k, base : base + size]
     return occupancy, leaked
+
+
+@njit(cache=True)
+def _seed_planes(initial, plane0, occupancy0, pad, wp):
+    """Each chain's starting mass into its padded flat plane; the occupied box (lo_i, hi_i, lo_j, hi_j),
+    hi_i = -1 when there is no mass."""
+    n, size = initial.shape[0], initial.shape[1]
+    lo_i, hi_i, lo_j, hi_j = size, -1, size, -1
+    for c in range(n):
+        for a in range(size):
+            for b in range(size):
+                v = initial[c, a, b]
+                if v != 0.0:
+                    plane0[c, (a + pad) * wp + b + pad] = v
+                    occupancy0[a, b] += v
+                    lo_i = min(lo_i, a)
+                    hi_i = max(hi_i, a)
+                    lo_j = min(lo_j, b)
+                    hi_j = max(hi_j, b)
+    return lo_i, hi_i, lo_j, hi_j
+
+
+@njit(cache=True)
+def _drop_ring(dst, lo_i, hi_i, lo_j, hi_j, size, pad, wp):
+    """Remove (and return) the mass that landed in the ring around the window, inside the landing box."""
+    lost = 0.0
+    for c in range(dst.shape[0]):
+        for a in range(lo_i + pad, hi_i + pad + 1):
+            for b in range(lo_j + pad, hi_j + pad + 1):
+                if a < pad or a >= size + pad or b < pad or b >= size + pad:
+                    lost += dst[c, a * wp + b]
+                    dst[c, a * wp + b] = 0.0
+    return lost
+
+
+@njit(cache=True)
+def _add_planes(planes, total, start, end):
+    """The mixture: one contiguous sum per chain over the flat range [start, end) (the occupied rows)."""
+    out = total[start:end]
+    for c in range(planes.shape[0]):
+        plane = planes[c, start:end]
+        for idx in range(end - start):
+            out[idx] += plane[idx]
 
 
 @njit(cache=True)
