@@ -10,7 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from scaffold_agents.runtime import keys, wire
+from scaffold_agents.launch.localize import free_udp_ports
+from scaffold_agents.runtime import control, keys, wire
 from tests.fleets import localized_fleet
 
 pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
@@ -92,11 +93,17 @@ def test_hostile_messages_are_rejected_and_flight_goes_on(lab_factory, tmp_path)
 
 
 def test_own_mocap_dropout_holds_then_lands(lab_factory, tmp_path):
-    # The lab stops seeing cf2 from 8 s after it starts, for good (an occluded marker set).
-    lab = lab_factory(localized_fleet("pair", tmp_path, append=(
-        "[[mocap.occlusions]]\nbody = \"cf2\"\nstart_s = 8.0\nduration_s = 1000.0\n")))
+    # Once cf2 flies, the lab stops seeing it for good (an occluded marker set). Ordered on
+    # the lab's control port rather than at a fixed lab time: how long a robot takes to come
+    # up (its tables, its planning worker) varies with the machine, and a drone that never
+    # saw itself rightly stays on its pad.
+    control_port = free_udp_ports(1)[0]
+    lab = lab_factory(localized_fleet("pair", tmp_path, append=f"\n[sim]\ncontrol_port = {control_port}\n"))
     lab.start_robot("cf2")
-    lab.watch.wait(lambda: lab.watch.mode("cf2") == "holding", 60, "cf2 holding")
+    lab.watch.wait(lambda: lab.watch.mode("cf2") == "flying"
+                   and lab.watch.truth_position("cf2")[2] > 0.5, 90, "cf2 flying")
+    control.send(control_port, {"op": "occlude", "body": "cf2", "for_s": 1000.0})
+    lab.watch.wait(lambda: lab.watch.mode("cf2") == "holding", 30, "cf2 holding")
     at_hold = lab.watch.truth_position("cf2").copy()
     blind_from = time.monotonic()
     # A landing that began blind ends grounded: it would fly on once the mocap is back (docs/safety.md).
