@@ -14,7 +14,7 @@ COMMS_PRIORITY = 5
 # The niceness a robot's planning worker takes (0 is the default; 19 the lowest share).
 # Without real-time scheduling (no root or CAP_SYS_NICE: a laptop, a container) the tracking
 # loop competes with every process at the same weight; each planning worker used 40 % of a
-# core, and on a loaded two-core machine the 100 Hz loops then ran at 25 Hz (p99 period 40-48
+# core, and on a loaded two-core machine the 100 Hz loops then ran at 25 Hz (p99 period 40-57
 # ms) and the drones left their TEBs. At niceness 10 a worker weighs a tenth of a normal
 # thread: a late plan is held safely (rule 5), a late control tick is not.
 BACKGROUND_NICENESS = 10
