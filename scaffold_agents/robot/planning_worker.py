@@ -18,7 +18,7 @@ import time
 from multiprocessing.connection import Connection
 
 from scaffold_agents.robot.planning import PlanningInputs, PlanningOutputs
-from scaffold_agents.runtime.realtime import make_background, make_normal
+from scaffold_agents.runtime.realtime import make_background, make_normal, realtime_allowed
 
 log = logging.getLogger("scaffold.robot.planning")
 
@@ -31,9 +31,10 @@ def _serve(conn: Connection, fleet_path: str, robot_id: str) -> None:
     # The parent handles SIGINT/SIGTERM (it must land first); the worker just follows its pipe.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Started from the robot's real-time threads: the search must compete like any other job,
-    # and below the robot's own loops when there is no real-time scheduling at all.
+    # and below the robot's own loops when those cannot be real-time (runtime/realtime.py).
     make_normal()
-    make_background()
+    if not realtime_allowed():
+        make_background()
     from scaffold_agents.robot.blocks import build_planning_cycle
     from scaffold_agents.runtime.config import load_fleet
 

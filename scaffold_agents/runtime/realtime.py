@@ -11,12 +11,12 @@ log = logging.getLogger("scaffold.realtime")
 # threads (zenoh's, cflib's, its planning loop) and the zenoh router.
 COMMS_PRIORITY = 5
 
-# The niceness a robot's planning worker takes (0 is the default; 19 the lowest share).
-# Without real-time scheduling (no root or CAP_SYS_NICE: a laptop, a container) the tracking
-# loop competes with every process at the same weight; each planning worker used 40 % of a
-# core, and on a loaded two-core machine the 100 Hz loops then ran at 25 Hz (p99 period 40-57
-# ms) and the drones left their TEBs. At niceness 10 a worker weighs a tenth of a normal
-# thread: a late plan is held safely (rule 5), a late control tick is not.
+# The niceness a robot's planning worker takes when the robot's loops cannot have real-time
+# scheduling (no root or CAP_SYS_NICE: a laptop, a container). There the tracking loop competes
+# with every process at the same weight; on a loaded two-core machine the 100 Hz loops ran at
+# 25 Hz (p99 period 40-57 ms) and the drones left their TEBs. At niceness 10 a worker weighs a
+# tenth of a normal thread: a late plan is held safely (rule 5), a late control tick is not.
+# Where the loops are real-time they need no such help, and a niced search only plans late.
 BACKGROUND_NICENESS = 10
 
 
@@ -32,6 +32,17 @@ def make_realtime(name: str, priority: int = 10) -> bool:
                     "CAP_SYS_NICE (docs/deploy.md)", name, exc)
         return False
     log.info("%s runs at real-time priority (SCHED_FIFO %d)", name, priority)
+    return True
+
+
+def realtime_allowed() -> bool:
+    """Whether this process may take SCHED_FIFO (tried on the calling thread, then put back)."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        os.sched_setscheduler(0, policy, param)
+    except (PermissionError, OSError, AttributeError):
+        return False
     return True
 
 

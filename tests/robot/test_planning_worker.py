@@ -13,7 +13,7 @@ from scaffold_agents.robot.blocks import build_planning_cycle
 from scaffold_agents.robot.planning import OwnPose, PlanningInputs
 from scaffold_agents.robot.planning_worker import PlanningWorker, WorkerError
 from scaffold_agents.runtime.config import load_fleet
-from scaffold_agents.runtime.realtime import BACKGROUND_NICENESS, make_realtime
+from scaffold_agents.runtime.realtime import BACKGROUND_NICENESS, make_realtime, realtime_allowed
 from tests.fleets import ROOT
 
 pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
@@ -38,8 +38,9 @@ def test_worker_matches_the_in_process_cycle_and_restarts_after_a_kill():
         assert here.status == there.status == "ok"
         np.testing.assert_allclose(here.plan.trajectory.positions, there.plan.trajectory.positions)
         first_pid = worker.pid
-        # Below the robot's own loops, so that a busy machine delays plans (held safely), not control ticks.
-        assert os.getpriority(os.PRIO_PROCESS, first_pid) >= BACKGROUND_NICENESS
+        # Without real-time loops, below them: a busy machine then delays plans (held safely), not control
+        # ticks. With them, at the parent's share: a niced search would only plan late.
+        assert (os.getpriority(os.PRIO_PROCESS, first_pid) >= BACKGROUND_NICENESS) == (not realtime_allowed())
         os.kill(first_pid, signal.SIGKILL)
         try:
             worker(_inputs(t + 0.1, there.plan), timeout_s=30)
@@ -47,7 +48,7 @@ def test_worker_matches_the_in_process_cycle_and_restarts_after_a_kill():
             pass  # the cycle in flight when it died may be lost
         again = worker(_inputs(t + 0.2, there.plan), timeout_s=60)
         assert worker.pid != first_pid
-        assert os.getpriority(os.PRIO_PROCESS, worker.pid) >= BACKGROUND_NICENESS
+        assert (os.getpriority(os.PRIO_PROCESS, worker.pid) >= BACKGROUND_NICENESS) == (not realtime_allowed())
         # The new worker continues the plan its predecessor published: same committed part.
         committed = there.plan.committed_until
         ts = np.linspace(t + 0.2, committed, 20)
