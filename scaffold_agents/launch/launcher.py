@@ -248,10 +248,10 @@ def _stop_everything(group: ProcessGroup) -> None:
     for child in robots:  # robots first: SIGINT makes them land
         child.expected_exit = True
     _stop_in_parallel(group, robots, timeout_s=12.0)
-    for name in ("sim", "recorder", "delay_proxy", "router"):
-        for child in group.children:
-            if child.name == name:
-                group.stop(child, 8.0)
+    # The robots down, the lab, the recorder and the proxy owe each other nothing; the router goes
+    # last so that none of them loses its session while it closes.
+    _stop_in_parallel(group, [c for c in group.children if c.name in ("sim", "recorder", "delay_proxy")], 8.0)
+    _stop_in_parallel(group, [c for c in group.children if c.name == "router"], 8.0)
 
 
 def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> LaunchResult:

@@ -27,7 +27,7 @@ from scaffold_agents.runtime.transport import Transport, zenoh_config
 from scaffold_agents.sim.control import LabControl
 from scaffold_agents.sim.mocap import MocapSystem
 from scaffold_agents.sim.udp_server import CrtpServer
-from tests.fleets import ROOT, localized_fleet
+from tests.fleets import ROOT, localized_fleet, shortened_pair
 from tests.util import wait_for
 
 T = 1_800_000_000.0
@@ -232,12 +232,11 @@ def test_a_robot_whose_drone_is_locked_fails_instead_of_flying_on(pair_node):
 
 # -- two cheap cases, end to end ---------------------------------------------------------------
 
-SHORTER = {"goal = [7.0, 5.0, 0.0]": "goal = [5.0, 4.0, 0.0]", "goal = [7.0, 1.0, 0.0]": "goal = [5.0, 2.0, 0.0]"}
 
 
 @pytest.mark.process
 def test_estop_all_and_garbage_against_real_processes(tmp_path):
-    fleet = localized_fleet("pair", tmp_path, replace=SHORTER)
+    fleet = shortened_pair(tmp_path)
     out = tmp_path / "faults"
     proc = subprocess.run(
         [sys.executable, "-m", "scaffold_agents.cli", "bench", "faults", "--cases", "estop_all,garbage", "--json",

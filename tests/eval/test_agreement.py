@@ -25,13 +25,13 @@ from scaffold_agents.eval.episode import EpisodeOptions, run_episode
 from scaffold_agents.eval.scenario import episode
 from scaffold_agents.record.run_data import load_run
 from scaffold_agents.runtime.config import load_fleet
-from tests.fleets import localized_fleet
+from tests.fleets import shortened_pair
 
 pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 
 def test_harness_agrees_with_real_processes_on_the_pair(tmp_path):
-    fleet_path = localized_fleet("pair", tmp_path)
+    fleet_path = shortened_pair(tmp_path)
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "scaffold_agents.cli", "launch", "--fleet", str(fleet_path), "--out", str(out),

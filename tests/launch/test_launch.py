@@ -11,7 +11,7 @@ import pytest
 
 from scaffold_agents.launch.child import processes_matching
 from scaffold_agents.robot.process import REALTIME_PRIORITY_TRACKING
-from tests.fleets import localized_fleet
+from tests.fleets import shortened_pair
 from tests.punctuality import PunctualityProbe
 
 pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
@@ -22,7 +22,7 @@ def _leftovers(marker: str) -> list[str]:
 
 
 def _launch(tmp_path: Path, *flags: str, timeout_s: float = 120) -> tuple[dict, Path]:
-    fleet = localized_fleet("pair", tmp_path)
+    fleet = shortened_pair(tmp_path)
     out = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "scaffold_agents.cli", "launch", "--fleet", str(fleet), "--out", str(out),

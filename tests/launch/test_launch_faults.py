@@ -11,18 +11,16 @@ from pathlib import Path
 import pytest
 
 from scaffold_agents.launch.child import LaunchChild
-from tests.fleets import localized_fleet
+from tests.fleets import shortened_pair
 from tests.launch.test_launch import _leftovers
 
 pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
-# The pair's crossing, shortened (5 m each instead of 7.2) to keep the suite short.
-SHORTER = {"goal = [7.0, 5.0, 0.0]": "goal = [5.0, 4.0, 0.0]", "goal = [7.0, 1.0, 0.0]": "goal = [5.0, 2.0, 0.0]"}
 
 
 def launch_pair(tmp_path: Path, timeout_s: float = 90) -> LaunchChild:
     """``scaffold launch`` of the shortened pair as a child process (scaffold_agents/launch/child.py)."""
-    return LaunchChild(localized_fleet("pair", tmp_path, replace=SHORTER), tmp_path / "run", timeout_s)
+    return LaunchChild(shortened_pair(tmp_path), tmp_path / "run", timeout_s)
 
 
 def test_a_killed_robot_is_reported_and_the_other_finishes_at_its_goal(tmp_path):

@@ -16,7 +16,7 @@ from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import load_fleet
 from scaffold_agents.runtime.net import free_port
 from scaffold_agents.runtime.transport import Transport
-from tests.fleets import ROOT, free_udp_ports
+from tests.fleets import PAIR_SHORTENED, ROOT, free_udp_ports
 
 REASON = netns.unavailable_reason()
 pytestmark = [pytest.mark.skipif(REASON is not None, reason=f"network namespaces unavailable: {REASON}"), pytest.mark.process]
@@ -26,6 +26,8 @@ def test_pair_flies_with_each_robot_on_its_own_host(tmp_path):
     port = free_port()
     with netns.NamespaceLab(2) as hosts:
         text = (ROOT / "deploy" / "pair.toml").read_text()
+        for old, new in PAIR_SHORTENED.items():
+            text = text.replace(old, new)
         text = text.replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
         udp = free_udp_ports(2)
         # Each drone's radio is reachable from its robot's host only: the lab serves it on that link.

@@ -11,7 +11,7 @@ import pytest
 from scaffold_agents.cli import main as scaffold
 from scaffold_agents.launch.processes import ProcessGroup, scaffold_command, wait_tcp
 from scaffold_agents.runtime.config import Fleet, load_fleet
-from tests.fleets import localized_fleet
+from tests.fleets import PAIR_SHORTENED, localized_fleet
 
 TLS_TABLE = """
 [zenoh.tls]
@@ -23,7 +23,7 @@ operators = {operators}
 
 def tls_fleet(folder: Path, *, extra: str = "", name: str = "pair", operators: tuple[str, ...] = ("alice",)) -> Path:
     """deploy/<name>.toml on free ports with every endpoint tls/ and a [zenoh.tls] table (keys not made)."""
-    path = localized_fleet(name, folder)
+    path = localized_fleet(name, folder, replace=PAIR_SHORTENED if name == "pair" else None)
     text = path.read_text().replace("tcp/127.0.0.1:", "tls/127.0.0.1:")
     path.write_text(text + TLS_TABLE.format(keys=folder / "keys", extra=extra, operators=json.dumps(list(operators))))
     return path

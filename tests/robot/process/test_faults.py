@@ -12,7 +12,7 @@ import pytest
 
 from scaffold_agents.launch.localize import free_udp_ports
 from scaffold_agents.runtime import control, keys, wire
-from tests.fleets import localized_fleet
+from tests.fleets import shortened_pair
 
 pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
@@ -25,7 +25,7 @@ def _airborne(lab, robot_id):
 
 
 def test_estop_on_all_stops_every_drone_within_100_ms(lab_factory, tmp_path):
-    lab = lab_factory(localized_fleet("pair", tmp_path))
+    lab = lab_factory(shortened_pair(tmp_path))
     for robot in lab.fleet.robots:
         lab.start_robot(robot.id)
     lab.watch.wait(lambda: all(_airborne(lab, r.id) for r in lab.fleet.robots), 60, "both drones airborne")
@@ -49,7 +49,7 @@ def test_estop_on_all_stops_every_drone_within_100_ms(lab_factory, tmp_path):
 
 
 def test_killed_peer_is_avoided_and_the_other_finishes(lab_factory, tmp_path):
-    lab = lab_factory(localized_fleet("pair", tmp_path))
+    lab = lab_factory(shortened_pair(tmp_path))
     victim, survivor = "cf1", "cf2"
     children = {r.id: lab.start_robot(r.id) for r in lab.fleet.robots}
     lab.watch.wait(lambda: all(_airborne(lab, r.id) for r in lab.fleet.robots), 60, "both drones airborne")
@@ -67,7 +67,7 @@ def test_killed_peer_is_avoided_and_the_other_finishes(lab_factory, tmp_path):
 
 
 def test_hostile_messages_are_rejected_and_flight_goes_on(lab_factory, tmp_path):
-    lab = lab_factory(localized_fleet("pair", tmp_path))
+    lab = lab_factory(shortened_pair(tmp_path))
     lab.start_robot("cf1")
     lab.watch.wait(lambda: _airborne(lab, "cf1"), 60, "cf1 airborne")
     rng = random.Random(7)
@@ -98,7 +98,7 @@ def test_own_mocap_dropout_holds_then_lands(lab_factory, tmp_path):
     # up (its tables, its planning worker) varies with the machine, and a drone that never
     # saw itself rightly stays on its pad.
     control_port = free_udp_ports(1)[0]
-    lab = lab_factory(localized_fleet("pair", tmp_path, append=f"\n[sim]\ncontrol_port = {control_port}\n"))
+    lab = lab_factory(shortened_pair(tmp_path, append=f"\n[sim]\ncontrol_port = {control_port}\n"))
     lab.start_robot("cf2")
     lab.watch.wait(lambda: lab.watch.mode("cf2") == "flying"
                    and lab.watch.truth_position("cf2")[2] > 0.5, 90, "cf2 flying")

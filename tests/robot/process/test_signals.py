@@ -8,13 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from tests.fleets import localized_fleet
+from tests.fleets import shortened_pair
 
 pytestmark = pytest.mark.process  # starts OS processes or zenoh sessions
 
 
 def test_sigterm_in_flight_lands_where_the_drone_is_then_exits_0(lab_factory, tmp_path):
-    lab = lab_factory(localized_fleet("pair", tmp_path))
+    lab = lab_factory(shortened_pair(tmp_path))
     child = lab.start_robot("cf1")
 
     def cruising():
