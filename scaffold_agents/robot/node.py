@@ -54,6 +54,11 @@ GROUND_Z_M = 0.05
 # cannot move until its process is back (and then its mocap shows it moving again).
 RESTING_SPEED_MPS = 0.05
 RESTING_HEIGHT_M = 0.15
+# Once found lying still, it stays so while it lies within this of where it was found: the mocap's
+# velocity of a drone at rest is noise (1 mm position noise, 0.05 s window: over 0.05 m/s in a
+# fifth of the frames), and judged frame by frame the dead drone grew back over its neighbour
+# in those cycles (the survivor's plans failed every few cycles for 25 s, test_faults.py).
+RESTING_DRIFT_M = 0.05
 COMMAND_LOG_LENGTH = 100
 
 
@@ -161,6 +166,7 @@ class RobotNode:
         self._tracking_error = np.zeros(3)
         self._last_status_at = -math.inf
         self._peer_trajectories: dict[str, tuple[float, Trajectory]] = {}
+        self._resting_at: dict[str, np.ndarray] = {}  # where a gone peer was found lying still
         self._last_plan_outcome: tuple[str, str] | None = None
         self.counters = _Counters()
         self.tracking_periods = PeriodStats(1.0 / fleet.timing.tracking_rate_hz)
@@ -426,6 +432,7 @@ class RobotNode:
         plan = peer.plan
         alive = peer.alive is not False and plan is not None
         if alive and plan is not None:
+            self._resting_at.pop(peer.robot_id, None)
             cached = self._peer_trajectories.get(peer.robot_id)
             if cached is None or cached[0] != plan.made_at:
                 cached = (plan.made_at, Trajectory(plan.times, plan.positions, plan.velocities))
@@ -446,12 +453,22 @@ class RobotNode:
         return None
 
     def _resting(self, peer: PeerState, pose: wire.Pose) -> bool:
-        """Gone for longer than its watchdog needs to cut the motors, and lying still on the floor."""
-        if peer.alive is not False or peer.lost_at is None:
+        """Gone for longer than its watchdog needs to cut the motors, and lying still on the floor:
+        found so by its speed, then kept so while it lies within ``RESTING_DRIFT_M`` of that spot."""
+        position = np.asarray(pose.position, dtype=float)
+        since_loss = -math.inf if peer.lost_at is None else \
+            pose.t - peer.lost_at - self.fleet.safety.clock_skew_bound_s
+        if peer.alive is not False or since_loss < DEAD_DRONE_GROWTH_S or position[2] > RESTING_HEIGHT_M:
+            self._resting_at.pop(peer.robot_id, None)
             return False
-        since_loss = pose.t - peer.lost_at - self.fleet.safety.clock_skew_bound_s
-        return (since_loss >= DEAD_DRONE_GROWTH_S and pose.position[2] <= RESTING_HEIGHT_M
-                and float(np.linalg.norm(pose.velocity)) <= RESTING_SPEED_MPS)
+        found = self._resting_at.get(peer.robot_id)
+        if found is not None and float(np.linalg.norm(position - found)) <= RESTING_DRIFT_M:
+            return True
+        if float(np.linalg.norm(pose.velocity)) <= RESTING_SPEED_MPS:
+            self._resting_at[peer.robot_id] = position
+            return True
+        self._resting_at.pop(peer.robot_id, None)
+        return False
 
     # -- publishing ---------------------------------------------------------------------------
     def _publish_plan(self, plan: PlannedTrajectory, teb: np.ndarray, state: wire.PlanState, goal: np.ndarray,
