@@ -325,17 +325,6 @@ def _risk_error(exc: Exception) -> _Refused:
     return _Refused(PlanOutcome.RISK_ERROR, f"{type(exc).__name__}: {exc}")
 
 
-def _set_bits(block: np.ndarray, lattice: Lattice, nodes: np.ndarray, value: bool) -> None:
-    """Set (or clear) the bits of these lattice nodes in a (nz, ny, words) bit block, in place."""
-    level, rest = np.divmod(np.asarray(nodes, dtype=np.int64), lattice.nx * lattice.ny)
-    iy, ix = np.divmod(rest, lattice.nx)
-    bits = np.left_shift(np.uint64(1), (ix % 64).astype(np.uint64))
-    if value:
-        np.bitwise_or.at(block, (level, iy, ix // 64), bits)
-    else:
-        np.bitwise_and.at(block, (level, iy, ix // 64), ~bits)
-
-
 class TrajectoryPlanner:
     """Plans for one robot; keeps the lattice and the static maps between cycles."""
 
@@ -574,7 +563,7 @@ class TrajectoryPlanner:
     def _strict_search(self, s: _Search, strict: _WindowLabels) -> _Outcome:
         """Every constraint holds in the window; past it the held humans give way step by step (liveness)."""
         cfg = self.config
-        held = self._keep_previous_route(s, s.humans.held)
+        held = s.humans.held
         kind = PlanOutcome.REACHED_GOAL
         wave = self._wavefront(s, strict.frontier, held)
         if wave.status != FOUND and cfg.human_hold_margin_m > 0 and held.any():
@@ -773,66 +762,26 @@ class TrajectoryPlanner:
         when the risk in its footprint grown by half a cell (so every segment between two
         free nodes is covered) exceeds P_th at the window's end.
         """
-        lattice = self.lattice
+        cfg, lattice = self.config, self.lattice
         lat_block = np.zeros((lattice.nz, lattice.ny, lattice.words), dtype=np.uint64)
         sp_pos = special.positions
         sp_block = np.zeros(max(1, sp_pos.shape[0]), dtype=np.uint8)
         if request.risk is None:
             return _Held(lat_block, sp_block, np.zeros(len(win_ids), dtype=bool))
         points = np.concatenate([lattice.positions(np.arange(lattice.size)), sp_pos])
-        unsafe = self._held_unsafe(request, points, t_freeze, own_h, margin)
-        _set_bits(lat_block, lattice, np.nonzero(unsafe[: lattice.size])[0], True)
-        sp_block[: sp_pos.shape[0]] = unsafe[lattice.size :]
-        return _Held(lat_block, sp_block, unsafe[np.asarray(win_ids)])
-
-    def _held_unsafe(self, request: PlanRequest, points: np.ndarray, t_freeze: float, own_h: np.ndarray,
-                     margin: float) -> np.ndarray:
-        """(N,) whether a held human makes each point unsafe: risk in the footprint grown by half a
-        cell and ``margin`` above P_th at ``t_freeze`` (only points low enough to meet a person)."""
-        cfg = self.config
         low = points[:, 2] - own_h[2] < cfg.human_height_m
         unsafe = np.zeros(points.shape[0], dtype=bool)
-        if low.any() and request.risk is not None:
-            half = own_h[:2] + cfg.human_radius_m + self.lattice.resolution / 2.0 + margin
+        if low.any():
+            half = own_h[:2] + cfg.human_radius_m + lattice.resolution / 2.0 + margin
             values = np.asarray(request.risk(points[low, :2], np.full(int(low.sum()), t_freeze), half),
                                 dtype=np.float64)
             unsafe[low] = ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
-        return unsafe
-
-    def _keep_previous_route(self, s: _Search, held: _Held) -> _Held:
-        """The previous plan's way past the window stays open while only the hold margin closes it.
-
-        The margin keeps routes out of a walker's way when a route is chosen; at its edge a
-        standing person's prediction flickers, so a route open in one cycle was closed in the
-        next and the plans alternated between two ways round them. Each switch turned the first
-        step round, and a drone at rest departs a node time after its commitment ends, so it
-        dithered on the spot (plaza seed 2: 16 s). Held humans are liveness, not safety (the
-        window check holds every cycle), so keeping the chosen way open costs no safety.
-        """
-        previous, lattice = s.request.previous, self.lattice
-        if previous is None or not held.lat_block.any():
-            return held
-        traj, layers = previous.trajectory, s.layers
-        # Where the previous plan is at phase 2's layers (the search keeps the previous plan's rhythm).
-        times = s.start.t_now + layers.tg0 + s.start.dt * np.arange(layers.k1, layers.k_max + 1)
-        route = traj.position_at(np.append(times[times < traj.end_time], traj.end_time))
-        nodes = np.unique(np.array([lattice.node_at(p) for p in route], dtype=np.int64))
-        nodes = nodes[nodes >= 0]
-        if nodes.size == 0:
-            return held
-        level, rest = np.divmod(nodes, lattice.nx * lattice.ny)
+        blocked = np.nonzero(unsafe[: lattice.size])[0]
+        level, rest = np.divmod(blocked, lattice.nx * lattice.ny)
         iy, ix = np.divmod(rest, lattice.nx)
-        blocked = (held.lat_block[level, iy, ix // 64] >> (ix % 64).astype(np.uint64)) & np.uint64(1)
-        nodes = nodes[blocked.astype(bool)]
-        if nodes.size == 0:
-            return held
-        t_freeze = s.start.t_now + s.layers.window_end
-        open_without_margin = ~self._held_unsafe(s.request, lattice.positions(nodes), t_freeze, s.start.own_h, 0.0)
-        if not open_without_margin.any():
-            return held
-        lat_block = held.lat_block.copy()
-        _set_bits(lat_block, lattice, nodes[open_without_margin], False)
-        return _Held(lat_block, held.sp_block, held.unsafe)
+        np.bitwise_or.at(lat_block, (level, iy, ix // 64), np.left_shift(np.uint64(1), (ix % 64).astype(np.uint64)))
+        sp_block[: sp_pos.shape[0]] = unsafe[lattice.size :]
+        return _Held(lat_block, sp_block, unsafe[np.asarray(win_ids)])
 
     def _nearest_level(self, z: float, half_width: np.ndarray) -> float:
         """The flight level nearest z among those whose box clears the floor and the ceiling."""

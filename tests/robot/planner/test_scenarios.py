@@ -256,35 +256,6 @@ def test_a_human_standing_by_the_way_is_gone_around_not_waited_out():
     assert t - T < 25.0
 
 
-def _side_of_pillar(plan) -> str:
-    ys = plan.trajectory.positions[:, 1]
-    return "north" if ys.max() > 4.5 else "south" if ys.min() < 2.5 else "through"
-
-
-@pytest.mark.parametrize("y_person, kept", [(0.3, True), (0.45, True), (0.6, True), (0.75, True), (0.9, False)])
-def test_a_way_chosen_stays_open_while_only_the_hold_margin_closes_it(y_person, kept):
-    """A pillar, a short way south of it and a long one north; a person standing south of the short way.
-
-    A fresh plan keeps the hold margin from them and goes north. A plan that already goes south keeps
-    its way until the person closes it without the margin: at the margin's edge a standing person's
-    prediction flickers, and a way given up and taken again every other cycle left the drone
-    dithering on the spot (plaza seed 2, docs/results.md)."""
-    cfg = S.config((10.0, 6.0, 3.0), obstacles=(((4.5, 2.5, 0.0), (5.5, 4.5, 3.0)),))
-    start, goal = (1.25, 3.0, 1.0), (8.75, 3.0, 1.0)
-    planner = TrajectoryPlanner(cfg)
-    far = S.WalkerRisk([S.Walker((5.0, 0.1), (0.0, 0.0), T, sigma=0.1)])
-    first = planner.plan(S.request(T, start, goal, risk=far))
-    assert first.outcome is PlanOutcome.REACHED_GOAL and _side_of_pillar(first.plan) == "south"
-    nearer = S.WalkerRisk([S.Walker((5.0, y_person), (0.0, 0.0), T, sigma=0.1)])
-    fresh = TrajectoryPlanner(cfg).plan(S.request(T + 0.1, start, goal, risk=nearer))
-    assert _side_of_pillar(fresh.plan) == "north", "the margin should close the short way to a fresh plan"
-    req = S.request(T + 0.1, start, goal, risk=nearer, previous=first.plan)
-    again = planner.plan(req)
-    assert again.outcome is PlanOutcome.REACHED_GOAL
-    assert not check_plan(req, again.plan, cfg)
-    assert _side_of_pillar(again.plan) == ("south" if kept else "north")
-
-
 # -- failing cleanly ----------------------------------------------------------------------
 
 
