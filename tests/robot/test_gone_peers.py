@@ -32,8 +32,11 @@ def _gone_cf1(node: RobotNode, lost_at: float, pose_t: float, position, velocity
     node.clock.t = lost_at
     node.on_liveliness(keys.alive(node.fleet.name, "cf1"), False)
     node.peers.on_pose(wire.Pose(body="cf1", t=pose_t, position=position, velocity=velocity))
-    peer = next(p for p in node.peers.snapshot() if p.robot_id == "cf1")
-    return node._peer_plan(peer)
+    return node._peer_plan(_cf1(node))
+
+
+def _cf1(node: RobotNode):
+    return next(p for p in node.peers.snapshot() if p.robot_id == "cf1")
 
 
 def test_a_drone_just_lost_may_still_fly_for_its_watchdog_time(node):
@@ -59,8 +62,7 @@ def test_a_second_loss_report_does_not_restart_or_advance_the_clock(node):
     _gone_cf1(node, T0 + 50.0, T0 + 50.0, (4.0, 3.0, 0.02))
     node.clock.t = T0 + 52.0
     node.on_liveliness(keys.alive(node.fleet.name, "cf1"), False)  # repeated news of the same loss
-    peer = next(p for p in node.peers.snapshot() if p.robot_id == "cf1")
-    assert peer.lost_at == T0 + 50.0
+    assert _cf1(node).lost_at == T0 + 50.0
 
 
 def test_a_drone_found_lying_still_stays_so_through_its_mocap_velocity_noise_until_it_moves(node):
@@ -68,16 +70,13 @@ def test_a_drone_found_lying_still_stays_so_through_its_mocap_velocity_noise_unt
     rest = (4.0, 3.0, 0.02)
     first = _gone_cf1(node, lost_at, lost_at + DEAD_DRONE_GROWTH_S + 0.1, rest)
     assert first.max_growth_s == 0.0
-    peer = next(p for p in node.peers.snapshot() if p.robot_id == "cf1")
     t = lost_at + DEAD_DRONE_GROWTH_S + 0.2
     # The velocity of a drone at rest is the slope of noisy positions: over 0.05 m/s in a fifth of
     # the frames (1 mm noise, 0.05 s window). Those frames must not make it grow back.
     for i, (offset, speed) in enumerate([(0.001, 0.09), (-0.002, 0.03), (0.002, 0.12), (0.0, 0.07)]):
         node.peers.on_pose(wire.Pose(body="cf1", t=t + 0.01 * i, position=(4.0 + offset, 3.0, 0.02),
                                      velocity=(speed, 0.0, 0.0)))
-        peer = next(p for p in node.peers.snapshot() if p.robot_id == "cf1")
-        assert node._peer_plan(peer).max_growth_s == 0.0, f"frame {i}: the resting drone grew back"
+        assert node._peer_plan(_cf1(node)).max_growth_s == 0.0, f"frame {i}: the resting drone grew back"
     # Pushed (or moving again) beyond RESTING_DRIFT_M from where it was found: it grows again.
     node.peers.on_pose(wire.Pose(body="cf1", t=t + 0.1, position=(4.1, 3.0, 0.02), velocity=(0.3, 0.0, 0.0)))
-    peer = next(p for p in node.peers.snapshot() if p.robot_id == "cf1")
-    assert node._peer_plan(peer).max_growth_s == DEAD_DRONE_GROWTH_S
+    assert node._peer_plan(_cf1(node)).max_growth_s == DEAD_DRONE_GROWTH_S
