@@ -6,7 +6,7 @@ calls. Here each call is made by cflib's ``Commander``, ``Extpos`` and
 very CRTP packets ``CrazyflieLink`` would put on the radio (or the UDP driver)
 are handed to :meth:`scaffold_agents.sim.firmware.Crazyflie.handle` at the
 current simulated time. The firmware's replies (and its log stream) are not
-needed by the node: battery and connection come from the firmware directly.
+needed by the node: battery, connection and the onboard estimate come from the firmware directly.
 
 Not emulated: the radio's own latency (sub-millisecond over the simulated
 lab's UDP) and the link-configuration parameters ``CrazyflieLink.configure_for_mocap``
@@ -31,6 +31,7 @@ class SimLinkHealth:
     connected: bool
     battery_v: float
     link_quality: float
+    estimate_z: float | None = None  # the onboard estimate's height
 
 
 class _Platform:
@@ -97,4 +98,5 @@ class SimDroneLink:
 
     def health(self) -> SimLinkHealth:
         fw = self.firmware
-        return SimLinkHealth(connected=fw.powered, battery_v=float(fw.battery.voltage), link_quality=1.0)
+        return SimLinkHealth(connected=fw.powered, battery_v=float(fw.battery.voltage), link_quality=1.0,
+                             estimate_z=float(fw.drones.estimator.position[fw.index, 2]))

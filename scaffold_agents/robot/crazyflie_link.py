@@ -87,6 +87,7 @@ class LinkHealth:
     supervisor_bits: int
     last_packet_age_s: float
     connect_s: float = 0.0  # the last connect, open to parameters downloaded (0: never connected)
+    estimate_z: float | None = None  # the onboard estimate's height from the last log (None: stale)
 
     @property
     def locked(self) -> bool:
@@ -113,6 +114,8 @@ class CrazyflieLink:
         self._last_packet = 0.0
         self._battery_v = 0.0
         self._supervisor_bits = 0
+        self._estimate_z: float | None = None
+        self._estimate_at = 0.0
         self._log_config = None
         self.connect_s = 0.0
 
@@ -152,6 +155,7 @@ class CrazyflieLink:
         config = LogConfig(name="scaffold_health", period_in_ms=_LOG_PERIOD_MS)
         config.add_variable("pm.vbat", "float")
         config.add_variable("supervisor.info", "uint16_t")
+        config.add_variable("stateEstimate.z", "float")  # a blind descent's touchdown (robot/blind_descent.py)
         config.data_received_cb.add_callback(self._on_log)
         self._cf.log.add_config(config)
         config.start()
@@ -172,6 +176,8 @@ class CrazyflieLink:
             self._log_times.append(now)
         self._battery_v = float(data.get("pm.vbat", self._battery_v))
         self._supervisor_bits = int(data.get("supervisor.info", self._supervisor_bits))
+        if "stateEstimate.z" in data:
+            self._estimate_z, self._estimate_at = float(data["stateEstimate.z"]), now
 
     def health(self) -> LinkHealth:
         now = time.monotonic()
@@ -180,8 +186,9 @@ class CrazyflieLink:
         expected = 1000.0 / _LOG_PERIOD_MS
         age = now - self._last_packet if self._last_packet else float("inf")
         connected = self._cf is not None and self._connected.is_set() and self._lost is None and age < self.lost_after_s
+        estimate_fresh = now - self._estimate_at <= 3 * _LOG_PERIOD_MS / 1000.0
         return LinkHealth(connected, self._battery_v, min(1.0, recent / expected), self._supervisor_bits, age,
-                          self.connect_s)
+                          self.connect_s, self._estimate_z if estimate_fresh else None)
 
     @property
     def lost_reason(self) -> str | None:

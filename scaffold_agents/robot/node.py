@@ -29,6 +29,7 @@ from typing import Callable, Protocol, cast
 
 import numpy as np
 
+from scaffold_agents.robot.blind_descent import BlindDescent, BlindDescentSettings
 from scaffold_agents.robot.mission import Drive, Mission, MissionInputs
 from scaffold_agents.robot.peers import PeerState, PeerTable
 from scaffold_agents.robot.planner.problem import PeerPlan, rank
@@ -159,8 +160,7 @@ class RobotNode:
         self._human_obs: dict[str, deque] = {}
         self._active: ActivePlan | None = None  # what the tracker flies
         self._plan_seq = 0
-        self._hold_point: np.ndarray | None = None
-        self._descent_z: float | None = None
+        self._blind: BlindDescent | None = None  # the held setpoint while our mocap is stale
         self._thrust_unlocked = False
         self._teb_violation_active = False
         self._tracking_error = np.zeros(3)
@@ -305,14 +305,13 @@ class RobotNode:
             return
         if drive is Drive.MOTORS_OFF:
             self._thrust_unlocked = True  # thrust 0 also releases the RPYT thrust lock
-            self._hold_point = None
+            self._blind = None
             self.link.send_setpoint(0.0, 0.0, 0.0, 0)
             return
         if drive in (Drive.HOLD_ONBOARD, Drive.DESCEND_ONBOARD):
-            self._onboard_hold(now, drive, ref_position, position)
+            self._onboard_hold(now, drive, ref_position, position, getattr(health, "estimate_z", None))
             return
-        self._hold_point = None
-        self._descent_z = None
+        self._blind = None
         if active is None or ref_position is None or pose is None:
             self.link.send_setpoint(0.0, 0.0, 0.0, 0)
             return
@@ -335,22 +334,21 @@ class RobotNode:
             log.warning("tracking error %s outside the TEB %s", np.round(error, 3), np.round(active.teb_m, 3))
         self._teb_violation_active = outside
 
-    def _onboard_hold(self, now: float, drive: Drive, ref_position, position) -> None:
-        if self._hold_point is None:
+    def _onboard_hold(self, now: float, drive: Drive, ref_position, position, estimate_z: float | None) -> None:
+        if self._blind is None:
             source = position if position is not None else ref_position
-            self._hold_point = np.array(source if source is not None else self.robot.start, dtype=float)
-            self._descent_z = float(self._hold_point[2])
-        assert self._descent_z is not None  # set with the hold point
-        if drive is Drive.DESCEND_ONBOARD:
-            dt = 1.0 / self.fleet.timing.tracking_rate_hz
-            self._descent_z = max(0.0, self._descent_z - ONBOARD_DESCENT_MPS * dt)
-            if self._descent_z <= 0.0:
-                with self._lock:
-                    self.mission.onboard_descent_done()
-                self.link.send_stop()
-                return
-        x, y, _ = self._hold_point
-        self.link.send_position_setpoint(float(x), float(y), float(self._descent_z), 0.0)
+            x, y, z = (float(v) for v in (source if source is not None else self.robot.start))
+            settings = BlindDescentSettings(ONBOARD_DESCENT_MPS, self.robot_type.disturbance_velocity_mps)
+            last_seen = self._pose_received_at  # the estimate has dead-reckoned since our last pose
+            self._blind = BlindDescent(settings, x, y, z, blind_since_s=last_seen if math.isfinite(last_seen) else now)
+        blind = self._blind
+        if drive is Drive.DESCEND_ONBOARD and blind.step(now, 1.0 / self.fleet.timing.tracking_rate_hz, estimate_z):
+            log.info("blind descent done: reference %.2f m, onboard estimate %s m", blind.z, estimate_z)
+            with self._lock:
+                self.mission.onboard_descent_done()
+            self.link.send_stop()
+            return
+        self.link.send_position_setpoint(blind.x, blind.y, blind.z, 0.0)
 
     # -- planning loop ------------------------------------------------------------------------
     def planning_tick(self) -> PlanningOutputs | None:
