@@ -9,8 +9,8 @@ it, at the loop's own priority and period, and judges the loop against what
 the probe got: the loop may be late only by what the machine made everyone
 at its priority late, plus its own budget.
 
-``python -m tests.punctuality --period S [--priority P]`` ticks until its
-standard input closes (or ``--max-s``), then prints one JSON line.
+``python -m tests.punctuality --period S [--priority P]`` prints ``ticking``,
+ticks until its standard input closes (or ``--max-s``), then prints one JSON line.
 """
 
 from __future__ import annotations
@@ -69,6 +69,12 @@ class PunctualityProbe:
         if self.priority is not None:
             args += ["--priority", str(self.priority)]
         self._proc = subprocess.Popen(args, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        # Wait until it ticks: its own start (an interpreter, numpy) must not load the machine
+        # inside the block it measures. Bounded by the probe's exit if it fails.
+        if self._proc.stdout.readline().strip() != "ticking":
+            self._proc.kill()
+            self._proc.wait(timeout=5)
+            raise RuntimeError("the punctuality probe did not start")
         return self
 
     def __exit__(self, *exc) -> None:
@@ -132,6 +138,7 @@ def main() -> None:
             pass
     stop = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+    print("ticking", flush=True)
     before = _cpu_times()
     starts, lateness = _tick(args.period, stop, args.max_s)
     after = _cpu_times()

@@ -47,16 +47,21 @@ def test_pair_flies_crosses_and_lands(tmp_path):
     assert metrics["robots_at_goal"] == 2
     assert metrics["collisions"] == {"robot_robot": 0, "robot_human": 0, "robot_static": 0}
     assert metrics["teb_violations"] == 0, (metrics["per_robot"], machine)
-    # At most one cycle lost in any 2 s window on a punctual machine. On a disturbed one (the
-    # host stealing a quarter of the CPU, docs/results.md) the planning workers, at normal
-    # priority on a saturated machine, lose cycles too: 7.7 Hz in the worst window and 8.6 Hz
-    # over the flight were measured so. There the planner must keep going at no less than half
-    # its rate in any window and three quarters over the flight (a planner that stalls, or
-    # whose cycle outgrows the period, fails).
+    # On a punctual machine at most one cycle lost per 2 s of each robot's flight, counted from the plans'
+    # own stamps (gaps over 1.5 periods), and the rate over the flight within 5 % of nominal.
+    # Not the statuses' 2 s window rate: that estimate scatters with the wake-up jitter of its
+    # end points (record/report.py), and a flight that lost no cycle showed 9.28 Hz in its worst
+    # window (CI, 2026-12-21). On a disturbed machine (the host stealing a quarter of the CPU,
+    # docs/results.md) the planning workers, at normal priority on a saturated machine, lose
+    # cycles too: 7.7 Hz in the worst window and 8.6 Hz over the flight were measured so. There
+    # the planner must keep going at no less than half its rate in any window and three quarters
+    # over the flight (a planner that stalls, or whose cycle outgrows the period, fails).
     if machine.disturbed:
         assert metrics["replan_hz_min"] >= 5.0 and metrics["replan_hz_mean_min"] >= 7.5, (timing, machine)
     else:
-        assert metrics["replan_hz_min"] >= 9.5, (timing, machine)
+        assert metrics["replan_hz_mean_min"] >= 9.5, (timing, machine)
+        flight_s = len(metrics["per_robot"]) * metrics["mission_time_s"]  # the count is the robots' sum
+        assert metrics["planning_cycles_missed"] <= flight_s / 2.0, (timing, machine)
     # Two threads at one priority suffer the same kind of stalls but not the same ones: their
     # worst-window p99s scatter (tracking 15.6 ms over nominal against the probe's 12.7 once,
     # steal 16 %), so the machine's part is allowed half again; on a quiet machine it is ~0.

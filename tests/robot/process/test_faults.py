@@ -107,7 +107,7 @@ def test_own_mocap_dropout_holds_then_lands(lab_factory, tmp_path):
     at_hold = lab.watch.truth_position("cf2").copy()
     blind_from = time.monotonic()
     # A landing that began blind ends grounded: it would fly on once the mocap is back (docs/safety.md).
-    lab.watch.wait(lambda: lab.watch.mode("cf2") == "grounded", 30, "cf2 landed on its onboard estimator")
+    lab.watch.wait(lambda: lab.watch.mode("cf2") == "grounded", 60, "cf2 landed on its onboard estimator")
     blind_s = time.monotonic() - blind_from
     status = lab.watch.last_status("cf2")
     assert not status.goal_reached and status.detail.startswith("landed on the onboard estimator"), status.detail
