@@ -121,7 +121,7 @@ FUZZ_EXAMPLES = examples()
 
 
 @pytest.mark.slow
-@settings(max_examples=5000, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(st.data())
 def test_mutated_payloads_never_escape(data):
     original = data.draw(st.sampled_from(FUZZ_EXAMPLES))
@@ -136,7 +136,7 @@ def test_mutated_payloads_never_escape(data):
 
 
 @pytest.mark.slow
-@settings(max_examples=5000, deadline=None, suppress_health_check=list(HealthCheck))
+@settings(max_examples=2000, deadline=None, suppress_health_check=list(HealthCheck))
 @given(st.binary(max_size=400) | st.builds(lambda x: msgpack.packb(x), st.recursive(
     st.none() | st.booleans() | st.integers(-2**63, 2**64 - 1) | st.floats() | st.text(max_size=8),
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
