@@ -18,12 +18,16 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/scaffold demo
 
+# The unit tier runs one worker per core (pytest-xdist); the `process` and `slow` tiers (OS
+# processes, zenoh sessions, real-time loops judged on their timing) run alone after it,
+# and both run even if the first fails.
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto -m "not process and not slow"; a=$$?; \
+	$(BIN)/python -m pytest -q -m "process or slow"; b=$$?; test $$a -eq 0 && test $$b -eq 0
 
-# The unit tier: tests marked `process` (OS processes, zenoh sessions) or `slow` (over 5 s) are left out.
+# The unit tier: tests marked `process` or `slow` (over 5 s) are left out.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not process and not slow"
+	$(BIN)/python -m pytest -q -n auto -m "not process and not slow"
 
 lint: $(STAMP)
 	$(BIN)/ruff check scaffold_agents
