@@ -45,7 +45,6 @@ from scaffold_agents.runtime.inbox import Impairment
 
 log = logging.getLogger("scaffold.robot")
 
-ONBOARD_DESCENT_MPS = 0.25
 # A drone whose process is gone gets no setpoints: the firmware levels it out after 0.5 s and
 # cuts its motors after 2 s (the firmware supervisor's setpoint watchdog, which sim/supervisor.py
 # emulates); a margin for the fall on top.
@@ -161,6 +160,7 @@ class RobotNode:
         self._active: ActivePlan | None = None  # what the tracker flies
         self._plan_seq = 0
         self._blind: BlindDescent | None = None  # the held setpoint while our mocap is stale
+        self._blind_settings = BlindDescentSettings(drift_mps=self.robot_type.disturbance_velocity_mps)
         self._thrust_unlocked = False
         self._teb_violation_active = False
         self._tracking_error = np.zeros(3)
@@ -309,7 +309,7 @@ class RobotNode:
             self.link.send_setpoint(0.0, 0.0, 0.0, 0)
             return
         if drive in (Drive.HOLD_ONBOARD, Drive.DESCEND_ONBOARD):
-            self._onboard_hold(now, drive, ref_position, position, getattr(health, "estimate_z", None))
+            self._onboard_hold(now, drive, ref_position, position, health.estimate_z)
             return
         self._blind = None
         if active is None or ref_position is None or pose is None:
@@ -338,9 +338,9 @@ class RobotNode:
         if self._blind is None:
             source = position if position is not None else ref_position
             x, y, z = (float(v) for v in (source if source is not None else self.robot.start))
-            settings = BlindDescentSettings(ONBOARD_DESCENT_MPS, self.robot_type.disturbance_velocity_mps)
             last_seen = self._pose_received_at  # the estimate has dead-reckoned since our last pose
-            self._blind = BlindDescent(settings, x, y, z, blind_since_s=last_seen if math.isfinite(last_seen) else now)
+            blind_since = last_seen if math.isfinite(last_seen) else now
+            self._blind = BlindDescent(self._blind_settings, x, y, z, blind_since_s=blind_since)
         blind = self._blind
         if drive is Drive.DESCEND_ONBOARD and blind.step(now, 1.0 / self.fleet.timing.tracking_rate_hz, estimate_z):
             log.info("blind descent done: reference %.2f m, onboard estimate %s m", blind.z, estimate_z)
