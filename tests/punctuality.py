@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import select
 import subprocess
 import sys
 import threading
@@ -70,8 +71,9 @@ class PunctualityProbe:
             args += ["--priority", str(self.priority)]
         self._proc = subprocess.Popen(args, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
         # Wait until it ticks: its own start (an interpreter, numpy) must not load the machine
-        # inside the block it measures. Bounded by the probe's exit if it fails.
-        if self._proc.stdout.readline().strip() != "ticking":
+        # inside the block it measures. Bounded: 60 s, or the probe's exit if it fails.
+        ready, _, _ = select.select([self._proc.stdout], [], [], 60.0)
+        if not ready or self._proc.stdout.readline().strip() != "ticking":
             self._proc.kill()
             self._proc.wait(timeout=5)
             raise RuntimeError("the punctuality probe did not start")
