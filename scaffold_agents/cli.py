@@ -30,6 +30,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("scaffold_agents.bench.bench_cmd", "run a benchmark and report its figures"),
     "command": ("scaffold_agents.operator.command_cmd",
                 "send an operator command (takeoff, land, goto, estop) to a robot or all"),
+    "console": ("scaffold_agents.console.console_cmd",
+                "the operator's web console for a running fleet (localhost): see it, steer it"),
+    "foxglove": ("scaffold_agents.console.foxglove_cmd",
+                 "serve the fleet live to Foxglove (its WebSocket protocol, 3D scene)"),
     "check-config": ("scaffold_agents.runtime.check_config_cmd", "validate a fleet file and print a summary"),
     "keys": ("scaffold_agents.security.keys_cmd", "create the fleet's CA and certificates"),
 }

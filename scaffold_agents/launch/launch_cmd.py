@@ -22,6 +22,10 @@ def add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, metavar="S", help="give up after this many seconds")
     parser.add_argument("--json", action="store_true", help="print metrics.json as the last stdout line")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--console", type=int, nargs="?", const=8080, default=None, metavar="PORT",
+                        help="serve the operator's web console on http://127.0.0.1:PORT/ (default 8080)")
+    parser.add_argument("--foxglove", type=int, default=None, metavar="PORT",
+                        help="serve the scene live to Foxglove on ws://127.0.0.1:PORT")
     parser.add_argument("--on-failure", choices=ON_FAILURE, default="continue",
                         help="a process dies: continue (report a dead robot, restart the router and the lab; "
                              "default) or stop the run")
@@ -37,6 +41,12 @@ def check(args: argparse.Namespace) -> None:
         value = getattr(args, name)
         if value is not None and not value >= 0:
             raise UserError(f"--{name} must be a non-negative number")
+    for name in ("console", "foxglove"):
+        port = getattr(args, name)
+        if port is not None and not 1 <= port <= 65535:
+            raise UserError(f"--{name} {port}: a TCP port is 1..65535")
+    if args.console is not None and args.console == args.foxglove:
+        raise UserError("--console and --foxglove need two different ports")
     if args.loss is not None and not 0 <= args.loss < 1:
         raise UserError("--loss must be a probability in [0, 1)")
     if not args.fleet.exists():
@@ -50,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     options = LaunchOptions(
         fleet_path=args.fleet, out_dir=args.out, delay_ms=args.delay, jitter_ms=args.jitter, loss=args.loss,
         timeout_s=args.timeout, progress=not args.quiet, on_failure=args.on_failure,
+        console_port=args.console, foxglove_port=args.foxglove,
     )
     try:
         result = run_launch(options, stop)

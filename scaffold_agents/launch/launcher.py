@@ -51,6 +51,8 @@ class LaunchOptions:
     progress: bool = True
     robot_args: list[str] = field(default_factory=list)
     on_failure: str = "continue"  # or "stop" (launch/supervise.py)
+    console_port: int | None = None  # the operator's web console (scaffold console) on 127.0.0.1
+    foxglove_port: int | None = None  # the live Foxglove WebSocket bridge (scaffold foxglove)
 
 
 @dataclass
@@ -222,6 +224,27 @@ def _start_robots(group: ProcessGroup, fleet: Fleet, fleet_copy: Path, options: 
         group.start(f"robot-{robot.id}", scaffold_command(*args), env={"SCAFFOLD_IDENTITY": f"robot-{robot.id}"})
 
 
+def _start_viewers(group: ProcessGroup, fleet: Fleet, fleet_copy: Path, options: LaunchOptions,
+                   progress: Progress) -> None:
+    """The console and the Foxglove bridge, when asked for: each its own process, so that its CPU is its own."""
+    from scaffold_agents.security.identities import operator_identity, operators
+
+    operator = operators(fleet)[0]
+    viewers = [("console", options.console_port, ["--sender", operator], operator_identity(operator)),
+               ("foxglove", options.foxglove_port, [], "monitor")]
+    for name, port, extra, identity in viewers:
+        if port is None:
+            continue
+        if wait_tcp("127.0.0.1", port, 0.2):
+            raise UserError(f"--{name} {port}: something already listens on 127.0.0.1:{port}")
+        child = group.start(name, scaffold_command(name, "--fleet", str(fleet_copy), "--port", str(port), *extra),
+                            env={"SCAFFOLD_IDENTITY": identity})
+        if not wait_tcp("127.0.0.1", port, 30.0, child):
+            raise UserError(f"the {name} did not come up on port {port}:\n{child.tail()}")
+        what = "web console on http://127.0.0.1" if name == "console" else "Foxglove bridge on ws://127.0.0.1"
+        progress.say(f"{what}:{port}/")
+
+
 def _watch(supervisor: Supervisor, progress: Progress, stop: threading.Event, timeout_s: float) -> tuple[str, str]:
     """Until every live robot has finished, the timeout, a death that ends the run, or the user."""
     deadline = time.monotonic() + timeout_s
@@ -248,9 +271,10 @@ def _stop_everything(group: ProcessGroup) -> None:
     for child in robots:  # robots first: SIGINT makes them land
         child.expected_exit = True
     _stop_in_parallel(group, robots, timeout_s=12.0)
-    # The robots down, the lab, the recorder and the proxy owe each other nothing; the router goes
-    # last so that none of them loses its session while it closes.
-    _stop_in_parallel(group, [c for c in group.children if c.name in ("sim", "recorder", "delay_proxy")], 8.0)
+    # The robots down, the lab, the recorder, the proxy and the viewers owe each other nothing; the
+    # router goes last so that none of them loses its session while it closes.
+    rest = ("sim", "recorder", "delay_proxy", "console", "foxglove")
+    _stop_in_parallel(group, [c for c in group.children if c.name in rest], 8.0)
     _stop_in_parallel(group, [c for c in group.children if c.name == "router"], 8.0)
 
 
@@ -292,6 +316,7 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
         progress.say(f"simulated lab up ({len(fleet.robots)} Crazyflies, {len(fleet.humans)} humans)")
         monitor = Transport.open(fleet.zenoh, identity="monitor")
         monitor.subscribe(keys.statuses_all(fleet.name), progress.on_status, expected=wire.Status)
+        _start_viewers(group, fleet, fleet_copy, options, progress)
         _start_robots(group, fleet, fleet_copy, options, links, robot_connect)
         progress.say(f"{len(fleet.robots)} robot processes started; mission timeout {timeout_s:g} s; "
                      f"on failure: {options.on_failure}")

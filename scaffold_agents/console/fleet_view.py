@@ -1,0 +1,161 @@
+"""What an operator can know of a running fleet: the latest pose, plan and status of every body.
+
+Fed by the transport's subscriptions (decoding and validation stay in runtime/wire.py; only valid
+messages reach :meth:`FleetView.on_message`) or by a log's records replayed in order (the recorder's
+Foxglove scene). :meth:`FleetView.snapshot` gives one consistent picture that the web page, the
+Foxglove scene and the report's animation all draw from, so the three cannot disagree.
+
+Per-robot human predictions are not on the wire (each robot keeps its occupancy grid to itself):
+a person is drawn at its mocap pose, with the region a walker at the model's speed could reach
+within the prediction horizon, and the model confidence (beta) that each robot's status reports.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from scaffold_agents.runtime import keys, wire
+from scaffold_agents.runtime.config import Fleet
+from scaffold_agents.runtime.transport import Received, Transport
+
+
+@dataclass(frozen=True)
+class RobotView:
+    """One robot as the fleet sees it: its mocap pose, its last plan split at the commitment, its status."""
+
+    id: str
+    position: tuple[float, float, float] | None  # mocap; None before the first pose
+    pose_t: float | None
+    committed: np.ndarray  # (K, 3) plan points on [made_at, committed_until]
+    rest: np.ndarray  # (M, 3) plan points after committed_until
+    teb_m: tuple[float, float, float] | None
+    plan_state: str | None
+    plan_age_s: float | None
+    plan_seq: int | None
+    goal: tuple[float, float, float] | None
+    status: wire.Status | None
+    alive: bool | None  # liveliness token; None: not seen either way
+
+
+@dataclass(frozen=True)
+class HumanView:
+    id: str
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+    pose_t: float
+    reach_m: float  # how far a walker at the model's speed gets within the prediction horizon
+    beta: dict[str, float]  # robot id -> that robot's model confidence in this person
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    t: float
+    robots: list[RobotView]
+    humans: list[HumanView]
+
+
+def split_plan(plan: wire.Plan, now: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plan from ``now`` on, cut at ``committed_until``: the piece the robot promised, and the rest."""
+    times, points = plan.times, plan.positions
+    start = max(0, int(np.searchsorted(times, now)) - 1)
+    cut = int(np.searchsorted(times, plan.committed_until, side="right"))
+    cut = max(cut, start + 1)
+    return points[start:cut], points[max(cut - 1, start):]
+
+
+@dataclass
+class _Latest:
+    poses: dict[str, wire.Pose] = field(default_factory=dict)
+    plans: dict[str, wire.Plan] = field(default_factory=dict)
+    statuses: dict[str, wire.Status] = field(default_factory=dict)
+    alive: dict[str, bool] = field(default_factory=dict)
+    updates: int = 0
+
+
+class FleetView:
+    """The latest of every body; thread-safe (zenoh calls back on its own threads)."""
+
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self.robot_ids = [r.id for r in fleet.robots]
+        self.human_ids = [h.id for h in fleet.humans]
+        self._latest = _Latest()
+        self._lock = threading.Lock()
+        self._reach_m = fleet.prediction.human_speed_mps * fleet.prediction.horizon_s
+
+    @property
+    def updates(self) -> int:
+        with self._lock:
+            return self._latest.updates
+
+    def on_message(self, message: object) -> None:
+        """Take one valid message (any other kind is ignored: commands, truth, bridge status)."""
+        with self._lock:
+            latest = self._latest
+            if isinstance(message, wire.Pose):
+                latest.poses[message.body] = message
+            elif isinstance(message, wire.Plan):
+                latest.plans[message.robot_id] = message
+            elif isinstance(message, wire.Status):
+                latest.statuses[message.robot_id] = message
+            else:
+                return
+            latest.updates += 1
+
+    def on_received(self, received: Received) -> None:
+        self.on_message(received.message)
+
+    def on_liveliness(self, key: str, alive: bool) -> None:
+        parsed = keys.parse(key)
+        if parsed.kind == "alive":
+            with self._lock:
+                self._latest.alive[parsed.name] = alive
+
+    def subscribe(self, transport: Transport) -> None:
+        """Subscribe to what an operator may read: mocap, plans, statuses, the robots' liveliness."""
+        name = self.fleet.name
+        transport.subscribe(keys.mocap_all(name), self.on_received, expected=wire.Pose)
+        transport.subscribe(keys.plans_all(name), self.on_received, expected=wire.Plan)
+        transport.subscribe(keys.statuses_all(name), self.on_received, expected=wire.Status)
+        transport.watch_liveliness(keys.alive_all(name), self.on_liveliness)
+
+    def snapshot(self, now: float) -> Snapshot:
+        with self._lock:
+            poses = dict(self._latest.poses)
+            plans = dict(self._latest.plans)
+            statuses = dict(self._latest.statuses)
+            alive = dict(self._latest.alive)
+        robots = [self._robot(rid, poses.get(rid), plans.get(rid), statuses.get(rid), alive.get(rid), now)
+                  for rid in self.robot_ids]
+        humans = [self._human(poses[hid], statuses) for hid in self.human_ids if hid in poses]
+        return Snapshot(now, robots, humans)
+
+    @staticmethod
+    def _robot(rid: str, pose: wire.Pose | None, plan: wire.Plan | None, status: wire.Status | None,
+               alive: bool | None, now: float) -> RobotView:
+        empty = np.zeros((0, 3))
+        committed, rest = split_plan(plan, now) if plan is not None else (empty, empty)
+        position = pose.position if pose is not None else (status.position if status is not None else None)
+        return RobotView(
+            id=rid, position=position, pose_t=pose.t if pose is not None else None,
+            committed=committed, rest=rest, teb_m=plan.teb_m if plan is not None else None,
+            plan_state=plan.state if plan is not None else None,
+            plan_age_s=max(0.0, now - plan.made_at) if plan is not None else None,
+            plan_seq=plan.seq if plan is not None else None,
+            goal=status.goal if status is not None else (plan.goal if plan is not None else None),
+            status=status, alive=alive)
+
+    def _human(self, pose: wire.Pose, statuses: dict[str, wire.Status]) -> HumanView:
+        beta = {rid: s.human_beta[pose.body] for rid, s in statuses.items() if pose.body in s.human_beta}
+        return HumanView(pose.body, pose.position, pose.velocity, pose.t, self._reach_m, beta)
+
+
+def every_snapshot(view: FleetView, period_s: float, on_snapshot: Callable[[Snapshot], Any],
+                   stop: threading.Event, clock: Callable[[], float]) -> None:
+    """Call ``on_snapshot`` every ``period_s`` until ``stop``; a failing callee is the caller's to log."""
+    while not stop.wait(period_s):
+        on_snapshot(view.snapshot(clock()))
