@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
-from typing import Any, Callable
 
 import numpy as np
 
 from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet
 from scaffold_agents.runtime.transport import Received, Transport
+
+# 25 Hz: a robot at 0.4 m/s moves 1.6 cm between two poses taken, against the 0.2 m a view may be off.
+POSE_INTERVAL_S = 0.04
 
 
 @dataclass(frozen=True)
@@ -115,10 +117,14 @@ class FleetView:
             with self._lock:
                 self._latest.alive[parsed.name] = alive
 
-    def subscribe(self, transport: Transport) -> None:
-        """Subscribe to what an operator may read: mocap, plans, statuses, the robots' liveliness."""
+    def subscribe(self, transport: Transport, pose_interval_s: float = POSE_INTERVAL_S) -> None:
+        """Subscribe to what an operator may read: mocap, plans, statuses, the robots' liveliness.
+
+        Poses are taken at most every ``pose_interval_s`` per body (the rest skipped undecoded):
+        a view refreshed at 10 Hz needs no 100 Hz stream, and decoding it is most of a viewer's CPU.
+        """
         name = self.fleet.name
-        transport.subscribe(keys.mocap_all(name), self.on_received, expected=wire.Pose)
+        transport.subscribe(keys.mocap_all(name), self.on_received, expected=wire.Pose, min_interval_s=pose_interval_s)
         transport.subscribe(keys.plans_all(name), self.on_received, expected=wire.Plan)
         transport.subscribe(keys.statuses_all(name), self.on_received, expected=wire.Status)
         transport.watch_liveliness(keys.alive_all(name), self.on_liveliness)
@@ -152,10 +158,3 @@ class FleetView:
     def _human(self, pose: wire.Pose, statuses: dict[str, wire.Status]) -> HumanView:
         beta = {rid: s.human_beta[pose.body] for rid, s in statuses.items() if pose.body in s.human_beta}
         return HumanView(pose.body, pose.position, pose.velocity, pose.t, self._reach_m, beta)
-
-
-def every_snapshot(view: FleetView, period_s: float, on_snapshot: Callable[[Snapshot], Any],
-                   stop: threading.Event, clock: Callable[[], float]) -> None:
-    """Call ``on_snapshot`` every ``period_s`` until ``stop``; a failing callee is the caller's to log."""
-    while not stop.wait(period_s):
-        on_snapshot(view.snapshot(clock()))

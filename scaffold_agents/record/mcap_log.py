@@ -13,7 +13,10 @@ Layout of ``log.mcap``:
   ``recorder/stats`` (schema ``scaffold.RecorderStats``), about once a second
   and once more at the end;
 - the fleet file as an attachment ``fleet.toml`` and a ``scaffold.run``
-  metadata record.
+  metadata record;
+- beside these, Foxglove's standard schemas (``foxglove.SceneUpdate`` on ``/scene``,
+  ``foxglove.FrameTransforms`` on ``/tf``, ``foxglove.Log`` on ``/planner``), protobuf-encoded by
+  foxglove-sdk, so that Foxglove opens the log in 3D (record/foxglove_log.py writes them).
 
 Chunks are zstd-compressed and closed at least every ``flush_period_s``
 (the recorder's choice), so a recorder killed with SIGKILL loses at most the
@@ -26,8 +29,9 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Iterable, Iterator
+from typing import IO, Iterable, Iterator, Protocol
 
+import foxglove
 from mcap.exceptions import McapError
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -41,8 +45,18 @@ LOG_NAME = "log.mcap"
 STATS_TOPIC = "recorder/stats"
 LIVELINESS_SCHEMA_NAME = schemas.SCHEMA_PREFIX + "Liveliness"
 STATS_SCHEMA_NAME = schemas.SCHEMA_PREFIX + "RecorderStats"
-PROFILE = ""  # no MCAP profile: plain JSON channels
+FOXGLOVE_SCHEMA_PREFIX = "foxglove."
+PROFILE = ""  # no MCAP profile: JSON channels, and protobuf ones in Foxglove's schemas
 LIBRARY = "scaffold-agents recorder"
+
+
+class FoxgloveMessage(Protocol):
+    """A foxglove-sdk message (foxglove.messages.*): it knows its schema and encodes itself."""
+
+    @staticmethod
+    def get_schema() -> "foxglove.Schema": ...
+
+    def encode(self) -> bytes: ...
 
 
 def _ns(t: float) -> int:
@@ -100,6 +114,21 @@ class LogWriter:
             sequence=schemas.sequence(message),
         )
         self.messages_written += 1
+
+    def write_foxglove(self, topic: str, message: FoxgloveMessage, t: float) -> None:
+        """Log one foxglove-sdk message (its own protobuf schema and encoding) on ``topic`` at ``t`` (Unix s)."""
+        channel_id = self._channel_ids.get(topic)
+        if channel_id is None:
+            schema = message.get_schema()
+            schema_id = self._schema_ids.get(schema.name)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(name=schema.name, encoding=schema.encoding,
+                                                         data=bytes(schema.data))
+                self._schema_ids[schema.name] = schema_id
+            channel_id = self._writer.register_channel(topic=topic, message_encoding=schema.encoding,
+                                                       schema_id=schema_id)
+            self._channel_ids[topic] = channel_id
+        self._writer.add_message(channel_id=channel_id, log_time=_ns(t), publish_time=_ns(t), data=message.encode())
 
     def write_liveliness(self, key: str, alive: bool, received_at: float) -> None:
         robot_id = keys.parse(key).name

@@ -8,6 +8,8 @@ writes them to the log and, every ``flush_period_s``, closes the chunk and
 writes the running totals (rejections among them), so a killed recorder
 leaves a file readable up to its last second.
 
+Beside the fleet's own channels it writes Foxglove's 3D scene of them (record/foxglove_log.py).
+
 Use it as a library::
 
     with Recorder("deploy/paper.toml", "runs/2024-01-01") as recorder:
@@ -30,6 +32,7 @@ from pathlib import Path
 from typing import Any, cast
 
 from scaffold_agents.errors import UserError
+from scaffold_agents.record.foxglove_log import SceneLog
 from scaffold_agents.record.mcap_log import LOG_NAME, LogWriter
 from scaffold_agents.runtime import keys
 from scaffold_agents.runtime.config import Fleet, load_fleet
@@ -76,6 +79,7 @@ class Recorder:
         listen: list[str] | None = None,
         flush_period_s: float = 1.0,
         max_queue: int = 200_000,
+        foxglove_scene: bool = True,
     ) -> None:
         self.fleet_file = Path(fleet_file)
         self.fleet: Fleet = load_fleet(self.fleet_file)
@@ -85,6 +89,8 @@ class Recorder:
         self._open_args = dict(mode=mode, connect=connect, listen=listen)
         self.flush_period_s = flush_period_s
         self.max_queue = max_queue
+        self.foxglove_scene = foxglove_scene  # also write Foxglove's 3D scene (record/foxglove_log.py)
+        self._scene: SceneLog | None = None
         self.transport: Transport | None = None
         self._subscription: Subscription | None = None
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -120,6 +126,7 @@ class Recorder:
             "fleet": self.fleet.name, "fleet_file": str(self.fleet_file), "started_at": repr(self._started_wall),
         })
         self._writer.flush()
+        self._scene = SceneLog(self.fleet, self._writer) if self.foxglove_scene else None
         self._thread = threading.Thread(target=self._write_loop, name="scaffold-recorder", daemon=True)
         self._thread.start()
         open_args: dict[str, Any] = {"identity": os.environ.get("SCAFFOLD_IDENTITY") or "recorder", **self._open_args}
@@ -199,9 +206,19 @@ class Recorder:
     def _write_one(self, writer: LogWriter, item: object) -> None:
         if isinstance(item, Received):
             writer.write_message(item.key, item.message, item.received_at)
+            if self._scene is not None:
+                self._add_to_scene(self._scene, item)
         else:
             key, alive, t = cast("tuple[str, bool, float]", item)
             writer.write_liveliness(key, alive, t)
+
+    def _add_to_scene(self, scene: SceneLog, item: Received) -> None:
+        # The scene is a view of the log: if drawing it fails, the flight log goes on without it.
+        try:
+            scene.add(item.message, item.received_at)
+        except Exception:
+            log.exception("the Foxglove scene failed; the log goes on without it")
+            self._scene = None
 
     def _write_stats(self, writer: LogWriter) -> None:
         rejected = self.transport.rejections.snapshot() if self.transport is not None else {}

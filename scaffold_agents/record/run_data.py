@@ -17,6 +17,7 @@ import numpy as np
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.record.mcap_log import (
+    FOXGLOVE_SCHEMA_PREFIX,
     LIVELINESS_SCHEMA_NAME,
     LOG_NAME,
     STATS_TOPIC,
@@ -199,8 +200,8 @@ class _Reading:
         self.counts[record.schema_name] += 1
         if record.topic == STATS_TOPIC:
             self.stats = json.loads(record.data)
-        elif record.topic in self.skip_topics:
-            pass
+        elif record.topic in self.skip_topics or record.schema_name.startswith(FOXGLOVE_SCHEMA_PREFIX):
+            pass  # Foxglove's scene is drawn from the wire messages beside it: nothing new to load
         elif record.schema_name == LIVELINESS_SCHEMA_NAME:
             body = json.loads(record.data)
             self.liveliness.append((record.log_time, body["robot_id"], bool(body["alive"])))

@@ -157,6 +157,7 @@ canvas.addEventListener("click", event => {
 });
 
 async function tick() {
+  const started = performance.now();
   try {
     const response = await fetch(state.arena.live ? "/api/view" : `/api/view?t=${state.replayT || ""}`, { cache: "no-store" });
     if (!response.ok) throw new Error(`HTTP ${response.status}`);
@@ -166,7 +167,8 @@ async function tick() {
     if (state.frameTimes.length > 100) state.frameTimes.shift();
     if (message.textContent === "connecting…" || message.textContent.startsWith("no data")) say("live");
   } catch (err) { state.errors += 1; say(`no data from the console: ${err}`, true); }
-  setTimeout(tick, PERIOD_MS);
+  // A fixed cadence: the time the fetch and the drawing took comes off the wait.
+  setTimeout(tick, Math.max(0, PERIOD_MS - (performance.now() - started)));
 }
 
 async function start() {
