@@ -7,9 +7,9 @@
   and robot-obstacle clearance over time, with the contact thresholds;
 - ``beta.png``: each robot's model confidence beta for every human over time;
 - ``prediction.png``: the human predictor re-run from the recorded human poses
-  at one instant (see :mod:`scaffold_agents.record.snapshot`);
-- ``replay.gif``: the top view animated over the run, time-stamped
-  (see :mod:`scaffold_agents.record.replay_animation`).
+  at one instant (see :mod:`scaffold_agents.record.snapshot`).
+
+Beside them the report writes ``replay.gif`` (:mod:`scaffold_agents.record.replay_animation`).
 """
 
 from __future__ import annotations
@@ -184,13 +184,6 @@ def write_figures(run_dir: Path, run, score, metrics: dict) -> tuple[list[Path],
     ok, note = prediction_figure(run_dir / "prediction.png", run, score)
     if ok:
         written.append(run_dir / "prediction.png")
-    if note:
-        notes.append(note)
-    from scaffold_agents.record.replay_animation import REPLAY_NAME, replay_animation
-
-    ok, note = replay_animation(run_dir / REPLAY_NAME, run)
-    if ok:
-        written.append(run_dir / REPLAY_NAME)
     if note:
         notes.append(note)
     return written, notes

@@ -382,5 +382,11 @@ def write_report(run_dir: str | Path, *, figures: bool = True) -> dict:
         written, fig_notes = fig.write_figures(run_dir, run, score, metrics)
         metrics["figures"] = sorted(p.name for p in written)
         metrics["notes"].extend(fig_notes)
+        from scaffold_agents.record.replay_animation import REPLAY_NAME, replay_animation
+
+        animated, note = replay_animation(run_dir / REPLAY_NAME, run)
+        metrics["replay"] = REPLAY_NAME if animated else None  # the top view animated (a GIF, not a figure)
+        if note:
+            metrics["notes"].append(note)
     (run_dir / METRICS_NAME).write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
     return metrics

@@ -16,7 +16,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "Read RUN_DIR/log.mcap and RUN_DIR/fleet.toml; write RUN_DIR/metrics.json (collisions by kind, "
         "minimum separations, robots at goal, mission time, TEB violations, planning and prediction "
         "latency, replanning rate, message ages) and PNG figures (paths with TEB boxes and human paths, "
-        "a prediction snapshot, separations and beta over time). Definitions: docs/metrics.md."
+        "a prediction snapshot, separations and beta over time), and replay.gif, the top view animated. "
+        "Definitions: docs/metrics.md."
     )
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a run folder written by scaffold launch or scaffold record")
     parser.add_argument("--json", action="store_true", help="print metrics.json as one line on the last stdout line")
@@ -50,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
     metrics = write_report(run_dir, figures=not args.no_figures)
     for line in summary_lines(metrics):
         print(line, file=sys.stderr)
-    figures = f" and {', '.join(metrics.get('figures', []))}" if metrics.get("figures") else ""
+    shown = [*metrics.get("figures", []), *([metrics["replay"]] if metrics.get("replay") else [])]
+    figures = f" and {', '.join(shown)}" if shown else ""
     print(f"wrote {run_dir / METRICS_NAME}" + figures, file=sys.stderr)
     if args.json:
         print(json.dumps(metrics, separators=(",", ":")), flush=True)
