@@ -10,6 +10,7 @@ certificate ``operator-<sender>``). Stops on Ctrl-C or SIGTERM and prints its CP
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
@@ -62,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     check_port(args.port)
     if args.duration is not None and not args.duration > 0:
         raise UserError("--duration must be positive")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s console %(name)s %(levelname)s: %(message)s")
     fleet = load_fleet(args.fleet)
     sender, identity = sender_and_identity(fleet, args.sender, args.identity or os.environ.get("SCAFFOLD_IDENTITY"))
     stop = threading.Event()

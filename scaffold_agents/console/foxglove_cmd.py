@@ -75,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--rate must be between 0.5 and 50 Hz")
     if args.duration is not None and not args.duration > 0:
         raise UserError("--duration must be positive")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s foxglove %(name)s %(levelname)s: %(message)s")
     fleet = load_fleet(args.fleet)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}

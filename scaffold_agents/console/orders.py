@@ -7,6 +7,7 @@ and the sending are :mod:`scaffold_agents.operator.command_cmd`'s own.
 
 from __future__ import annotations
 
+import logging
 import threading
 from typing import Any
 
@@ -16,6 +17,7 @@ from scaffold_agents.runtime.config import Fleet
 from scaffold_agents.runtime.transport import Transport
 
 MAX_FIELD_CHARS = 64
+log = logging.getLogger("scaffold.console")
 
 
 class OrderError(UserError):
@@ -64,4 +66,5 @@ class Orders:
             send_order(self.transport, self.fleet, target, action, self.sender, goal, self.repeat)
         text = f"{action} to {target}" + (f" at {[round(v, 2) for v in goal]}" if goal else "")
         self.sent.append(text)
+        log.info("sent %s as %s", text, self.sender)  # the operator's audit trail, in the console's log
         return text

@@ -7,7 +7,8 @@ const canvas = document.getElementById("map");
 const ctx = canvas.getContext("2d");
 const message = document.getElementById("message");
 // What the page drew last, for an operator's tools and for the browser test (tests/console).
-const state = { arena: null, view: null, frames: 0, frameTimes: [], drawn: {}, gotoRobot: null, errors: 0 };
+// freshFrames: frames in which some robot's mocap pose was newer than in the frame before.
+const state = { arena: null, view: null, frames: 0, freshFrames: 0, frameTimes: [], drawn: {}, gotoRobot: null, errors: 0, orders: [] };
 window.scaffoldConsole = state;
 
 function toCanvas(x, y) {
@@ -67,7 +68,7 @@ function drawRobot(r) {
 
 function drawHuman(h) {
   const [x, y] = toCanvas(h.position[0], h.position[1]);
-  ctx.fillStyle = "rgba(239, 108, 0, 0.18)";
+  ctx.fillStyle = "rgba(239, 108, 0, 0.10)";
   ctx.beginPath(); ctx.arc(x, y, h.reach_m * state.scale, 0, 2 * Math.PI); ctx.fill();
   const horizon = state.arena.prediction_horizon_s;
   const [vx, vy] = toCanvas(h.position[0] + h.velocity[0] * horizon, h.position[1] + h.velocity[1] * horizon);
@@ -132,6 +133,7 @@ function tables() {
 function say(text, error) { message.textContent = text; message.className = error ? "error" : ""; }
 
 async function order(target, action, goal) {
+  state.orders.push({ target, action, clicked_at: Date.now() / 1000 });  // wall clock, as the fleet's stamps
   const body = { target, action };
   if (goal) body.goal = goal;
   try {
@@ -162,7 +164,9 @@ async function tick() {
     const response = await fetch(state.arena.live ? "/api/view" : `/api/view?t=${state.replayT || ""}`, { cache: "no-store" });
     if (!response.ok) throw new Error(`HTTP ${response.status}`);
     state.view = await response.json();
+    const before = Object.fromEntries(Object.entries(state.drawn).map(([id, d]) => [id, d.pose_t]));
     draw(); tables();
+    if (state.view.robots.some(r => r.pose_t && r.pose_t !== before[r.id])) state.freshFrames += 1;
     state.frames += 1; state.frameTimes.push(performance.now());
     if (state.frameTimes.length > 100) state.frameTimes.shift();
     if (message.textContent === "connecting…" || message.textContent.startsWith("no data")) say("live");
