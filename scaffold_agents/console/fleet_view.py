@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -21,8 +22,8 @@ from scaffold_agents.runtime import keys, wire
 from scaffold_agents.runtime.config import Fleet
 from scaffold_agents.runtime.transport import Received, Transport
 
-# 25 Hz: a robot at 0.4 m/s moves 1.6 cm between two poses taken, against the 0.2 m a view may be off.
-POSE_INTERVAL_S = 0.04
+# 20 Hz: a robot at 0.4 m/s moves 2 cm between two poses taken, against the 0.2 m a view may be off.
+POSE_INTERVAL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -60,13 +61,37 @@ class Snapshot:
     humans: list[HumanView]
 
 
-def split_plan(plan: wire.Plan, now: float) -> tuple[np.ndarray, np.ndarray]:
-    """The plan from ``now`` on, cut at ``committed_until``: the piece the robot promised, and the rest."""
-    times, points = plan.times, plan.positions
-    start = max(0, int(np.searchsorted(times, now)) - 1)
-    cut = int(np.searchsorted(times, plan.committed_until, side="right"))
-    cut = max(cut, start + 1)
-    return points[start:cut], points[max(cut - 1, start):]
+class PlanLike(Protocol):
+    """A plan on the wire (wire.Plan) or as the report loads it (record/run_data.PlanRecord)."""
+
+    @property
+    def times(self) -> np.ndarray: ...
+
+    @property
+    def positions(self) -> np.ndarray: ...
+
+    @property
+    def committed_until(self) -> float: ...
+
+
+def _at(plan: PlanLike, t: float) -> np.ndarray:
+    """The plan's position at ``t``, linear between its points (held at its ends)."""
+    return np.array([np.interp(t, plan.times, plan.positions[:, axis]) for axis in range(3)])
+
+
+def split_plan(plan: PlanLike, now: float) -> tuple[np.ndarray, np.ndarray]:
+    """The plan from ``now`` on, cut at ``committed_until``: the piece the robot promised, and the rest.
+
+    Both ends of the committed piece are interpolated, so that a commitment shorter than the plan's
+    step still shows (as two points), and the rest starts where it ends.
+    """
+    start = min(max(now, float(plan.times[0])), float(plan.times[-1]))
+    cut = min(max(plan.committed_until, start), float(plan.times[-1]))
+    times = plan.times
+    inside = plan.positions[(times > start) & (times < cut)]
+    after = plan.positions[times > cut]
+    committed = np.vstack([_at(plan, start), inside, _at(plan, cut)]) if cut > start else np.zeros((0, 3))
+    return committed, np.vstack([_at(plan, cut), after])
 
 
 @dataclass

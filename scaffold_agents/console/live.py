@@ -21,6 +21,7 @@ class LiveSource:
     def arena(self) -> dict[str, Any]:
         return {**self._arena, "live": True}
 
-    def view(self) -> dict[str, Any]:
+    def view(self, t: float | None = None) -> dict[str, Any]:
+        """The fleet now (a live console has no past: ``t`` is not used)."""
         self.views_served += 1
         return snapshot_json(self._view.snapshot(time.time()))

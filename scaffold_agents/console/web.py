@@ -5,7 +5,7 @@ Every asset is in ``static/`` beside this module: the page works with no interne
 
     GET  /                 the page
     GET  /api/arena        what does not change: arena, obstacles, names (page_data.arena_json)
-    GET  /api/view         the latest snapshot (page_data.snapshot_json)
+    GET  /api/view[?t=T]   the latest snapshot (page_data.snapshot_json); a replay's frame at Unix time T
     POST /api/command      an order: {"target", "action", "goal"?}; 200 {"sent"} or 400 {"error"}
 """
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from pathlib import Path
@@ -38,7 +39,7 @@ class ViewSource(Protocol):
 
     def arena(self) -> dict[str, Any]: ...
 
-    def view(self) -> dict[str, Any]: ...
+    def view(self, t: float | None = None) -> dict[str, Any]: ...
 
 
 OrderHandler = Callable[[Any], str]
@@ -59,7 +60,14 @@ def make_app(source: ViewSource, order: OrderHandler | None = None) -> Starlette
         return JSONResponse(source.arena())
 
     async def view(request: Request) -> Response:
-        return JSONResponse(source.view(), headers={"Cache-Control": "no-store"})
+        raw = request.query_params.get("t", "")
+        try:
+            t = float(raw) if raw else None
+        except ValueError:
+            return JSONResponse({"error": f"t={raw[:32]!r}: a time is a number of Unix seconds"}, status_code=400)
+        if t is not None and not math.isfinite(t):
+            return JSONResponse({"error": "t must be finite"}, status_code=400)
+        return JSONResponse(source.view(t), headers={"Cache-Control": "no-store"})
 
     def command(body: bytes) -> Response:
         # A sync route: starlette runs it on its thread pool, so an order's repeats do not stall the views.

@@ -226,23 +226,33 @@ def _start_robots(group: ProcessGroup, fleet: Fleet, fleet_copy: Path, options: 
 
 def _start_viewers(group: ProcessGroup, fleet: Fleet, fleet_copy: Path, options: LaunchOptions,
                    progress: Progress) -> None:
-    """The console and the Foxglove bridge, when asked for: each its own process, so that its CPU is its own."""
+    """The console and the Foxglove bridge, when asked for: one process (its CPU its own), and one zenoh
+    session for both when both are asked for (``scaffold console --foxglove``)."""
     from scaffold_agents.security.identities import operator_identity, operators
 
-    operator = operators(fleet)[0]
-    viewers = [("console", options.console_port, ["--sender", operator], operator_identity(operator)),
-               ("foxglove", options.foxglove_port, [], "monitor")]
-    for name, port, extra, identity in viewers:
-        if port is None:
-            continue
+    ports = [p for p in (options.console_port, options.foxglove_port) if p is not None]
+    if not ports:
+        return
+    for port in ports:
         if wait_tcp("127.0.0.1", port, 0.2):
-            raise UserError(f"--{name} {port}: something already listens on 127.0.0.1:{port}")
-        child = group.start(name, scaffold_command(name, "--fleet", str(fleet_copy), "--port", str(port), *extra),
-                            env={"SCAFFOLD_IDENTITY": identity})
+            raise UserError(f"port {port} (--console/--foxglove): something already listens on 127.0.0.1:{port}")
+    if options.console_port is not None:
+        operator = operators(fleet)[0]
+        extra = [] if options.foxglove_port is None else ["--foxglove", str(options.foxglove_port)]
+        child = group.start("console", scaffold_command("console", "--fleet", str(fleet_copy), "--port",
+                                                        str(options.console_port), "--sender", operator, *extra),
+                            env={"SCAFFOLD_IDENTITY": operator_identity(operator)})
+    else:
+        child = group.start("foxglove", scaffold_command("foxglove", "--fleet", str(fleet_copy), "--port",
+                                                         str(options.foxglove_port)),
+                            env={"SCAFFOLD_IDENTITY": "monitor"})
+    for port in ports:
         if not wait_tcp("127.0.0.1", port, 30.0, child):
-            raise UserError(f"the {name} did not come up on port {port}:\n{child.tail()}")
-        what = "web console on http://127.0.0.1" if name == "console" else "Foxglove bridge on ws://127.0.0.1"
-        progress.say(f"{what}:{port}/")
+            raise UserError(f"the {child.name} did not come up on port {port}:\n{child.tail()}")
+    if options.console_port is not None:
+        progress.say(f"web console on http://127.0.0.1:{options.console_port}/")
+    if options.foxglove_port is not None:
+        progress.say(f"Foxglove bridge on ws://127.0.0.1:{options.foxglove_port}")
 
 
 def _watch(supervisor: Supervisor, progress: Progress, stop: threading.Event, timeout_s: float) -> tuple[str, str]:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
+from scaffold_agents.console.fleet_view import split_plan
 from scaffold_agents.record.run_data import PlanRecord, RunData, Truth
 from scaffold_agents.runtime.config import Fleet
 
@@ -64,12 +65,6 @@ def _plan_at(plans: list[PlanRecord], t: float) -> PlanRecord | None:
     return plans[k] if k >= 0 else None
 
 
-def _plan_pieces(plan: PlanRecord, t: float) -> tuple[np.ndarray, np.ndarray]:
-    start = max(0, int(np.searchsorted(plan.times, t)) - 1)
-    cut = max(start + 1, int(np.searchsorted(plan.times, plan.committed_until, side="right")))
-    return plan.positions[start:cut], plan.positions[max(cut - 1, start):]
-
-
 def _line(draw: ImageDraw.ImageDraw, canvas: _Canvas, points: np.ndarray, color: tuple, width: int) -> None:
     if len(points) > 1:
         draw.line([canvas.px(x, y) for x, y in points[:, :2].tolist()], fill=color, width=width)
@@ -81,7 +76,7 @@ def _draw_robot(draw: ImageDraw.ImageDraw, canvas: _Canvas, truth: Truth, k: int
     if not np.isfinite([x, y]).all():
         return
     if plan is not None:
-        committed, rest = _plan_pieces(plan, float(truth.t[k]))
+        committed, rest = split_plan(plan, float(truth.t[k]))
         _line(draw, canvas, rest, _light(color), 1)
         _line(draw, canvas, committed, color, 4)
         tx, ty = plan.teb[0], plan.teb[1]

@@ -166,7 +166,7 @@ def append_status(series: StatusSeries, message: wire.Status, received_at: float
     series.plan_failures.append(message.plan_failures)
 
 
-def _decode(record: LogRecord) -> object | None:
+def decode_record(record: LogRecord) -> object | None:
     """The wire message a log record holds, re-validated; None when it does not validate."""
     try:
         parsed = keys.parse(record.topic)
@@ -206,7 +206,7 @@ class _Reading:
             body = json.loads(record.data)
             self.liveliness.append((record.log_time, body["robot_id"], bool(body["alive"])))
         else:
-            self._add_message(_decode(record), record.log_time)
+            self._add_message(decode_record(record), record.log_time)
 
     def _add_message(self, message: object | None, received_at: float) -> None:
         if message is None:

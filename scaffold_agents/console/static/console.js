@@ -109,11 +109,12 @@ function robotRow(r) {
   [r.id, r.mode || "-", fmt(r.battery_v, 2, " V"), link, fmt(r.replan_hz, 1, " Hz"), fmt(r.plan_age_s, 2, " s"),
     planner, r.teb_violations === undefined ? "-" : String(r.teb_violations)].forEach((t, i) => tr.appendChild(cell(t, i > 0 && !r.mode)));
   const td = document.createElement("td");
+  tr.appendChild(td);
+  if (!state.arena.live) return tr;  // a replay sends no orders
   td.appendChild(button("take off", r.id, "takeoff"));
   td.appendChild(button("land", r.id, "land"));
   td.appendChild(button("go to", r.id, "goto", state.gotoRobot === r.id ? "armed" : ""));
   td.appendChild(button("e-stop", r.id, "estop", "estop"));
-  tr.appendChild(td);
   return tr;
 }
 
@@ -158,10 +159,38 @@ canvas.addEventListener("click", event => {
   order(robot, "goto", [Math.round(x * 100) / 100, Math.round(y * 100) / 100]);
 });
 
+// A recorded run (scaffold console --run): the page keeps the clock, the server the frames.
+const replay = { t: 0, playing: true, last: 0 };
+
+function advanceReplay(now) {
+  const a = state.arena;
+  if (replay.playing) replay.t = Math.min(a.end, replay.t + (now - replay.last) / 1000);
+  replay.last = now;
+  if (replay.t >= a.end) { replay.playing = false; document.getElementById("play").textContent = "play"; }
+  document.getElementById("scrub").value = Math.round(1000 * (replay.t - a.start) / Math.max(1e-9, a.end - a.start));
+  document.getElementById("clock").textContent = `t = ${(replay.t - a.start).toFixed(1)} s of ${(a.end - a.start).toFixed(1)} s`;
+}
+
+function startReplay() {
+  const a = state.arena;
+  replay.t = a.start; replay.last = performance.now();
+  document.getElementById("timeline").hidden = false;
+  document.getElementById("fleet-buttons").hidden = true;  // a replay sends no orders
+  document.getElementById("play").addEventListener("click", () => {
+    if (!replay.playing && replay.t >= a.end) replay.t = a.start;
+    replay.playing = !replay.playing;
+    document.getElementById("play").textContent = replay.playing ? "pause" : "play";
+  });
+  document.getElementById("scrub").addEventListener("input", event => {
+    replay.t = a.start + (a.end - a.start) * Number(event.target.value) / 1000;
+  });
+}
+
 async function tick() {
   const started = performance.now();
+  if (!state.arena.live) advanceReplay(started);
   try {
-    const response = await fetch(state.arena.live ? "/api/view" : `/api/view?t=${state.replayT || ""}`, { cache: "no-store" });
+    const response = await fetch(state.arena.live ? "/api/view" : `/api/view?t=${replay.t}`, { cache: "no-store" });
     if (!response.ok) throw new Error(`HTTP ${response.status}`);
     state.view = await response.json();
     const before = Object.fromEntries(Object.entries(state.drawn).map(([id, d]) => [id, d.pose_t]));
@@ -169,7 +198,7 @@ async function tick() {
     if (state.view.robots.some(r => r.pose_t && r.pose_t !== before[r.id])) state.freshFrames += 1;
     state.frames += 1; state.frameTimes.push(performance.now());
     if (state.frameTimes.length > 100) state.frameTimes.shift();
-    if (message.textContent === "connecting…" || message.textContent.startsWith("no data")) say("live");
+    if (message.textContent === "connecting…" || message.textContent.startsWith("no data")) say(state.arena.live ? "live" : "replay of a recorded run");
   } catch (err) { state.errors += 1; say(`no data from the console: ${err}`, true); }
   // A fixed cadence: the time the fetch and the drawing took comes off the wait.
   setTimeout(tick, Math.max(0, PERIOD_MS - (performance.now() - started)));
@@ -181,6 +210,7 @@ async function start() {
   } catch (err) { say(`no data from the console: ${err}`, true); setTimeout(start, 1000); return; }
   document.getElementById("fleet").textContent = `— fleet ${state.arena.fleet}`;
   fit();
+  if (!state.arena.live) startReplay();
   tick();
 }
 
