@@ -194,7 +194,9 @@ async function tick() {
     if (!response.ok) throw new Error(`HTTP ${response.status}`);
     state.view = await response.json();
     const before = Object.fromEntries(Object.entries(state.drawn).map(([id, d]) => [id, d.pose_t]));
-    draw(); tables();
+    draw();
+    // The tables at 2 Hz: rebuilding their rows is most of a frame's work, and text changing faster is unreadable.
+    if (state.frames % 5 === 0) tables();
     if (state.view.robots.some(r => r.pose_t && r.pose_t !== before[r.id])) state.freshFrames += 1;
     state.frames += 1; state.frameTimes.push(performance.now());
     if (state.frameTimes.length > 100) state.frameTimes.shift();
