@@ -80,15 +80,16 @@ def check_order(fleet: Fleet, target: str, action: str,
         raise UserError(f"unknown action {action!r} (choose from {', '.join(ACTIONS)})")
     if action != "goto":
         if goal is not None:
-            raise UserError("--goal goes with goto only")
+            raise UserError("a goal (--goal) goes with goto only")
         return None
     if goal is None:
-        raise UserError("goto needs --goal x,y,z")
+        raise UserError("goto needs a goal (--goal x,y,z)")
     if len(goal) != 3 or not all(isinstance(v, (int, float)) and _finite(float(v)) for v in goal):
         raise UserError(f"goal {list(goal)!r}: expected three finite numbers x,y,z")
     point = (float(goal[0]), float(goal[1]), float(goal[2]))
     if not fleet.arena.contains(point):
-        raise UserError(f"--goal {list(point)} is outside the arena")
+        lo, hi = fleet.arena.min, fleet.arena.max
+        raise UserError(f"goal {list(point)} is outside the arena ({list(lo)} to {list(hi)})")
     return point
 
 
