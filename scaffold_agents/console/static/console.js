@@ -90,8 +90,6 @@ function draw() {
   }
 }
 
-function cell(text, stale) { const td = document.createElement("td"); td.textContent = text; if (stale) td.className = "stale"; return td; }
-
 function button(label, target, action, cls) {
   const b = document.createElement("button");
   b.textContent = label; b.dataset.target = target; b.dataset.action = action;
@@ -101,34 +99,52 @@ function button(label, target, action, cls) {
 
 function fmt(v, digits, unit) { return v === undefined || v === null ? "-" : `${Number(v).toFixed(digits)}${unit}`; }
 
-function robotRow(r) {
-  const tr = document.createElement("tr");
-  tr.id = `robot-${r.id}`;
+function robotCells(r) {
   const link = r.alive === false ? "lost" : (r.link_quality === undefined ? "-" : `${Math.round(100 * r.link_quality)} %`);
   const planner = r.plan_state ? `${r.plan_state}${r.plan_failures ? `, ${r.plan_failures} failed` : ""}${r.detail ? `: ${r.detail}` : ""}` : "-";
-  [r.id, r.mode || "-", fmt(r.battery_v, 2, " V"), link, fmt(r.replan_hz, 1, " Hz"), fmt(r.plan_age_s, 2, " s"),
-    planner, r.teb_violations === undefined ? "-" : String(r.teb_violations)].forEach((t, i) => tr.appendChild(cell(t, i > 0 && !r.mode)));
-  const td = document.createElement("td");
-  tr.appendChild(td);
-  if (!state.arena.live) return tr;  // a replay sends no orders
-  td.appendChild(button("take off", r.id, "takeoff"));
-  td.appendChild(button("land", r.id, "land"));
-  td.appendChild(button("go to", r.id, "goto", state.gotoRobot === r.id ? "armed" : ""));
-  td.appendChild(button("e-stop", r.id, "estop", "estop"));
+  return [r.id, r.mode || "-", fmt(r.battery_v, 2, " V"), link, fmt(r.replan_hz, 1, " Hz"), fmt(r.plan_age_s, 2, " s"),
+    planner, r.teb_violations === undefined ? "-" : String(r.teb_violations)];
+}
+
+function humanCells(h) {
+  const beta = Object.entries(h.beta).map(([r, b]) => `${r}: ${b}`).join(", ") || "-";
+  return [h.id, `${Math.hypot(h.velocity[0], h.velocity[1]).toFixed(2)} m/s`, beta];
+}
+
+// A row is made once per body and its cells' text updated after: a button is never replaced under a click.
+function row(tbody, id, count, withButtons) {
+  let tr = document.getElementById(id);
+  if (tr) return tr;
+  tr = document.createElement("tr"); tr.id = id;
+  for (let i = 0; i < count; i++) tr.appendChild(document.createElement("td"));
+  if (withButtons) {
+    const td = document.createElement("td"), target = id.replace(/^robot-/, "");
+    if (state.arena.live) {  // a replay sends no orders
+      [["take off", "takeoff"], ["land", "land"], ["go to", "goto"], ["e-stop", "estop", "estop"]]
+        .forEach(([label, action, cls]) => td.appendChild(button(label, target, action, cls)));
+    }
+    tr.appendChild(td);
+  }
+  tbody.appendChild(tr);
   return tr;
 }
 
-function humanRow(h) {
-  const tr = document.createElement("tr");
-  const speed = Math.hypot(h.velocity[0], h.velocity[1]);
-  const beta = Object.entries(h.beta).map(([r, b]) => `${r}: ${b}`).join(", ") || "-";
-  [h.id, `${speed.toFixed(2)} m/s`, beta].forEach(t => tr.appendChild(cell(t)));
-  return tr;
+function fill(tr, texts, stale) {
+  texts.forEach((text, i) => {
+    const td = tr.children[i];
+    if (td.textContent !== text) td.textContent = text;
+    td.className = stale && i > 0 ? "stale" : "";
+  });
 }
 
 function tables() {
-  document.querySelector("#robots tbody").replaceChildren(...state.view.robots.map(robotRow));
-  document.querySelector("#humans tbody").replaceChildren(...state.view.humans.map(humanRow));
+  const robots = document.querySelector("#robots tbody"), humans = document.querySelector("#humans tbody");
+  state.view.robots.forEach(r => {
+    const tr = row(robots, `robot-${r.id}`, 8, true);
+    fill(tr, robotCells(r), !r.mode);
+    tr.querySelector('button[data-action="goto"]')?.classList.toggle("armed", state.gotoRobot === r.id);
+  });
+  state.view.humans.forEach(h => fill(row(humans, `human-${h.id}`, 3, false), humanCells(h), false));
 }
 
 function say(text, error) { message.textContent = text; message.className = error ? "error" : ""; }
@@ -147,7 +163,11 @@ async function order(target, action, goal) {
 document.addEventListener("click", event => {
   const b = event.target.closest("button[data-action]");
   if (!b) return;
-  if (b.dataset.action === "goto") { state.gotoRobot = state.gotoRobot === b.dataset.target ? null : b.dataset.target; return; }
+  if (b.dataset.action === "goto") {
+    state.gotoRobot = state.gotoRobot === b.dataset.target ? null : b.dataset.target;
+    if (state.view) tables();
+    return;
+  }
   order(b.dataset.target, b.dataset.action);
 });
 
