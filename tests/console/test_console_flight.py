@@ -231,3 +231,33 @@ def test_run_folder_has_the_foxglove_scene_the_replay_and_the_screenshot(flight)
     assert {"foxglove.SceneUpdate", "foxglove.FrameTransforms", "foxglove.Log"} <= schemas
     assert (flight.run_dir / "replay.gif").read_bytes()[:6] == b"GIF89a"
     assert (flight.run_dir / "console.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_run_replays_in_the_page_with_pause_and_scrub(flight, browser):
+    flight.proc.wait(timeout=120)
+    port = free_port()
+    replay = subprocess.Popen([sys.executable, "-m", "scaffold_agents.cli", "console", "--run", str(flight.run_dir),
+                               "--port", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              stdin=subprocess.DEVNULL, start_new_session=True)
+    page = browser.new_page(viewport={"width": 1500, "height": 800})
+    try:
+        assert wait_for(lambda: replay.poll() is not None or _listening(port), timeout=60) and replay.poll() is None
+        page.goto(f"http://127.0.0.1:{port}/", timeout=30_000)
+        page.wait_for_function("() => window.scaffoldConsole.frames > 3", timeout=10_000)
+        assert page.is_hidden("#fleet-buttons")  # a replay sends no orders
+        page.click("#play")  # pause
+        page.locator("#scrub").fill("400")
+        page.wait_for_timeout(500)
+        t = page.evaluate("() => window.scaffoldConsole.replay.t")
+        drawn = page.evaluate("() => window.scaffoldConsole.drawn")
+        page.wait_for_timeout(500)
+        assert page.evaluate("() => window.scaffoldConsole.replay.t") == t  # paused
+        with flight.lab.lock:
+            first, last = flight.lab.truths[0].t, flight.lab.truths[-1].t
+        assert first - 5 < t < last
+        for rid in flight.lab.robots:
+            truth = flight.lab.robot_positions(_truth_at(flight.lab, drawn[rid]["pose_t"]))[rid]
+            assert np.hypot(drawn[rid]["x"] - truth[0], drawn[rid]["y"] - truth[1]) <= MAX_DRAWN_ERROR_M
+    finally:
+        page.close()
+        _stop(replay)

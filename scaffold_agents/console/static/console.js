@@ -181,6 +181,7 @@ canvas.addEventListener("click", event => {
 
 // A recorded run (scaffold console --run): the page keeps the clock, the server the frames.
 const replay = { t: 0, playing: true, last: 0 };
+state.replay = replay;
 
 function advanceReplay(now) {
   const a = state.arena;
