@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from scaffold_agents.launch.child import processes_matching
+from scaffold_agents.record.mcap_log import topics_in
 from scaffold_agents.robot.process import REALTIME_PRIORITY_TRACKING
 from tests.fleets import shortened_pair
 from tests.punctuality import PunctualityProbe
@@ -69,6 +70,9 @@ def test_pair_flies_crosses_and_lands(tmp_path):
         metrics["tracking_period_ms_nominal"] + 2.0 + 1.5 * machine.excess_ms, (timing, machine)
     assert (out / "metrics.json").exists() and (out / "log.mcap").exists()
     assert {p.name for p in out.glob("*.png")} >= {"paths.png", "separations.png"}
+    # Foxglove opens the log in 3D (its own schemas beside the fleet's), and the report animates the run.
+    assert "foxglove.SceneUpdate" in set(topics_in(out / "log.mcap").values())
+    assert metrics["replay"] == "replay.gif" and (out / "replay.gif").read_bytes()[:6] == b"GIF89a"
 
 
 def test_pair_with_200ms_delay_stays_safe_and_ages_show_it(tmp_path):
