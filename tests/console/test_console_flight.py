@@ -106,20 +106,33 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 @pytest.fixture(scope="module")
-def browser():
+def chromium():
+    """Debian's Chromium through Playwright, or the reason there is none (the Foxglove checks need no browser)."""
     if not os.path.exists(CHROMIUM):
-        pytest.skip(f"no Chromium at {CHROMIUM} (Debian's chromium package; .ci/run installs it with apt)")
-    playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright (the test extra) not installed")
-    with playwright_api.sync_playwright() as driver:
-        chromium = driver.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=60_000)
+        yield f"no Chromium at {CHROMIUM} (Debian's chromium package; .ci/run installs it with apt)"
+        return
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        yield "playwright (the test extra) is not installed"
+        return
+    with sync_playwright() as driver:
+        browser = driver.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS, timeout=60_000)
         try:
-            yield chromium
+            yield browser
         finally:
-            chromium.close()
+            browser.close()
 
 
 @pytest.fixture(scope="module")
-def flight(tmp_path_factory, browser):
+def browser(chromium):
+    if isinstance(chromium, str):
+        pytest.skip(chromium)
+    return chromium
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory, chromium):  # the browser first: it starts while the fleet prepares
     folder = tmp_path_factory.mktemp("console")
     fleet_path = localized_fleet("pair", folder)
     fleet = load_fleet(fleet_path)
@@ -224,13 +237,14 @@ def test_estop_all_from_the_page_cuts_every_motor_within_200ms(flight, page):
     assert wait_for(lambda: "sent estop to all" in page.inner_text("#message"), timeout=5)
 
 
-def test_run_folder_has_the_foxglove_scene_the_replay_and_the_screenshot(flight):
-    # Every robot e-stopped ends the mission: the launch stops everything and writes the report.
+def test_run_folder_has_the_foxglove_scene_the_replay_and_the_screenshot(flight, chromium):
+    # Every robot e-stopped (or, with no browser, landed) ends the mission: the launch stops and writes the report.
     flight.proc.wait(timeout=120)
     schemas = set(topics_in(flight.run_dir / "log.mcap").values())
     assert {"foxglove.SceneUpdate", "foxglove.FrameTransforms", "foxglove.Log"} <= schemas
     assert (flight.run_dir / "replay.gif").read_bytes()[:6] == b"GIF89a"
-    assert (flight.run_dir / "console.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    if not isinstance(chromium, str):
+        assert (flight.run_dir / "console.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_the_run_replays_in_the_page_with_pause_and_scrub(flight, browser):
