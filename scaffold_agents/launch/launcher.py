@@ -51,6 +51,8 @@ class LaunchOptions:
     progress: bool = True
     robot_args: list[str] = field(default_factory=list)
     on_failure: str = "continue"  # or "stop" (launch/supervise.py)
+    console_port: int | None = None  # the operator's web console (scaffold console) on 127.0.0.1
+    foxglove_port: int | None = None  # the live Foxglove WebSocket bridge (scaffold foxglove)
 
 
 @dataclass
@@ -222,6 +224,37 @@ def _start_robots(group: ProcessGroup, fleet: Fleet, fleet_copy: Path, options: 
         group.start(f"robot-{robot.id}", scaffold_command(*args), env={"SCAFFOLD_IDENTITY": f"robot-{robot.id}"})
 
 
+def _start_viewers(group: ProcessGroup, fleet: Fleet, fleet_copy: Path, options: LaunchOptions,
+                   progress: Progress) -> None:
+    """The console and the Foxglove bridge, when asked for: one process (its CPU its own), and one zenoh
+    session for both when both are asked for (``scaffold console --foxglove``)."""
+    from scaffold_agents.security.identities import operator_identity, operators
+
+    ports = [p for p in (options.console_port, options.foxglove_port) if p is not None]
+    if not ports:
+        return
+    for port in ports:
+        if wait_tcp("127.0.0.1", port, 0.2):
+            raise UserError(f"port {port} (--console/--foxglove): something already listens on 127.0.0.1:{port}")
+    if options.console_port is not None:
+        operator = operators(fleet)[0]
+        extra = [] if options.foxglove_port is None else ["--foxglove", str(options.foxglove_port)]
+        child = group.start("console", scaffold_command("console", "--fleet", str(fleet_copy), "--port",
+                                                        str(options.console_port), "--sender", operator, *extra),
+                            env={"SCAFFOLD_IDENTITY": operator_identity(operator)})
+    else:
+        child = group.start("foxglove", scaffold_command("foxglove", "--fleet", str(fleet_copy), "--port",
+                                                         str(options.foxglove_port)),
+                            env={"SCAFFOLD_IDENTITY": "monitor"})
+    for port in ports:
+        if not wait_tcp("127.0.0.1", port, 30.0, child):
+            raise UserError(f"the {child.name} did not come up on port {port}:\n{child.tail()}")
+    if options.console_port is not None:
+        progress.say(f"web console on http://127.0.0.1:{options.console_port}/")
+    if options.foxglove_port is not None:
+        progress.say(f"Foxglove bridge on ws://127.0.0.1:{options.foxglove_port}")
+
+
 def _watch(supervisor: Supervisor, progress: Progress, stop: threading.Event, timeout_s: float) -> tuple[str, str]:
     """Until every live robot has finished, the timeout, a death that ends the run, or the user."""
     deadline = time.monotonic() + timeout_s
@@ -248,9 +281,10 @@ def _stop_everything(group: ProcessGroup) -> None:
     for child in robots:  # robots first: SIGINT makes them land
         child.expected_exit = True
     _stop_in_parallel(group, robots, timeout_s=12.0)
-    # The robots down, the lab, the recorder and the proxy owe each other nothing; the router goes
-    # last so that none of them loses its session while it closes.
-    _stop_in_parallel(group, [c for c in group.children if c.name in ("sim", "recorder", "delay_proxy")], 8.0)
+    # The robots down, the lab, the recorder, the proxy and the viewers owe each other nothing; the
+    # router goes last so that none of them loses its session while it closes.
+    rest = ("sim", "recorder", "delay_proxy", "console", "foxglove")
+    _stop_in_parallel(group, [c for c in group.children if c.name in rest], 8.0)
     _stop_in_parallel(group, [c for c in group.children if c.name == "router"], 8.0)
 
 
@@ -292,6 +326,7 @@ def run_launch(options: LaunchOptions, stop: threading.Event | None = None) -> L
         progress.say(f"simulated lab up ({len(fleet.robots)} Crazyflies, {len(fleet.humans)} humans)")
         monitor = Transport.open(fleet.zenoh, identity="monitor")
         monitor.subscribe(keys.statuses_all(fleet.name), progress.on_status, expected=wire.Status)
+        _start_viewers(group, fleet, fleet_copy, options, progress)
         _start_robots(group, fleet, fleet_copy, options, links, robot_connect)
         progress.say(f"{len(fleet.robots)} robot processes started; mission timeout {timeout_s:g} s; "
                      f"on failure: {options.on_failure}")

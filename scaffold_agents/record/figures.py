@@ -8,6 +8,8 @@
 - ``beta.png``: each robot's model confidence beta for every human over time;
 - ``prediction.png``: the human predictor re-run from the recorded human poses
   at one instant (see :mod:`scaffold_agents.record.snapshot`).
+
+Beside them the report writes ``replay.gif`` (:mod:`scaffold_agents.record.replay_animation`).
 """
 
 from __future__ import annotations

@@ -17,6 +17,7 @@ import numpy as np
 
 from scaffold_agents.errors import UserError
 from scaffold_agents.record.mcap_log import (
+    FOXGLOVE_SCHEMA_PREFIX,
     LIVELINESS_SCHEMA_NAME,
     LOG_NAME,
     STATS_TOPIC,
@@ -165,7 +166,7 @@ def append_status(series: StatusSeries, message: wire.Status, received_at: float
     series.plan_failures.append(message.plan_failures)
 
 
-def _decode(record: LogRecord) -> object | None:
+def decode_record(record: LogRecord) -> object | None:
     """The wire message a log record holds, re-validated; None when it does not validate."""
     try:
         parsed = keys.parse(record.topic)
@@ -199,13 +200,13 @@ class _Reading:
         self.counts[record.schema_name] += 1
         if record.topic == STATS_TOPIC:
             self.stats = json.loads(record.data)
-        elif record.topic in self.skip_topics:
-            pass
+        elif record.topic in self.skip_topics or record.schema_name.startswith(FOXGLOVE_SCHEMA_PREFIX):
+            pass  # Foxglove's scene is drawn from the wire messages beside it: nothing new to load
         elif record.schema_name == LIVELINESS_SCHEMA_NAME:
             body = json.loads(record.data)
             self.liveliness.append((record.log_time, body["robot_id"], bool(body["alive"])))
         else:
-            self._add_message(_decode(record), record.log_time)
+            self._add_message(decode_record(record), record.log_time)
 
     def _add_message(self, message: object | None, received_at: float) -> None:
         if message is None:
