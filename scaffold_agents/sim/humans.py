@@ -110,8 +110,9 @@ class SocialForceParams:
     yield_speed_fraction: float = 0.6
     # Narrower than twice the berth people give a hovering drone, a way is a passage (sim.passages): a
     # person about to enter one (it is within passage_lookahead_m ahead) that a flying drone is in
-    # (or within passage_drone_near_m of) steps passage_aside_m to the side and waits until it is
-    # through, for at most passage_patience_s; then they walk on, and wait for none as long.
+    # (or within passage_drone_near_m of) waits beside its mouth, passage_aside_m clear of the strip
+    # the passage sweeps along its way (sim.passages), until it is through, for at most
+    # passage_patience_s; then they walk on, and wait for none as long.
     passage_width_m: float = 2.4
     passage_drone_near_m: float = 0.4
     passage_lookahead_m: float = 2.0
@@ -390,20 +391,23 @@ class Crowd:
         wants = free & np.isin(passage, busy) & (self.passages.label_at(self.positions) != passage)
         start = wants & ~self.passage_wait
         if start.any():
-            self.passage_spot[start] = self._aside(start, route)
+            self.passage_spot[start] = self._aside(start, route, passage[start])
             self.passage_since[start] = self.time
             self.passage_label[start] = passage[start]
         tired = wants & (self.time - self.passage_since > p.passage_patience_s)
         self.impatient_until[tired] = self.time + p.passage_patience_s
         self.passage_wait = wants & ~tired
 
-    def _aside(self, who: np.ndarray, route: np.ndarray) -> np.ndarray:
-        """Where each of ``who`` waits: a step to the right of their way, else the left, else where they are."""
+    def _aside(self, who: np.ndarray, route: np.ndarray, passage: np.ndarray) -> np.ndarray:
+        """Where each of ``who`` waits: beside the passage's mouth, out of its flow (people wait at a door
+        for somebody to come out, not in front of it); else a step to the right of their way, else the
+        left, else where they are."""
         p = self.params
         here = self.positions[who]
         spot, placed = here.copy(), np.zeros(len(here), dtype=bool)
-        for side in (1.0, -1.0):
-            candidate = here + side * p.passage_aside_m * _right(route[who])
+        beside = self.passages.beside_mouth(here, passage, p.passage_aside_m)
+        candidates = [beside] + [here + side * p.passage_aside_m * _right(route[who]) for side in (1.0, -1.0)]
+        for candidate in candidates:
             ok = (~placed & (self.grid.clearance_at(candidate) > self.radius[who] + 0.1)
                   & (self.passages.label_at(candidate) == 0))
             spot[ok], placed = candidate[ok], placed | ok

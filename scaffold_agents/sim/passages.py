@@ -13,7 +13,11 @@ form one passage, labelled 1, 2, ...
 
 People give a hovering drone a berth of about 1.2 m (``SocialForceParams``),
 so where the way is narrower than twice that they cannot pass one: they wait
-before the passage until it is through (:class:`scaffold_agents.sim.humans.Crowd`).
+before the passage until it is through (:class:`scaffold_agents.sim.humans.Crowd`),
+beside its mouth rather than in front of it, as people wait at a door for
+somebody to come out: out of the *flow band*, the strip the passage sweeps
+along its flow axis (the axis its free runs are long on: x for a corridor
+narrow in y, or a doorway in a wall across x), grown by ``clear_m``.
 Nor does anyone settle down in one: a person who stops for good (at a goal
 somebody else already stands at) stands ``keep_clear_m`` clear of every passage.
 Pure geometry on the grid; built once per room.
@@ -60,6 +64,20 @@ class Passages:
         self._standable = standable
         ny, nx = clearance.shape
         self._centres = self.origin + (np.stack(np.meshgrid(np.arange(nx), np.arange(ny)), axis=-1) + 0.5) * self.h
+        self._flow_axis, self._band = self._flow_bands(free)
+
+    def _flow_bands(self, free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per label (index 0 unused): its flow axis (0: x, 1: y) and its cells' extent across it (lo, hi)."""
+        run_x, run_y = _runs(free), _runs(free.T).T
+        axis = np.zeros(self.count + 1, dtype=np.int64)
+        band = np.zeros((self.count + 1, 2))
+        for label in range(1, self.count + 1):
+            cells = self.labels == label
+            # The flow runs along the longer free runs: a corridor narrow in y flows along x.
+            axis[label] = 0 if run_x[cells].mean() >= run_y[cells].mean() else 1
+            across = self._centres[cells][:, 1 - axis[label]]
+            band[label] = across.min() - self.h / 2, across.max() + self.h / 2
+        return axis, band
 
     def _cells(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = np.floor((np.asarray(points, dtype=float).reshape(-1, 2) - self.origin) / self.h).astype(np.int64)
@@ -75,6 +93,21 @@ class Passages:
         """(N,) the passage each point is in or next to (0: none)."""
         iy, ix = self._cells(points)
         return self.near[iy, ix]
+
+    def beside_mouth(self, points: np.ndarray, labels: np.ndarray, clear_m: float) -> np.ndarray:
+        """(N, 2) each point moved across passage ``labels[i]``'s flow axis to ``clear_m`` outside its flow
+        band (to the nearer side), or the point itself if it is out of the band already."""
+        points = np.asarray(points, dtype=float).reshape(-1, 2).copy()
+        labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+        for i, label in enumerate(labels):
+            if not 0 < label <= self.count:
+                continue
+            k = 1 - self._flow_axis[label]  # the coordinate across the flow
+            lo, hi = self._band[label]
+            u = points[i, k]
+            if lo - clear_m < u < hi + clear_m:
+                points[i, k] = lo - clear_m if u - lo < hi - u else hi + clear_m
+        return points
 
     def clear_spot(self, points: np.ndarray, taken: np.ndarray | None = None, gap_m: float = 0.6) -> np.ndarray:
         """(N, 2) each point, or where it stands too near a passage (or within ``gap_m`` of a ``taken``

@@ -338,7 +338,9 @@ def test_a_person_waits_aside_before_a_corridor_a_drone_flies_in_then_walks_thro
     trail, crowd = _through_the_corridor(drone, 15.0)
     assert trail[:, 0].max() < 6.0 - 0.25  # never entered
     waited = trail[-1]
-    assert 6.0 - 2.6 < waited[0] and abs(waited[1] - 5.0) > 0.6  # before the mouth, off the corridor's line
+    # Before the mouth and beside it: out of the strip the corridor (y 4.2-5.8) sweeps, so the drone
+    # can come out (in front of it, 0.9 m off their way, they stood in its path out).
+    assert 6.0 - 2.6 < waited[0] and abs(waited[1] - 5.0) > 0.8 + 0.7
     assert np.linalg.norm(np.diff(trail[-100:], axis=0), axis=1).max() / DT < 0.1  # standing
     for _ in range(round(12.0 / DT)):  # the drone has left the corridor (landed far away in the east room)
         crowd.step(DT, np.array([[15.0, 9.0, 0.0]]))
@@ -346,6 +348,17 @@ def test_a_person_waits_aside_before_a_corridor_a_drone_flies_in_then_walks_thro
     # Without a drone (or with one on the floor of the other room) nobody waits.
     alone, _ = _through_the_corridor(None, 12.0)
     assert alone[-1, 0] > 13.0
+
+
+def test_a_person_waits_beside_a_doorway_a_drone_hovers_in_not_in_front_of_it():
+    # The wall at x 5.9-6.1 has a door at y 4.5-5.5; the person walks from the west room to the east one.
+    crowd = Crowd([SimHuman("a", (2.0, 5.2), ((10.0, 5.0),), 1.3)], DOOR_ROOM, DOOR_WALL, seed=4)
+    trail = _run(crowd, 12.0, np.array([[6.0, 5.0, 1.0]]))[:, 0]
+    assert trail[:, 0].max() < 5.9 and crowd.passage_wait[0]
+    waited = trail[-1]
+    assert 6.0 - 2.6 < waited[0] and (waited[1] < 4.5 - 0.7 or waited[1] > 5.5 + 0.7)
+    assert crowd.passages.beside_mouth(np.array([[4.0, 5.2], [4.0, 2.0]]), np.array([1, 1]), 0.9).tolist() == [
+        [4.0, 5.5 + 0.9], [4.0, 2.0]]  # to the nearer side of the band; out of it already: unchanged
 
 
 def test_a_person_waits_at_most_their_patience_and_one_already_inside_walks_on():

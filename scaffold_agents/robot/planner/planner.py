@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from numba import njit
@@ -572,13 +572,26 @@ class TrajectoryPlanner:
                                        s.start.own_h, 0.0)
             wave = self._wavefront(s, strict.frontier, held)
         if wave.status != FOUND and held.any():
-            # the held human distribution closes the way (someone walking past the goal):
-            # plan as if they move on; the window check still applies every cycle
-            wave = self._wavefront(s, strict.frontier, held.released())
+            # the held human distribution closes the way (someone standing at the goal, or walking
+            # past it): plan as if they move on, assuming as little as will do -- those at the goal
+            # first, then all -- so the rest of the way still goes round everybody else (corridor
+            # seed 0: a plan that assumed all away ran straight through people waiting by a
+            # corridor's mouth). The window check still applies every cycle.
             kind = PlanOutcome.ASSUMING_MOVE_ON
+            wave = self._wavefront_sparing(s, strict.frontier)
         if wave.status == FOUND:
             return _Outcome("ok", kind, found=self._assemble(s, strict.parent, wave))
         return _Outcome("ok", PlanOutcome.GOAL_UNREACHABLE if wave.status == UNREACHABLE else PlanOutcome.TIMEOUT)
+
+    def _wavefront_sparing(self, s: _Search, frontier: np.ndarray) -> _Wave:
+        """Phase 2 with the people at the goal released (the others held as at the window's end), then
+        with everybody released."""
+        spared = self._frozen_sparing(s)
+        if spared is not None:
+            wave = self._wavefront(s, frontier, spared)
+            if wave.status == FOUND:
+                return wave
+        return self._wavefront(s, frontier, s.humans.held.released())
 
     def _yield_search(self, s: _Search) -> _Outcome | None:
         """Human risk <= P_th by crossing higher-priority tubes inside the window (never their commitments)."""
@@ -762,19 +775,44 @@ class TrajectoryPlanner:
         when the risk in its footprint grown by half a cell (so every segment between two
         free nodes is covered) exceeds P_th at the window's end.
         """
+        risk = request.risk
+        return self._held(special, win_ids, own_h, margin,
+                          None if risk is None else lambda xy, half: risk(xy, np.full(len(xy), t_freeze), half))
+
+    def _frozen_sparing(self, s: _Search) -> _Held | None:
+        """The humans held at the window's end as by ``_frozen_humans`` (no margin), but for those whose
+        own footprint risk at the goal exceeds P_th; None without per-human risk or if nobody's does."""
+        per_human, t_freeze = s.request.risk_per_human, s.start.t_now + s.layers.window_end
+        if per_human is None:
+            return None
+        half = s.start.own_h[:2] + self.config.human_radius_m + self.lattice.resolution / 2.0
+        there = np.asarray(per_human(s.start.goal[None, :2], np.array([t_freeze]), half), dtype=np.float64)[:, 0]
+        spared = ~(np.where(np.isfinite(there), there, 1.0) <= self.config.p_th)
+        if not spared.any():
+            return None
+
+        def others(xy: np.ndarray, half: np.ndarray) -> np.ndarray:
+            per = np.asarray(per_human(xy, np.full(len(xy), t_freeze), half), dtype=np.float64)[~spared]
+            per = np.clip(np.where(np.isfinite(per), per, 1.0), 0.0, 1.0)
+            return 1.0 - np.prod(1.0 - per, axis=0)
+
+        return self._held(s.special, s.graph.ids, s.start.own_h, 0.0, others)
+
+    def _held(self, special: _Special, win_ids: np.ndarray, own_h: np.ndarray, margin: float,
+              risk_at: Callable[[np.ndarray, np.ndarray], np.ndarray] | None) -> _Held:
+        """The nodes (below the humans' height) where ``risk_at(xy, half)`` exceeds P_th, as phase 2's blocks."""
         cfg, lattice = self.config, self.lattice
         lat_block = np.zeros((lattice.nz, lattice.ny, lattice.words), dtype=np.uint64)
         sp_pos = special.positions
         sp_block = np.zeros(max(1, sp_pos.shape[0]), dtype=np.uint8)
-        if request.risk is None:
+        if risk_at is None:
             return _Held(lat_block, sp_block, np.zeros(len(win_ids), dtype=bool))
         points = np.concatenate([lattice.positions(np.arange(lattice.size)), sp_pos])
         low = points[:, 2] - own_h[2] < cfg.human_height_m
         unsafe = np.zeros(points.shape[0], dtype=bool)
         if low.any():
             half = own_h[:2] + cfg.human_radius_m + lattice.resolution / 2.0 + margin
-            values = np.asarray(request.risk(points[low, :2], np.full(int(low.sum()), t_freeze), half),
-                                dtype=np.float64)
+            values = np.asarray(risk_at(points[low, :2], half), dtype=np.float64)
             unsafe[low] = ~(np.where(np.isfinite(values), values, 1.0) <= cfg.p_th)
         blocked = np.nonzero(unsafe[: lattice.size])[0]
         level, rest = np.divmod(blocked, lattice.nx * lattice.ny)

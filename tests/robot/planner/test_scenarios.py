@@ -256,6 +256,30 @@ def test_a_human_standing_by_the_way_is_gone_around_not_waited_out():
     assert t - T < 25.0
 
 
+def test_a_person_at_the_goal_is_assumed_to_move_on_and_nobody_else():
+    """When only assuming that people move on reaches the goal, assume it of those at the goal: the way
+    there still goes round a person standing by it (corridor seed 0 of the scene family: the plan ran
+    straight through people waiting for the drone to leave a corridor, and it hovered in its mouth)."""
+    cfg = S.config((10.0, 6.0, 3.0))
+    planner = TrajectoryPlanner(cfg)
+    goal, by_the_way = (8.75, 3.25, 1.0), (5.0, 3.25)
+    walkers = [S.Walker(goal[:2], (0.0, 0.0), T, sigma=0.2), S.Walker(by_the_way, (0.0, 0.0), T, sigma=0.2)]
+    risk = S.WalkerRisk(walkers)
+    req = S.request(T, (1.25, 3.25, 1.0), goal, risk=risk, per_human=risk.per_human)
+    result = planner.plan(req)
+    assert result.ok and result.outcome is PlanOutcome.ASSUMING_MOVE_ON, result.reason
+    assert not check_plan(req, result.plan, cfg)
+    times = np.arange(T, result.plan.trajectory.end_time, 0.05)
+    path = result.plan.trajectory.position_at(times)[:, :2]
+    assert np.linalg.norm(path - by_the_way, axis=1).min() > 1.0  # round the person by the way
+    assert np.allclose(result.plan.trajectory.positions[-1], goal)
+    # Without the per-human risk nobody can be told apart: everybody is assumed to move on.
+    blind = planner.plan(S.request(T, (1.25, 3.25, 1.0), goal, risk=risk))
+    blind_path = blind.plan.trajectory.position_at(times)[:, :2]
+    assert blind.outcome is PlanOutcome.ASSUMING_MOVE_ON
+    assert np.linalg.norm(blind_path - by_the_way, axis=1).min() < 0.5
+
+
 # -- failing cleanly ----------------------------------------------------------------------
 
 
