@@ -573,10 +573,10 @@ class TrajectoryPlanner:
             wave = self._wavefront(s, strict.frontier, held)
         if wave.status != FOUND and held.any():
             # the held human distribution closes the way (someone standing at the goal, or walking
-            # past it): plan as if they move on, assuming as little as will do -- those at the goal
-            # first, then all -- so the rest of the way still goes round everybody else (corridor
-            # seed 0: a plan that assumed all away ran straight through people waiting by a
-            # corridor's mouth). The window check still applies every cycle.
+            # past it): plan as if they move on, assuming as little as will do -- those at the goal;
+            # then everybody else stands where they are now; then all -- so the rest of the way still
+            # goes round everybody else (corridor seed 0: a plan that assumed all away ran straight
+            # through people waiting by a corridor's mouth). The window check applies every cycle.
             kind = PlanOutcome.ASSUMING_MOVE_ON
             wave = self._wavefront_sparing(s, strict.frontier)
         if wave.status == FOUND:
@@ -584,13 +584,15 @@ class TrajectoryPlanner:
         return _Outcome("ok", PlanOutcome.GOAL_UNREACHABLE if wave.status == UNREACHABLE else PlanOutcome.TIMEOUT)
 
     def _wavefront_sparing(self, s: _Search, frontier: np.ndarray) -> _Wave:
-        """Phase 2 with the people at the goal released (the others held as at the window's end), then
+        """Phase 2 with the people at the goal released and the others held as at the window's end, then
+        as where they are now (a stander's tight spot, not the spread of a walk they may start), then
         with everybody released."""
-        spared = self._frozen_sparing(s)
-        if spared is not None:
-            wave = self._wavefront(s, frontier, spared)
-            if wave.status == FOUND:
-                return wave
+        for t_freeze, if_spared in ((s.start.t_now + s.layers.window_end, True), (s.start.t_now, False)):
+            held = self._frozen_sparing(s, t_freeze, if_spared)
+            if held is not None:
+                wave = self._wavefront(s, frontier, held)
+                if wave.status == FOUND:
+                    return wave
         return self._wavefront(s, frontier, s.humans.held.released())
 
     def _yield_search(self, s: _Search) -> _Outcome | None:
@@ -779,16 +781,17 @@ class TrajectoryPlanner:
         return self._held(special, win_ids, own_h, margin,
                           None if risk is None else lambda xy, half: risk(xy, np.full(len(xy), t_freeze), half))
 
-    def _frozen_sparing(self, s: _Search) -> _Held | None:
-        """The humans held at the window's end as by ``_frozen_humans`` (no margin), but for those whose
-        own footprint risk at the goal exceeds P_th; None without per-human risk or if nobody's does."""
-        per_human, t_freeze = s.request.risk_per_human, s.start.t_now + s.layers.window_end
+    def _frozen_sparing(self, s: _Search, t_freeze: float, if_spared: bool) -> _Held | None:
+        """The humans held at ``t_freeze`` as by ``_frozen_humans`` (no margin), but for those whose own
+        footprint risk at the goal exceeds P_th then; None without per-human risk, or with
+        ``if_spared`` when nobody's does."""
+        per_human = s.request.risk_per_human
         if per_human is None:
             return None
         half = s.start.own_h[:2] + self.config.human_radius_m + self.lattice.resolution / 2.0
         there = np.asarray(per_human(s.start.goal[None, :2], np.array([t_freeze]), half), dtype=np.float64)[:, 0]
         spared = ~(np.where(np.isfinite(there), there, 1.0) <= self.config.p_th)
-        if not spared.any():
+        if if_spared and not spared.any():
             return None
 
         def others(xy: np.ndarray, half: np.ndarray) -> np.ndarray:
