@@ -29,7 +29,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Iterable, Iterator, Protocol
+from typing import IO, Callable, Iterable, Iterator, Protocol
 
 import foxglove
 from mcap.exceptions import McapError
@@ -85,19 +85,23 @@ class LogWriter:
     def channel_count(self) -> int:
         return len(self._channel_ids)
 
-    def _schema(self, name: str, schema: dict) -> int:
+    def _schema(self, name: str, encoding: str, data: Callable[[], bytes]) -> int:
         schema_id = self._schema_ids.get(name)
         if schema_id is None:
-            schema_id = self._writer.register_schema(name=name, encoding="jsonschema",
-                                                     data=schemas.plain_json(schema))
+            schema_id = self._writer.register_schema(name=name, encoding=encoding, data=data())
             self._schema_ids[name] = schema_id
         return schema_id
 
     def _channel(self, topic: str, schema_name: str, schema: dict) -> int:
+        """A JSON channel in one of the fleet's JSON schemas."""
+        return self._registered(topic, "json", lambda: self._schema(schema_name, "jsonschema",
+                                                                     lambda: schemas.plain_json(schema)))
+
+    def _registered(self, topic: str, message_encoding: str, schema_id: Callable[[], int]) -> int:
         channel_id = self._channel_ids.get(topic)
         if channel_id is None:
-            schema_id = self._schema(schema_name, schema)
-            channel_id = self._writer.register_channel(topic=topic, message_encoding="json", schema_id=schema_id)
+            channel_id = self._writer.register_channel(topic=topic, message_encoding=message_encoding,
+                                                       schema_id=schema_id())
             self._channel_ids[topic] = channel_id
         return channel_id
 
@@ -117,17 +121,9 @@ class LogWriter:
 
     def write_foxglove(self, topic: str, message: FoxgloveMessage, t: float) -> None:
         """Log one foxglove-sdk message (its own protobuf schema and encoding) on ``topic`` at ``t`` (Unix s)."""
-        channel_id = self._channel_ids.get(topic)
-        if channel_id is None:
-            schema = message.get_schema()
-            schema_id = self._schema_ids.get(schema.name)
-            if schema_id is None:
-                schema_id = self._writer.register_schema(name=schema.name, encoding=schema.encoding,
-                                                         data=bytes(schema.data))
-                self._schema_ids[schema.name] = schema_id
-            channel_id = self._writer.register_channel(topic=topic, message_encoding=schema.encoding,
-                                                       schema_id=schema_id)
-            self._channel_ids[topic] = channel_id
+        schema = message.get_schema()
+        channel_id = self._registered(topic, schema.encoding,
+                                      lambda: self._schema(schema.name, schema.encoding, lambda: bytes(schema.data)))
         self._writer.add_message(channel_id=channel_id, log_time=_ns(t), publish_time=_ns(t), data=message.encode())
 
     def write_liveliness(self, key: str, alive: bool, received_at: float) -> None:
